@@ -1,0 +1,33 @@
+"""fieldsdk: every player of a broadcast soccer clip in one metric 3D pitch frame.
+
+Public face::
+
+    from fieldsdk import Pipeline, load_sequence
+    result = Pipeline(initializer="ray-ground", refiner="tcn").run("clip.video.json")
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .data import Cameras, Observations, Sequence  # noqa: E402
+from .errors import FieldsdkError, InputError, PluginError, WeightsError  # noqa: E402
+from .hookspecs import hookimpl  # noqa: E402
+from .pipeline import Pipeline  # noqa: E402
+from .result import Result  # noqa: E402
+from .stages import (  # noqa: E402
+    CalibrationSource, Initializer, PoseSource, Refiner, RootEstimate, StageConfig,
+)
+from .validity import Invalid  # noqa: E402
+
+
+def load_sequence(path, sequence: str | None = None) -> Sequence:
+    """Load one sequence from a ``video.json`` file or a FIFA-layout directory."""
+    return Pipeline().load(path, sequence)
+
+
+__all__ = [
+    "Pipeline", "Result", "Sequence", "Cameras", "Observations", "load_sequence", "hookimpl",
+    "PoseSource", "CalibrationSource", "Initializer", "Refiner", "RootEstimate", "StageConfig",
+    "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "__version__",
+]

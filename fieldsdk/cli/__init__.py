@@ -1,0 +1,46 @@
+"""The ``fieldsdk`` command line: a thin click layer over the Python API.
+
+Each command lives in its own module and is added to :data:`cli` here.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .. import __version__
+from ..errors import FieldsdkError
+
+
+class _Group(click.Group):
+    """Turns fieldsdk's own errors into one clear line and a non-zero exit code."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except FieldsdkError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(1)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="fieldsdk")
+def cli() -> None:
+    """Place every player of a broadcast soccer clip in one metric 3D pitch frame."""
+
+
+def _register_commands() -> None:
+    from . import info, run
+
+    cli.add_command(run.run)
+    cli.add_command(run.demo)
+    cli.add_command(info.plugins)
+    cli.add_command(info.schema)
+
+
+_register_commands()
+
+
+def main(argv: list[str] | None = None) -> None:
+    cli.main(args=argv if argv is not None else sys.argv[1:], prog_name="fieldsdk")

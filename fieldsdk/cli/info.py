@@ -1,0 +1,45 @@
+"""``fieldsdk plugins`` and ``fieldsdk schema``."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from ..registry import get_registry
+
+
+@click.command()
+@click.option("--kind", type=click.Choice(["pose-source", "calibration-source", "initializer", "refiner"]),
+              help="only plugins of this kind")
+@click.option("--json", "as_json", is_flag=True, help="machine-readable output")
+def plugins(kind: str | None, as_json: bool) -> None:
+    """List every registered plugin: kind, name, version, source package."""
+    rows = []
+    for info in get_registry().list(kind):
+        extra = getattr(info.cls, "summary_fields", lambda: {})()
+        rows.append({"kind": info.kind, "name": info.name, "version": info.version,
+                     "package": info.package, "description": info.description, **extra})
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+        return
+    cols = ["kind", "name", "version", "package", "description"]
+    widths = {c: max(len(c), *(len(str(r[c])) for r in rows)) if rows else len(c) for c in cols[:-1]}
+    click.echo("  ".join(c.upper().ljust(widths.get(c, 0)) for c in cols))
+    for r in rows:
+        extra = "  ".join(f"{k}={v}" for k, v in r.items() if k not in cols)
+        click.echo("  ".join(str(r[c]).ljust(widths.get(c, 0)) for c in cols) + (f"  [{extra}]" if extra else ""))
+
+
+@click.command()
+@click.argument("document", type=click.Choice(["video", "pipeline"]))
+def schema(document: str) -> None:
+    """Print the JSON Schema of a document: 'video' (video.json) or 'pipeline' (its config)."""
+    if document == "video":
+        from ..io.videojson import json_schema
+
+        click.echo(json.dumps(json_schema(), indent=2))
+    else:
+        from ..pipeline import Pipeline
+
+        click.echo(json.dumps(Pipeline.model_json_schema(), indent=2))

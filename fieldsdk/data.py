@@ -1,0 +1,249 @@
+"""The typed data model: cameras, player observations, sequences.
+
+Arrays live inside pydantic models as numpy arrays. Shapes use ``T`` frames, ``N`` player
+tracks and ``J = 25`` BODY_25 joints. Missing values are NaN. Validation raises
+:class:`~fieldsdk.errors.InputError` naming the field, frame and player at fault.
+
+Conventions (also in ``docs/concepts.md``):
+
+* world: metres, origin at the pitch centre, x along the length, y across, z up, pitch z = 0;
+* camera: OpenCV axes (x right, y down, z forward), ``X_cam = R X_world + t``;
+* distortion: radial on normalised coordinates, ``x_d = x (1 + k1 r^2 + k2 r^4)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from .errors import InputError
+from .joints import NUM_JOINTS, recentre_on_root
+
+ORTHO_TOL = 1e-3
+
+
+def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
+    """Index tuple of the first True entry of ``mask``."""
+    return tuple(int(i) for i in np.argwhere(mask)[0])
+
+
+def _as_array(value: Any, field: str, dtype=np.float64) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"expected a numeric array ({exc})", field=field) from None
+
+
+def _check_shape(arr: np.ndarray, field: str, shape: tuple, names: str) -> None:
+    """``shape`` holds ints or None (any size); ``names`` spells the expectation, e.g. '(T, 3, 3)'."""
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        raise InputError(f"expected shape {names}, got {tuple(arr.shape)}", field=field)
+
+
+class _ArrayModel(BaseModel):
+    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", validate_assignment=False)
+
+
+class Cameras(_ArrayModel):
+    """Per-frame calibrated cameras of one sequence.
+
+    Attributes:
+        K: ``(T, 3, 3)`` intrinsics (zero skew).
+        R: ``(T, 3, 3)`` world-to-camera rotation.
+        t: ``(T, 3)`` world-to-camera translation (metres).
+        dist: ``(T, 2)`` radial distortion ``(k1, k2)``.
+        image_size: ``(width, height)`` in pixels.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    dist: np.ndarray
+    image_size: tuple[int, int] = (1920, 1080)
+
+    @field_validator("K", "R", "t", "dist", mode="before")
+    @classmethod
+    def _to_float(cls, v: Any, info) -> np.ndarray:
+        return _as_array(v, f"cameras.{info.field_name}")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Cameras":
+        T = self.K.shape[0] if self.K.ndim == 3 else None
+        _check_shape(self.K, "cameras.K", (T, 3, 3), "(T, 3, 3)")
+        _check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3)")
+        _check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3)")
+        _check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2)")
+        for name in ("K", "R", "t", "dist"):
+            arr = getattr(self, name)
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise InputError("expected finite values, got NaN or inf", field=f"cameras.{name}",
+                                 frame=_first_bad(bad)[0])
+        fx, fy = self.K[:, 0, 0], self.K[:, 1, 1]
+        bottom = np.abs(self.K[:, 2] - np.array([0.0, 0.0, 1.0])).max(axis=1)
+        bad = (fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (np.abs(self.K[:, 1, 0]) > 1e-9)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(
+                f"K is not an invertible pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, last row "
+                f"{self.K[f, 2].tolist()}); expected fx, fy > 0 and last row [0, 0, 1]",
+                field="cameras.K", frame=f)
+        RtR = np.einsum("tji,tjk->tik", self.R, self.R)
+        ortho = np.abs(RtR - np.eye(3)).max(axis=(1, 2))
+        det = np.linalg.det(self.R)
+        bad = (ortho > ORTHO_TOL) | (det <= 0)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(
+                f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
+                "expected an orthonormal matrix with det +1", field="cameras.R", frame=f)
+        w, h = self.image_size
+        if w <= 0 or h <= 0:
+            raise InputError(f"expected positive image size, got {self.image_size}",
+                             field="cameras.image_size")
+        return self
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.K.shape[0])
+
+    @property
+    def centers(self) -> np.ndarray:
+        """``(T, 3)`` camera centres in world coordinates, ``C = -R^T t``."""
+        return -np.einsum("tji,tj->ti", self.R, self.t)
+
+    @property
+    def forward(self) -> np.ndarray:
+        """``(T, 3)`` optical axes in world coordinates (third row of R)."""
+        return self.R[:, 2, :].copy()
+
+    def slice(self, frames: slice | np.ndarray) -> "Cameras":
+        return Cameras(K=self.K[frames], R=self.R[frames], t=self.t[frames],
+                       dist=self.dist[frames], image_size=self.image_size)
+
+
+class Observations(_ArrayModel):
+    """Upstream observations of N player tracks over T frames.
+
+    Attributes:
+        boxes: ``(T, N, 4)`` XYXY pixels, NaN where the player is absent.
+        keypoints_2d: ``(T, N, 25, 2)`` BODY_25 pixels, NaN where missing.
+        pose_3d: ``(T, N, 25, 3)`` relative pose in metres, camera axes, re-centred on the
+            hip midpoint on construction whatever its origin.
+        joint_valid: ``(T, N, 25)`` bool; defaults to "2D and 3D both finite".
+    """
+
+    boxes: np.ndarray
+    keypoints_2d: np.ndarray
+    pose_3d: np.ndarray
+    joint_valid: np.ndarray | None = None
+
+    @field_validator("boxes", "keypoints_2d", "pose_3d", mode="before")
+    @classmethod
+    def _to_float(cls, v: Any, info) -> np.ndarray:
+        return _as_array(v, f"observations.{info.field_name}")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Observations":
+        b = self.boxes
+        _check_shape(b, "observations.boxes", (None, None, 4), "(T, N, 4)")
+        T, N = b.shape[:2]
+        _check_shape(self.keypoints_2d, "observations.keypoints_2d", (T, N, NUM_JOINTS, 2),
+                     f"(T={T}, N={N}, 25, 2)")
+        _check_shape(self.pose_3d, "observations.pose_3d", (T, N, NUM_JOINTS, 3),
+                     f"(T={T}, N={N}, 25, 3)")
+        for name in ("boxes", "keypoints_2d", "pose_3d"):
+            arr = getattr(self, name)
+            bad = np.isinf(arr)
+            if bad.any():
+                idx = _first_bad(bad)
+                raise InputError("expected finite values or NaN (missing), got inf",
+                                 field=f"observations.{name}", frame=idx[0], player=idx[1])
+        part = np.isnan(b).any(-1) & ~np.isnan(b).all(-1)
+        if part.any():
+            f, p = _first_bad(part)
+            raise InputError(f"box {b[f, p].tolist()} is partly NaN; expected 4 numbers or all NaN",
+                             field="observations.boxes", frame=f, player=p)
+        with np.errstate(invalid="ignore"):
+            neg = (b[..., 2] < b[..., 0]) | (b[..., 3] < b[..., 1])
+        if neg.any():
+            f, p = _first_bad(neg)
+            raise InputError(f"box {b[f, p].tolist()} has negative size; expected x2 >= x1, y2 >= y1",
+                             field="observations.boxes", frame=f, player=p)
+        self.pose_3d = recentre_on_root(self.pose_3d)
+        finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
+        if self.joint_valid is None:
+            self.joint_valid = finite
+        else:
+            jv = np.asarray(self.joint_valid)
+            _check_shape(jv, "observations.joint_valid", (T, N, NUM_JOINTS), f"(T={T}, N={N}, 25)")
+            self.joint_valid = jv.astype(bool) & finite
+        return self
+
+    @property
+    def present(self) -> np.ndarray:
+        """``(T, N)`` bool: the player has a box in this frame."""
+        return np.isfinite(self.boxes).all(-1)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.boxes.shape[:2])  # type: ignore[return-value]
+
+
+class Sequence(_ArrayModel):
+    """One clip: T frames of N player tracks seen by a calibrated camera.
+
+    ``joints_world_gt`` ``(T, N, 25, 3)`` (world metres, NaN absent) is optional ground truth.
+    ``pitch_points`` ``(P, 3)`` are world points on the pitch markings (optional).
+    """
+
+    name: str
+    fps: float = Field(50.0, gt=0)
+    cameras: Cameras
+    observations: Observations
+    joints_world_gt: np.ndarray | None = None
+    pitch_points: np.ndarray | None = None
+    player_ids: list[str] | None = None
+    source: str | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> "Sequence":
+        T, N = self.observations.shape
+        if self.cameras.num_frames != T:
+            raise InputError(f"cameras have {self.cameras.num_frames} frames, observations {T}",
+                             field="cameras")
+        if self.joints_world_gt is not None:
+            gt = _as_array(self.joints_world_gt, "joints_world_gt")
+            _check_shape(gt, "joints_world_gt", (T, N, NUM_JOINTS, 3), f"(T={T}, N={N}, 25, 3)")
+            if np.isinf(gt).any():
+                f, p = _first_bad(np.isinf(gt))[:2]
+                raise InputError("expected finite values or NaN, got inf", field="joints_world_gt",
+                                 frame=f, player=p)
+            self.joints_world_gt = gt
+        if self.pitch_points is not None:
+            pp = _as_array(self.pitch_points, "pitch_points")
+            _check_shape(pp, "pitch_points", (None, 3), "(P, 3)")
+            self.pitch_points = pp
+        if self.player_ids is not None and len(self.player_ids) != N:
+            raise InputError(f"{len(self.player_ids)} ids for {N} player tracks", field="player_ids")
+        return self
+
+    @property
+    def num_frames(self) -> int:
+        return self.observations.shape[0]
+
+    @property
+    def num_players(self) -> int:
+        return self.observations.shape[1]
+
+    def slice(self, frames: slice) -> "Sequence":
+        """Frames ``frames`` of this sequence (a view for analysis or windowing)."""
+        o = self.observations
+        return Sequence(
+            name=self.name, fps=self.fps, cameras=self.cameras.slice(frames),
+            observations=Observations(boxes=o.boxes[frames], keypoints_2d=o.keypoints_2d[frames],
+                                      pose_3d=o.pose_3d[frames], joint_valid=o.joint_valid[frames]),
+            joints_world_gt=None if self.joints_world_gt is None else self.joints_world_gt[frames],
+            pitch_points=self.pitch_points, player_ids=self.player_ids, source=self.source)

@@ -1,0 +1,32 @@
+"""The built-in example: generate a clip, write it as video.json, run the pipeline on it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+from .io.videojson import write_video_json
+from .pipeline import Pipeline
+
+
+def demo_sequence():
+    from .toy import toy_sequence
+
+    return toy_sequence(frames=100, players=10, seed=0, name="demo")
+
+
+def run_demo(out: Path, echo: Callable[[str], None] = print) -> dict:
+    from .cli.run import format_summary
+
+    out = Path(out)
+    seq = demo_sequence()
+    video = write_video_json(seq, out / "demo.video.json")
+    echo(f"example clip: {video} ({seq.num_frames} frames, {seq.num_players} tracks; generated, not real data)")
+    summaries = {}
+    for init, ref in (("ray-ground", "none"), ("box-height", "none")):
+        pipe = Pipeline(initializer=init, refiner=ref)
+        result = pipe.run(video)
+        path = result.save(out / f"poses_{init}_{ref}.npz")
+        summaries[f"{init}+{ref}"] = result.summary()
+        echo(f"[{init} + {ref}] " + format_summary(result.summary()) + f" -> {path}")
+    return summaries

@@ -1,0 +1,57 @@
+"""Errors fieldsdk raises. Every message says where (file, field, frame, player) and what was expected."""
+
+from __future__ import annotations
+
+
+class FieldsdkError(Exception):
+    """Base class of every error fieldsdk raises on purpose."""
+
+
+class InputError(FieldsdkError):
+    """Bad input data: names the file, field, frame and player where known.
+
+    Deliberately not a ``ValueError``: pydantic would rewrap it and lose the location.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        field: str | None = None,
+        frame: int | None = None,
+        player: int | None = None,
+    ) -> None:
+        self.file, self.field, self.frame, self.player = file, field, frame, player
+        self.detail = message
+        super().__init__(self._format())
+
+    def _format(self) -> str:
+        where = []
+        if self.file is not None:
+            where.append(str(self.file))
+        if self.field is not None:
+            where.append(f"field '{self.field}'")
+        if self.frame is not None:
+            where.append(f"frame {self.frame}")
+        if self.player is not None:
+            where.append(f"player {self.player}")
+        return (": ".join([", ".join(where), self.detail]) if where else self.detail)
+
+    def at(self, file: str | None = None, **kw) -> "InputError":
+        """A copy of this error located in ``file`` (and any other missing location fields)."""
+        return InputError(
+            self.detail,
+            file=self.file or file,
+            field=self.field or kw.get("field"),
+            frame=self.frame if self.frame is not None else kw.get("frame"),
+            player=self.player if self.player is not None else kw.get("player"),
+        )
+
+
+class PluginError(FieldsdkError):
+    """Unknown, duplicate or malformed plugin."""
+
+
+class WeightsError(FieldsdkError):
+    """A weights file that is missing, corrupted, or does not match the model."""

@@ -1,0 +1,45 @@
+"""The OpenPose BODY_25 joint convention used everywhere in fieldsdk.
+
+The root is the hip midpoint ``(RHip + LHip) / 2`` (BODY_25 indices 9 and 12), which is
+also where the MidHip joint (8) sits. Relative 3D poses are always re-centred on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+NUM_JOINTS = 25
+
+BODY25_NAMES: tuple[str, ...] = (
+    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist",
+    "MidHip", "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye",
+    "REar", "LEar", "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
+)
+JOINT_INDEX: dict[str, int] = {name: i for i, name in enumerate(BODY25_NAMES)}
+
+R_HIP, L_HIP, MID_HIP = 9, 12, 8
+ROOT_PAIR: tuple[int, int] = (R_HIP, L_HIP)
+
+#: Lower-limb keypoints that may touch the ground: ankles, heels, toes.
+FOOT_JOINTS: tuple[int, ...] = (11, 14, 19, 20, 21, 22, 23, 24)
+
+#: The FIFA Skeletal Tracking Light challenge's 15-joint subset of BODY_25.
+FIFA15_INDICES: tuple[int, ...] = (0, 2, 5, 3, 6, 4, 7, 9, 12, 10, 13, 11, 14, 22, 19)
+
+#: Kinematic tree as (child, parent) pairs; every joint but MidHip has one parent.
+BONES: tuple[tuple[int, int], ...] = (
+    (1, 8), (0, 1), (15, 0), (16, 0), (17, 15), (18, 16),
+    (2, 1), (3, 2), (4, 3), (5, 1), (6, 5), (7, 6),
+    (9, 8), (10, 9), (11, 10), (24, 11), (22, 11), (23, 22),
+    (12, 8), (13, 12), (14, 13), (21, 14), (19, 14), (20, 19),
+)
+
+
+def root_of(joints: np.ndarray) -> np.ndarray:
+    """Hip midpoint of ``joints`` with shape ``(*, 25, D)`` -> ``(*, D)``."""
+    return 0.5 * (joints[..., R_HIP, :] + joints[..., L_HIP, :])
+
+
+def recentre_on_root(joints: np.ndarray) -> np.ndarray:
+    """Return ``joints`` ``(*, 25, 3)`` translated so the hip midpoint is the origin."""
+    return joints - root_of(joints)[..., None, :]

@@ -1,0 +1,35 @@
+"""Why a player-frame has no answer. Codes travel as ``uint8`` arrays ``(T, N)``."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+
+class Invalid(IntEnum):
+    """Reason codes; ``OK`` (0) means valid. Lower codes win when several apply."""
+
+    OK = 0
+    ABSENT = 1            #: no box: the track is not in view in this frame
+    NON_FINITE = 2        #: NaN/inf in the observation needed by the stage
+    NO_FOOT = 3           #: no valid ankle/heel/toe keypoint to cast a ray from
+    UNDISTORT_FAILED = 4  #: the distortion could not be inverted at that pixel
+    RAY_PARALLEL = 5      #: the ray is (nearly) parallel to the pitch plane
+    BEHIND_CAMERA = 6     #: the ray meets the pitch plane behind the camera
+    NO_SCALE = 7          #: box-height: too few keypoints or zero extent to measure size
+    REFINER = 8           #: the refiner had no valid input for this frame
+
+
+def combine(*codes: np.ndarray) -> np.ndarray:
+    """First non-OK code per element, in argument order."""
+    out = np.zeros_like(codes[0], dtype=np.uint8)
+    for c in codes:
+        out = np.where(out == 0, c, out).astype(np.uint8)
+    return out
+
+
+def count(codes: np.ndarray) -> dict[str, int]:
+    """``{reason name: count}`` for every reason present (including OK)."""
+    values, counts = np.unique(np.asarray(codes, dtype=np.uint8), return_counts=True)
+    return {Invalid(int(v)).name: int(c) for v, c in zip(values, counts)}

@@ -1,0 +1,59 @@
+"""Built-in pose sources: ``video-json`` files and ``fifa`` directories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fieldsdk import PoseSource, Sequence, StageConfig, hookimpl
+from fieldsdk.errors import InputError
+from fieldsdk.io import fifa, videojson
+
+
+class VideoJsonSource(PoseSource):
+    """fieldsdk's own single-clip video.json document."""
+
+    name = "video-json"
+
+    def can_read(self, path: Path) -> bool:
+        return path.is_file() and path.name.lower().endswith(".json")
+
+    def sequence_names(self, path: Path) -> list[str]:
+        return [self.read(path).name]
+
+    def read(self, path: Path, sequence: str | None = None) -> Sequence:
+        seq = videojson.read_video_json(path)
+        if sequence is not None and sequence != seq.name:
+            raise InputError(f"holds sequence '{seq.name}', not '{sequence}'", file=str(path))
+        return seq
+
+
+class FifaConfig(StageConfig):
+    fps: float = 50.0
+
+
+class FifaSource(PoseSource):
+    """A FIFA Skeletal Tracking Light directory (cameras/, boxes/, skel_2d/, skel_3d/, ...)."""
+
+    name = "fifa"
+    Config = FifaConfig
+
+    def can_read(self, path: Path) -> bool:
+        return fifa.is_fifa_dir(path)
+
+    def sequence_names(self, path: Path) -> list[str]:
+        return fifa.sequence_names(path)
+
+    def read(self, path: Path, sequence: str | None = None) -> Sequence:
+        if sequence is None:
+            names = fifa.sequence_names(path)
+            if len(names) != 1:
+                raise InputError(f"holds {len(names)} sequences; name one ({', '.join(names)})",
+                                 file=str(path))
+            sequence = names[0]
+        return fifa.read_sequence(path, sequence, fps=self.config.fps)
+
+
+@hookimpl
+def register_pose_sources(register):
+    register(VideoJsonSource)
+    register(FifaSource)

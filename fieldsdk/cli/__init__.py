@@ -38,6 +38,10 @@ def _register_commands() -> None:
     cli.add_command(info.plugins)
     cli.add_command(info.schema)
 
+    from . import plot as plot_command
+
+    cli.add_command(plot_command.plot)
+
 
 _register_commands()
 

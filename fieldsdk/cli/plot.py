@@ -1,0 +1,77 @@
+"""``fieldsdk plot``: pictures of a result or a clip."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ..errors import InputError
+
+KINDS = ("top", "trajectories", "heatmap", "skeleton3d", "overlay")
+
+
+def _frame_range(text: str | None):
+    if text is None:
+        return None
+    start, sep, stop = text.partition(":")
+    try:
+        return slice(int(start) if start else None, int(stop) if stop else None) if sep else \
+            slice(int(start), int(start) + 1)
+    except ValueError:
+        raise click.BadParameter(f"expected START:STOP frame numbers, got '{text}'", param_hint="--frames")
+
+
+@click.command()
+@click.argument("data", type=click.Path(path_type=Path))
+@click.option("--kind", "-k", type=click.Choice(KINDS), default="top", show_default=True,
+              help="top: positions at a frame; trajectories; heatmap; skeleton3d: 3D skeletons at a frame; "
+                   "overlay: the broadcast frame with projected skeletons, boxes and pitch lines")
+@click.option("--frame", "-f", type=int, default=0, show_default=True,
+              help="frame for top, skeleton3d and overlay (negative counts from the end)")
+@click.option("--frames", metavar="START:STOP", help="frame range for trajectories and heatmap (default all)")
+@click.option("--player", "-p", "players", type=int, multiple=True,
+              help="only this track index (repeatable; skeleton3d and heatmap)")
+@click.option("--video", "-v", type=click.Path(path_type=Path),
+              help="the clip (video.json or FIFA directory) a result .npz came from: its cameras for the "
+                   "overlay, its ground truth for comparison")
+@click.option("--sequence", "-s", help="sequence name when the clip holds several")
+@click.option("--image", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="broadcast image to draw the overlay on (default a blank frame)")
+@click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("fig.png"), show_default=True,
+              help="figure file: .png, .pdf, .svg or .jpg (written atomically)")
+@click.option("--dpi", type=int, default=120, show_default=True, help="resolution of raster figures")
+def plot(data, kind, frame, frames, players, video, sequence, image, out, dpi) -> None:
+    """Draw DATA (a result .npz of `fieldsdk run`, or a clip with ground truth) as a figure."""
+    from .. import plots
+    from ..pipeline import Pipeline
+
+    result = seq = None
+    if plots.inputs.is_result_file(data):
+        result = plots.inputs.load_result(data)
+        if video is not None:
+            if sequence is None and len(Pipeline().sequence_names(video)) > 1:
+                sequence = result.sequence          # a FIFA directory: the result names its clip
+            seq = Pipeline().load(video, sequence)
+            result = plots.inputs.attach_ground_truth(result, seq)
+    else:
+        if video is not None:
+            raise click.UsageError("--video goes with a result .npz; DATA is already a clip")
+        seq = Pipeline().load(data, sequence)
+    subject = result if result is not None else seq
+    if kind == "overlay":
+        if seq is None:
+            raise InputError("the overlay needs the clip's cameras: pass --video CLIP with the result",
+                             file=str(data))
+        fig = plots.plot_overlay(seq, frame, result=result, image=image)
+    elif kind == "top":
+        fig = plots.plot_positions(subject, frame)
+    elif kind == "skeleton3d":
+        fig = plots.plot_skeleton_3d(subject, frame, players=list(players) or None)
+    elif kind == "trajectories":
+        fig = plots.plot_trajectories(subject, frames=_frame_range(frames))
+    else:
+        fig = plots.plot_heatmap(subject, frames=_frame_range(frames), players=list(players) or None)
+    path = plots.save_figure(fig, out, dpi=dpi)
+    click.echo(f"wrote {path}")
+

@@ -1,0 +1,119 @@
+"""What every plot shares: pulling world skeletons out of a Result or Sequence, colours, saving."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence as Seq
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.atomic import atomic_path
+from ..joints import root_of
+
+#: Standard pitch of the world frame: length along x, width along y (metres).
+PITCH_LENGTH = 105.0
+PITCH_WIDTH = 68.0
+
+TEAM_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e")
+GT_COLOUR = "#111111"
+
+
+@dataclass
+class WorldTracks:
+    """World skeletons of one sequence as plots need them.
+
+    Attributes:
+        joints: ``(T, N, 25, 3)`` metres, pitch frame, NaN where missing.
+        valid: ``(T, N)`` bool.
+        gt: ``(T, N, 25, 3)`` ground truth or None.
+        ids: N display labels.
+        fps: frames per second.
+        name: the sequence name.
+        label: what ``joints`` are ("estimate" or "ground truth").
+    """
+
+    joints: np.ndarray
+    valid: np.ndarray
+    gt: np.ndarray | None
+    ids: list[str]
+    fps: float
+    name: str
+    label: str
+
+    @property
+    def roots(self) -> np.ndarray:
+        """``(T, N, 3)`` hip midpoints, NaN where invalid."""
+        r = root_of(self.joints.astype(np.float64))
+        return np.where(self.valid[..., None], r, np.nan)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints.shape[0])
+
+    def check_frame(self, frame: int) -> int:
+        T = self.num_frames
+        if not -T <= frame < T:
+            raise InputError(f"frame {frame} is out of range; the sequence has {T} frames (0..{T - 1})",
+                             field="frame")
+        return frame % T
+
+
+def world_tracks(data) -> WorldTracks:
+    """A :class:`WorldTracks` from a :class:`~fieldsdk.Result` or a :class:`~fieldsdk.Sequence`.
+
+    A Result gives its estimate (and ground truth when it carries one); a Sequence gives its
+    ground truth, which it must have.
+    """
+    from ..data import Sequence
+    from ..result import Result
+
+    if isinstance(data, Result):
+        jw = np.asarray(data.joints_world, dtype=np.float64)
+        N = jw.shape[1]
+        return WorldTracks(jw, np.asarray(data.valid, bool), data.joints_world_gt,
+                           list(data.player_ids or [str(i) for i in range(N)]), data.fps, data.sequence,
+                           "estimate")
+    if isinstance(data, Sequence):
+        if data.joints_world_gt is None:
+            raise InputError("this sequence has no world joints (no ground truth); run the pipeline "
+                             "and plot its Result instead", field="joints_world_gt")
+        gt = np.asarray(data.joints_world_gt, dtype=np.float64)
+        valid = np.isfinite(root_of(gt)).all(-1)
+        N = gt.shape[1]
+        return WorldTracks(gt, valid, None, list(data.player_ids or [str(i) for i in range(N)]),
+                           data.fps, data.name, "ground truth")
+    raise InputError(f"expected a fieldsdk Result or Sequence, got {type(data).__name__}")
+
+
+def player_colours(n: int, teams: Seq[str] | None = None) -> list[str]:
+    """One colour per player: by team when ``teams`` (N labels) is given, else distinct per player."""
+    from matplotlib import colormaps
+
+    if teams is not None:
+        if len(teams) != n:
+            raise InputError(f"{len(teams)} team labels for {n} players", field="teams")
+        order = list(dict.fromkeys(teams))
+        return [TEAM_COLOURS[order.index(t) % len(TEAM_COLOURS)] for t in teams]
+    cmap = colormaps["tab20"]
+    return [cmap(i % 20) for i in range(n)]
+
+
+def new_figure(figsize=(10, 6.5)):
+    """A Figure not attached to pyplot (no global state, any backend)."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize, layout="constrained")
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``path`` atomically; the format comes from the suffix (.png, .pdf, .svg)."""
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in ("png", "pdf", "svg", "jpg", "jpeg"):
+        raise InputError(f"unknown figure format '{path.suffix}'; expected .png, .pdf, .svg or .jpg",
+                         file=str(path))
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=dpi)
+    return path

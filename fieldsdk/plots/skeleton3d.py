@@ -1,0 +1,84 @@
+"""3D skeletons standing on the pitch (matplotlib 3D), metric and to scale."""
+
+from __future__ import annotations
+
+from typing import Sequence as Seq
+
+import numpy as np
+
+from ..errors import InputError
+from ..joints import BONES
+from ._common import GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, new_figure, player_colours, world_tracks
+from .markings import pitch_points
+
+
+def _bones_xyz(joints: np.ndarray) -> np.ndarray:
+    """Bone segments of one skeleton ``(25, 3)`` as one NaN-separated polyline ``(3 * B, 3)``."""
+    out = np.full((3 * len(BONES), 3), np.nan)
+    for k, (c, p) in enumerate(BONES):
+        out[3 * k], out[3 * k + 1] = joints[c], joints[p]
+    return out
+
+
+def plot_skeleton_3d(data, frame: int = 0, *, players: Seq[int] | None = None, teams: Seq[str] | None = None,
+                     whole_pitch: bool = False, margin: float = 3.0, elev: float = 22.0, azim: float = -70.0,
+                     ground_truth: bool = True, ax=None, length: float = PITCH_LENGTH,
+                     width: float = PITCH_WIDTH):
+    """World skeletons at ``frame`` in 3D on the pitch markings, axes in metres at equal scale.
+
+    Args:
+        data: a :class:`~fieldsdk.Result` (its ground truth dashed black when present) or a
+            :class:`~fieldsdk.Sequence` (its ground truth).
+        players: track indices to draw (default all valid ones).
+        whole_pitch: show the whole pitch instead of the players' extent plus ``margin``.
+        elev, azim: the view angles in degrees.
+        ax: a 3D Axes to draw into.
+
+    Returns the Figure.
+    """
+    tr = world_tracks(data)
+    f = tr.check_frame(frame)
+    N = tr.joints.shape[1]
+    sel = np.arange(N) if players is None else np.asarray(list(players), int)
+    if sel.size and (sel.min() < -N or sel.max() >= N):
+        raise InputError(f"player index out of range; there are {N} tracks", field="players")
+    sel = sel[tr.valid[f, sel]]
+    if ax is None:
+        fig = new_figure((10, 7))
+        ax = fig.add_subplot(projection="3d")
+    colours = player_colours(N, teams)
+    pts = tr.joints[f, sel].reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(-1)]
+    if whole_pitch or len(pts) == 0:
+        lo = np.array([-length / 2 - 2, -width / 2 - 2, 0.0])
+        hi = np.array([length / 2 + 2, width / 2 + 2, 2.5])
+    else:
+        lo = np.array([*(pts[:, :2].min(0) - margin), 0.0])
+        hi = np.array([*(pts[:, :2].max(0) + margin), max(2.2, float(pts[:, 2].max()) + 0.3)])
+    lines = pitch_points(length, width, step=0.25)
+    inside = ((lines[:, :2] >= lo[:2]) & (lines[:, :2] <= hi[:2])).all(-1)
+    lines[~inside] = np.nan
+    ax.plot(lines[:, 0], lines[:, 1], lines[:, 2], color="white", lw=1.2)
+    for p in sel:
+        b = _bones_xyz(tr.joints[f, p])
+        ax.plot(b[:, 0], b[:, 1], b[:, 2], color=colours[p], lw=2)
+        head = tr.joints[f, p, 0]
+        if np.isfinite(head).all():
+            ax.text(head[0], head[1], head[2] + 0.25, tr.ids[p], fontsize=7, color=colours[p])
+        if ground_truth and tr.gt is not None and np.isfinite(tr.gt[f, p]).any():
+            g = _bones_xyz(tr.gt[f, p])
+            ax.plot(g[:, 0], g[:, 1], g[:, 2], color=GT_COLOUR, lw=1, ls="--")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(0, hi[2])
+    ax.set_box_aspect(hi - lo, zoom=1.35)
+    ax.set_zticks(np.arange(0, hi[2] + 1e-9, 1.0))
+    ax.zaxis.set_pane_color("#3d7a3d")  # the pane under z = 0 is the grass
+    ax.grid(False)
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    gt = " (ground truth dashed)" if ground_truth and tr.gt is not None else ""
+    ax.set_title(f"{tr.name}: frame {f}, {len(sel)} skeletons, {tr.label}{gt}")
+    return ax.figure

@@ -1,0 +1,207 @@
+"""fieldsdk.plots and ``fieldsdk plot``: figures are drawn from the right numbers, and saved atomically."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+pytest.importorskip("mplsoccer", reason="plots need the plot extra (mplsoccer)")
+
+from fieldsdk import InputError, Pipeline, plots  # noqa: E402
+from fieldsdk.cli import cli  # noqa: E402
+from fieldsdk.io.videojson import write_video_json  # noqa: E402
+from fieldsdk.joints import BONES, root_of  # noqa: E402
+from fieldsdk.toy import template_skeleton, toy_sequence  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return toy_sequence(frames=20, players=4, seed=3)
+
+
+@pytest.fixture(scope="module")
+def result(seq):
+    return Pipeline(initializer="ray-ground").run(seq)
+
+
+def _png_ok(path) -> None:
+    img = cv2.imread(str(path))
+    assert img is not None and img.shape[0] > 100 and img.shape[1] > 100
+    assert img.std() > 5  # not a blank canvas
+
+
+def test_positions_are_roots_in_pitch_coordinates(result, tmp_path):
+    fig = plots.plot_positions(result, frame=7)
+    ax = fig.axes[0]
+    want = root_of(result.joints_world[7].astype(float))[:, :2] + [52.5, 34.0]
+    offsets = [c.get_offsets() for c in ax.collections if len(c.get_offsets()) == len(want)]
+    assert any(np.allclose(np.asarray(o), want, atol=1e-4) for o in offsets)
+    _png_ok(plots.save_figure(fig, tmp_path / "top.png"))
+
+
+def test_trajectories_follow_every_valid_root(result, tmp_path):
+    fig = plots.plot_trajectories(result, frames=(2, 15))
+    lines = [ln.get_xydata() for ln in fig.axes[0].lines if len(ln.get_xydata()) == 13]
+    want = root_of(result.joints_world[2:15].astype(float))[..., :2] + [52.5, 34.0]
+    for p in range(want.shape[1]):
+        assert any(np.allclose(ln, want[:, p], atol=1e-4) for ln in lines)
+    _png_ok(plots.save_figure(fig, tmp_path / "traj.png"))
+
+
+def test_heatmap_counts_player_seconds(result, tmp_path):
+    fig = plots.plot_heatmap(result, bins=(10, 7))
+    mesh = next(c for c in fig.axes[0].collections if hasattr(c, "get_array") and c.get_array() is not None
+                and np.ma.count(c.get_array()) > 0)
+    total = float(np.nansum(np.ma.filled(mesh.get_array().astype(float), np.nan)))
+    assert total == pytest.approx(result.valid.sum() / result.fps)
+    _png_ok(plots.save_figure(fig, tmp_path / "heat.png"))
+
+
+def test_heatmap_of_one_player(result):
+    fig = plots.plot_heatmap(result, players=[1])
+    assert "player-frames" in fig.axes[0].get_title()
+    assert f"({int(result.valid[:, 1].sum())} player-frames" in fig.axes[0].get_title()
+
+
+def test_skeleton_3d_draws_every_bone(result, tmp_path):
+    fig = plots.plot_skeleton_3d(result, frame=4, players=[0, 2])
+    ax = fig.axes[0]
+    # pitch markings + one bone polyline per player + one dashed ground-truth polyline per player
+    bone_lines = [ln for ln in ax.lines if len(ln.get_data_3d()[0]) == 3 * len(BONES)]
+    assert len(bone_lines) == 4
+    xs, ys, zs = bone_lines[0].get_data_3d()
+    seg = np.stack((xs, ys, zs), -1)[0::3]                       # the child end of each bone
+    assert np.allclose(seg, result.joints_world[4, 0, [c for c, _ in BONES]], atol=1e-5)
+    assert ax.get_zlim()[0] == 0
+    _png_ok(plots.save_figure(fig, tmp_path / "sk.png"))
+
+
+def test_project_points_matches_opencv(seq):
+    c = seq.cameras
+    pts = plots.pitch_points(step=2.0)
+    pts = pts[np.isfinite(pts).all(-1)]
+    uv = plots.project_points(pts, c.K[0], c.R[0], c.t[0], c.dist[0], c.image_size)
+    ref, _ = cv2.projectPoints(pts, cv2.Rodrigues(c.R[0])[0], c.t[0], c.K[0],
+                               np.array([*c.dist[0], 0, 0, 0]))
+    ref = ref[:, 0]
+    ok = np.isfinite(uv).all(-1)
+    assert ok.sum() > 50
+    assert np.abs(uv[ok] - ref[ok]).max() < 1e-6
+
+
+def test_project_points_drops_points_behind_or_far_outside(seq):
+    c = seq.cameras
+    centre = c.centers[0]
+    behind = centre - 10 * c.forward[0]
+    far_side = centre + 100 * np.cross(c.forward[0], [0, 0, 1.0])     # 90 degrees off axis
+    uv = plots.project_points(np.stack((behind, far_side)), c.K[0], c.R[0], c.t[0], c.dist[0], c.image_size)
+    assert np.isnan(uv).all()
+
+
+def test_overlay_puts_projected_skeletons_on_keypoints(seq, result, tmp_path):
+    fig = plots.plot_overlay(seq, frame=3, result=result)
+    ax = fig.axes[0]
+    assert ax.get_xlim() == (0, 1920) and ax.get_ylim() == (1080, 0)
+    # the estimate's skeleton lines, reprojected, land on the observed (noise-free) keypoints
+    sk = [ln for ln in ax.lines if len(ln.get_xydata()) == 3 * len(BONES) and ln.get_linestyle() == "-"]
+    assert len(sk) == seq.num_players
+    kp = seq.observations.keypoints_2d[3, 0, [c for c, _ in BONES]]
+    assert np.allclose(sk[0].get_xydata()[0::3], kp, atol=1e-3)
+    _png_ok(plots.save_figure(fig, tmp_path / "ov.png"))
+
+
+def test_overlay_on_a_given_image_and_wrong_sizes(seq, result, tmp_path):
+    img = np.full((1080, 1920, 3), 90, np.uint8)
+    cv2.imwrite(str(tmp_path / "frame.png"), img)
+    fig = plots.plot_overlay(seq, 0, image=tmp_path / "frame.png")
+    assert fig.axes[0].images
+    with pytest.raises(InputError, match="image size is 1920x1080"):
+        plots.plot_overlay(seq, 0, image=np.zeros((10, 10, 3)))
+    other = Pipeline().run(toy_sequence(frames=5, players=4))
+    with pytest.raises(InputError, match="not a result of this sequence"):
+        plots.plot_overlay(seq, 0, result=other)
+
+
+def test_facing_follows_heading():
+    for heading in (0.0, 1.0, -2.5):
+        j = template_skeleton(np.array([3.0, -4.0]), heading)
+        assert np.allclose(plots.facing(j), [np.cos(heading), np.sin(heading)], atol=1e-9)
+
+
+def test_pitch_markings_dimensions():
+    lines = plots.pitch_polylines()
+    outline = lines[0]
+    assert outline[:, 0].min() == -52.5 and outline[:, 0].max() == 52.5
+    assert outline[:, 1].min() == -34 and outline[:, 1].max() == 34
+    assert np.allclose(np.linalg.norm(lines[2][:, :2], axis=1), 9.15)    # centre circle
+    assert all((p[:, 2] == 0).all() for p in lines)
+    steps = np.concatenate([np.linalg.norm(np.diff(p, axis=0), axis=1) for p in lines])
+    assert steps.max() <= 0.5 + 1e-9
+
+
+def test_sequence_without_ground_truth_is_a_clear_error(seq):
+    bare = seq.model_copy(update={"joints_world_gt": None})
+    with pytest.raises(InputError, match="no world joints"):
+        plots.plot_positions(bare)
+    with pytest.raises(InputError, match="out of range"):
+        plots.plot_positions(seq, frame=20)
+    with pytest.raises(InputError, match="expected a fieldsdk Result or Sequence"):
+        plots.plot_trajectories(np.zeros(3))
+
+
+def test_save_figure_is_atomic(result, tmp_path, monkeypatch):
+    fig = plots.plot_positions(result)
+    target = tmp_path / "fig.png"
+    target.write_bytes(b"old")
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(fig, "savefig", boom)
+    with pytest.raises(RuntimeError):
+        plots.save_figure(fig, target)
+    assert target.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["fig.png"]
+    with pytest.raises(InputError, match="unknown figure format"):
+        plots.save_figure(fig, tmp_path / "fig.gif")
+
+
+def test_load_result_round_trip(result, tmp_path):
+    path = result.save(tmp_path / "r.npz")
+    back = plots.inputs.load_result(path)
+    assert np.array_equal(back.joints_world, result.joints_world, equal_nan=True)
+    assert np.array_equal(back.valid, result.valid) and back.player_ids == result.player_ids
+    assert back.metadata["initializer"]["name"] == "ray-ground"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, seq, result):
+    d = tmp_path_factory.mktemp("plotcli")
+    return write_video_json(seq, d / "clip.video.json"), result.save(d / "poses.npz"), d
+
+
+@pytest.mark.parametrize("kind", ["top", "trajectories", "heatmap", "skeleton3d", "overlay"])
+def test_cli_plot_every_kind(files, kind):
+    video, poses, d = files
+    out = d / f"{kind}.png"
+    r = CliRunner().invoke(cli, ["plot", str(poses), "--video", str(video), "--kind", kind, "--frame", "2",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert f"wrote {out}" in r.output
+    _png_ok(out)
+
+
+def test_cli_plot_clip_and_errors(files):
+    video, poses, d = files
+    run = CliRunner().invoke
+    r = run(cli, ["plot", str(video), "-k", "trajectories", "--frames", "0:10", "-o", str(d / "c.png")])
+    assert r.exit_code == 0, r.output
+    r = run(cli, ["plot", str(poses), "-k", "overlay", "-o", str(d / "x.png")])
+    assert r.exit_code == 1 and "pass --video" in r.output and "Traceback" not in r.output
+    r = run(cli, ["plot", str(poses), "-f", "99", "-o", str(d / "x.png")])
+    assert r.exit_code == 1 and "frame 99 is out of range" in r.output
+    r = run(cli, ["plot", str(poses), "-k", "heatmap", "--frames", "a:b", "-o", str(d / "x.png")])
+    assert r.exit_code == 2 and "START:STOP" in r.output
+    assert not (d / "x.png").exists()

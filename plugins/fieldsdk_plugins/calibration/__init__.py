@@ -7,6 +7,9 @@ from pathlib import Path
 from fieldsdk import CalibrationSource, Cameras, Sequence, hookimpl
 from fieldsdk.io import fifa
 
+from .homography import HomographyCameraSource
+from .soccernet import SoccerNetCameraSource
+
 
 class FifaCameraSource(CalibrationSource):
     """FIFA camera .npz files: a file, or a cameras/ directory holding {sequence}.npz."""
@@ -23,3 +26,5 @@ class FifaCameraSource(CalibrationSource):
 @hookimpl
 def register_calibration_sources(register):
     register(FifaCameraSource)
+    register(SoccerNetCameraSource)
+    register(HomographyCameraSource)

@@ -1,0 +1,23 @@
+"""Camera calibration from other tools' conventions: SoccerNet camera JSON, pitch homographies.
+
+Pure functions; the calibration-source plugins (``soccernet-json``, ``homography``) are thin
+file readers over them.
+"""
+
+from __future__ import annotations
+
+from .homography import (
+    HomographyCamera, PitchTemplate, camera_homography, decompose_homography, focal_estimates,
+    template_to_world, visible_template_points,
+)
+from .soccernet import (
+    SOCCERNET_TO_FIELD, camera_from_soccernet, camera_to_soccernet, cameras_from_soccernet,
+    pan_tilt_roll_to_rotation, rotation_to_pan_tilt_roll,
+)
+
+__all__ = [
+    "SOCCERNET_TO_FIELD", "camera_from_soccernet", "camera_to_soccernet", "cameras_from_soccernet",
+    "pan_tilt_roll_to_rotation", "rotation_to_pan_tilt_roll",
+    "HomographyCamera", "PitchTemplate", "camera_homography", "decompose_homography",
+    "focal_estimates", "template_to_world", "visible_template_points",
+]

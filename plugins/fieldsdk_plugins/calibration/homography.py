@@ -1,0 +1,160 @@
+"""``homography``: cameras decomposed from pitch homographies (template plane -> image).
+
+``path`` is a file, or a directory holding ``{sequence}.json|.npy|.txt``:
+
+* ``.npy``: ``(3, 3)`` (one homography for every frame) or ``(T, 3, 3)``;
+* ``.txt``: three rows of three numbers (one homography) or one row of nine per frame;
+* ``.json``: a 3x3 nested list, a list of them, ``{"homography": ...}``,
+  ``{"homographies": [...]}``, or an object keyed by frame number.
+
+The decomposition is :func:`fieldsdk.calibration.decompose_homography`; its per-frame
+diagnostics (well-posedness, reprojection error) are kept in ``source.report``.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from tqdm import tqdm
+
+from fieldsdk import CalibrationSource, Cameras, InputError, Sequence, StageConfig
+from fieldsdk.calibration import PitchTemplate, decompose_homography
+
+SUFFIXES = (".json", ".npy", ".txt")
+
+
+class IllPosedHomographyWarning(UserWarning):
+    """Some frames' homographies are not consistent with a square-pixel camera."""
+
+
+def _as_stack(a: Any, file: str) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("expected numbers in 3x3 homographies", file=file) from None
+    if arr.shape == (3, 3):
+        return arr[None]
+    if arr.ndim == 3 and arr.shape[1:] == (3, 3):
+        return arr
+    if arr.ndim == 2 and arr.shape[1] == 9:
+        return arr.reshape(-1, 3, 3)
+    raise InputError(f"expected a (3, 3) homography or (T, 3, 3) homographies, got shape {arr.shape}",
+                     file=file)
+
+
+def read_homographies(path: Path) -> np.ndarray:
+    """``(T, 3, 3)`` homographies (``T = 1`` for a single one) from a .json, .npy or .txt file."""
+    path, file = Path(path), str(path)
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            return _as_stack(np.load(path, allow_pickle=False), file)
+        if suffix == ".txt":
+            return _as_stack(np.loadtxt(path, ndmin=2), file)
+        if suffix == ".json":
+            doc = json.loads(path.read_text())
+        else:
+            raise InputError(f"unknown homography file type '{suffix}'; expected {', '.join(SUFFIXES)}",
+                             file=file)
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, json.JSONDecodeError):
+            raise InputError(f"invalid JSON at line {exc.lineno}: {exc.msg}", file=file) from None
+        raise InputError(f"cannot read homographies ({exc})", file=file) from None
+    if isinstance(doc, dict):
+        for key in ("homographies", "homography"):
+            if key in doc:
+                return _as_stack(doc[key], file)
+        try:
+            keyed = {int(k): v for k, v in doc.items()}
+        except ValueError:
+            raise InputError("expected 'homography', 'homographies' or frame-number keys, got "
+                             f"{sorted(doc)[:5]}", file=file) from None
+        missing = sorted(set(range(max(keyed) + 1)) - set(keyed))
+        if missing:
+            raise InputError("no homography for this frame", file=file, frame=missing[0])
+        return np.concatenate([_as_stack(keyed[i], file) for i in range(len(keyed))])
+    return _as_stack(doc, file)
+
+
+def resolve(path: Path, sequence_name: str) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        for s in SUFFIXES:
+            if (path / f"{sequence_name}{s}").is_file():
+                return path / f"{sequence_name}{s}"
+        raise InputError(f"holds no {sequence_name}{{{','.join(SUFFIXES)}}}", file=str(path))
+    if not path.exists():
+        raise InputError("no such file or directory", file=str(path))
+    return path
+
+
+class HomographyCameraSource(CalibrationSource):
+    """Pitch homographies (template -> image) decomposed into K, R, t (square pixels, fixed principal point)."""
+
+    name = "homography"
+
+    class Config(StageConfig):
+        units: Literal["metres", "yards"] = "metres"
+        origin: Literal["centre", "corner"] = "centre"
+        y_axis: Literal["auto", "away", "toward"] = "auto"
+        #: pitch size in template units (default 105 x 68 m, 115 x 74 yd)
+        length: float | None = None
+        width: float | None = None
+        #: (width, height) of the images the homographies map into (default: the sequence's)
+        homography_image_size: tuple[int, int] | None = None
+        #: principal point in those images' pixels (default: the centre)
+        principal_point: tuple[float, float] | None = None
+        refine: bool = True
+        focal_tolerance: float = 0.02
+        #: raise on frames whose decomposition is not well posed (default: warn)
+        require_well_posed: bool = False
+
+    report: dict[str, Any] | None = None
+
+    def read(self, path: Path, sequence: Sequence) -> Cameras:
+        c = self.config
+        file = resolve(path, sequence.name)
+        Hs = read_homographies(file)
+        T = sequence.num_frames
+        if len(Hs) not in (1, T):
+            raise InputError(f"holds {len(Hs)} homographies, the sequence has {T} frames; expected "
+                             "one per frame or a single one", file=str(file))
+        dst = tuple(sequence.cameras.image_size)
+        src = tuple(c.homography_image_size or dst)
+        sx, sy = dst[0] / src[0], dst[1] / src[1]
+        if abs(sx - sy) > 1e-6 * max(sx, sy):
+            raise InputError(f"homographies map into {src[0]}x{src[1]} images, the sequence is "
+                             f"{dst[0]}x{dst[1]}: expected the same aspect ratio", file=str(file))
+        S = np.diag([sx, sy, 1.0])
+        pp = None if c.principal_point is None else (c.principal_point[0] * sx, c.principal_point[1] * sy)
+        template = PitchTemplate(units=c.units, origin=c.origin, y_axis=c.y_axis, length=c.length,
+                                 width=c.width)
+        K, R, t, well, err = [], [], [], [], []
+        for f in tqdm(range(len(Hs)), desc=f"decomposing homographies ({sequence.name})", unit="frame",
+                      disable=None, leave=False):
+            try:
+                cam = decompose_homography(S @ Hs[f], dst, principal_point=pp, template=template,
+                                           refine=c.refine, focal_tolerance=c.focal_tolerance)
+            except InputError as exc:
+                raise exc.at(str(file), frame=f) from None
+            if c.require_well_posed and not cam.well_posed:
+                raise InputError(f"ill-posed decomposition: focal estimates {cam.focal_estimates.round(1).tolist()} "
+                                 f"differ by {cam.focal_agreement:.1%} (tolerance {c.focal_tolerance:.0%})",
+                                 file=str(file), frame=f)
+            K.append(cam.K), R.append(cam.R), t.append(cam.t), well.append(cam.well_posed)
+            err.append(cam.max_error_px)
+        if len(Hs) == 1:                       # one static camera for every frame
+            K, R, t, well = K * T, R * T, t * T, well * T
+        well_arr = np.array(well)
+        self.report = {"file": str(file), "frames": T, "well_posed": int(well_arr.sum()),
+                       "max_error_px": float(max(err)), "ill_posed_frames": np.flatnonzero(~well_arr).tolist()}
+        if not well_arr.all():
+            warnings.warn(f"{file}: {int((~well_arr).sum())} of {T} homographies are not well posed "
+                          f"(focal estimates disagree by more than {c.focal_tolerance:.0%}); their cameras are "
+                          f"least-squares fits (max reprojection error {max(err):.2f} px)",
+                          IllPosedHomographyWarning, stacklevel=2)
+        return Cameras(K=np.stack(K), R=np.stack(R), t=np.stack(t), dist=np.zeros((T, 2)), image_size=dst)

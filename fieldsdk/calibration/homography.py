@@ -296,7 +296,8 @@ def decompose_homography(
     H = np.asarray(H, dtype=np.float64)
     if H.shape != (3, 3) or not np.isfinite(H).all():
         raise InputError(f"expected a finite 3x3 homography, got shape {H.shape}", field="homography")
-    if abs(np.linalg.det(H / np.abs(H).max())) < 1e-12:
+    sv = np.linalg.svd(H, compute_uv=False)
+    if sv[2] <= 1e-12 * sv[0]:
         raise InputError("the homography is singular; expected an invertible template->image map",
                          field="homography")
     pp = np.asarray(principal_point if principal_point is not None else

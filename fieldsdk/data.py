@@ -19,9 +19,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from .errors import InputError
-from .joints import NUM_JOINTS, recentre_on_root
+from .joints import L_HIP, MID_HIP, NUM_JOINTS, R_HIP
 
+#: Largest ``|R^T R - I|`` entry accepted for a rotation.
 ORTHO_TOL = 1e-3
+#: A pose whose hip midpoint is closer than this to the origin (metres) counts as already
+#: centred and is left bit-for-bit untouched (a sub-micrometre shift would only add rounding).
+CENTRED_TOL = 1e-6
 
 
 def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
@@ -34,6 +38,30 @@ def _as_array(value: Any, field: str, dtype=np.float64) -> np.ndarray:
         return np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise InputError(f"expected a numeric array ({exc})", field=field) from None
+
+
+def pose_root(pose: np.ndarray) -> np.ndarray:
+    """Root (hip midpoint) of poses ``(*, 25, 3)`` -> ``(*, 3)``.
+
+    ``(RHip + LHip) / 2`` where both hips are finite, else the MidHip joint (8, which sits at
+    the hip midpoint in BODY_25), else NaN.
+    """
+    hips = 0.5 * (pose[..., R_HIP, :] + pose[..., L_HIP, :])
+    ok = np.isfinite(hips).all(-1, keepdims=True)
+    return np.where(ok, hips, pose[..., MID_HIP, :])
+
+
+def recentre_pose(pose: np.ndarray) -> np.ndarray:
+    """``pose`` ``(*, 25, 3)`` translated so its root (:func:`pose_root`) is the origin.
+
+    Poses already centred to within :data:`CENTRED_TOL` are returned unchanged, so
+    re-centring is idempotent and exact on stored data. Poses without a root become NaN.
+    """
+    root = pose_root(pose)
+    with np.errstate(invalid="ignore"):
+        centred = np.abs(root).max(-1) <= CENTRED_TOL
+    shift = np.where(centred[..., None], 0.0, root)
+    return pose - shift[..., None, :]
 
 
 def _check_shape(arr: np.ndarray, field: str, shape: tuple, names: str) -> None:
@@ -83,13 +111,14 @@ class Cameras(_ArrayModel):
                                  frame=_first_bad(bad)[0])
         fx, fy = self.K[:, 0, 0], self.K[:, 1, 1]
         bottom = np.abs(self.K[:, 2] - np.array([0.0, 0.0, 1.0])).max(axis=1)
-        bad = (fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (np.abs(self.K[:, 1, 0]) > 1e-9)
+        skew = np.abs(self.K[:, 0, 1]) + np.abs(self.K[:, 1, 0])
+        bad = (fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (skew > 1e-9)
         if bad.any():
             f = int(np.argmax(bad))
             raise InputError(
-                f"K is not an invertible pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, last row "
-                f"{self.K[f, 2].tolist()}); expected fx, fy > 0 and last row [0, 0, 1]",
-                field="cameras.K", frame=f)
+                f"K is not an invertible zero-skew pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, "
+                f"skew={self.K[f, 0, 1]:g}, last row {self.K[f, 2].tolist()}); expected fx, fy > 0, "
+                "zero skew and last row [0, 0, 1]", field="cameras.K", frame=f)
         RtR = np.einsum("tji,tjk->tik", self.R, self.R)
         ortho = np.abs(RtR - np.eye(3)).max(axis=(1, 2))
         det = np.linalg.det(self.R)
@@ -150,6 +179,8 @@ class Observations(_ArrayModel):
         b = self.boxes
         _check_shape(b, "observations.boxes", (None, None, 4), "(T, N, 4)")
         T, N = b.shape[:2]
+        if T == 0:
+            raise InputError("expected at least one frame, got 0", field="observations.boxes")
         _check_shape(self.keypoints_2d, "observations.keypoints_2d", (T, N, NUM_JOINTS, 2),
                      f"(T={T}, N={N}, 25, 2)")
         _check_shape(self.pose_3d, "observations.pose_3d", (T, N, NUM_JOINTS, 3),
@@ -172,14 +203,26 @@ class Observations(_ArrayModel):
             f, p = _first_bad(neg)
             raise InputError(f"box {b[f, p].tolist()} has negative size; expected x2 >= x1, y2 >= y1",
                              field="observations.boxes", frame=f, player=p)
-        self.pose_3d = recentre_on_root(self.pose_3d)
+        self.pose_3d = recentre_pose(self.pose_3d)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
         if self.joint_valid is None:
             self.joint_valid = finite
         else:
             jv = np.asarray(self.joint_valid)
             _check_shape(jv, "observations.joint_valid", (T, N, NUM_JOINTS), f"(T={T}, N={N}, 25)")
-            self.joint_valid = jv.astype(bool) & finite
+            if jv.dtype != bool:
+                try:
+                    flags = jv.astype(np.float64)
+                except (TypeError, ValueError):
+                    raise InputError(f"expected booleans, got dtype {jv.dtype}",
+                                     field="observations.joint_valid") from None
+                notflag = ~np.isin(flags, (0.0, 1.0))
+                if notflag.any():
+                    f, p, j = _first_bad(notflag)
+                    raise InputError(f"joint {j} has flag {flags[f, p, j]!r}; expected true/false or 0/1",
+                                     field="observations.joint_valid", frame=f, player=p)
+                jv = flags.astype(bool)
+            self.joint_valid = jv & finite
         return self
 
     @property
@@ -210,6 +253,9 @@ class Sequence(_ArrayModel):
 
     @model_validator(mode="after")
     def _check(self) -> "Sequence":
+        if not self.name or any(ch in self.name for ch in '/\\\0') or self.name in (".", ".."):
+            raise InputError(f"sequence name {self.name!r} must be non-empty and hold no path "
+                             "separator (it names output files)", field="name")
         T, N = self.observations.shape
         if self.cameras.num_frames != T:
             raise InputError(f"cameras have {self.cameras.num_frames} frames, observations {T}",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from fieldsdk import PoseSource, Sequence, StageConfig, hookimpl
@@ -9,19 +10,35 @@ from fieldsdk.errors import InputError
 from fieldsdk.io import fifa, videojson
 
 
+_last: tuple[tuple, Sequence] | None = None
+
+
+def _read_cached(path: Path) -> Sequence:
+    """Read a video.json once even when the CLI asks for its names and then its data."""
+    global _last
+    st = os.stat(path)
+    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size)
+    if _last is None or _last[0] != key:
+        _last = (key, videojson.read_video_json(path))
+    return _last[1]
+
+
 class VideoJsonSource(PoseSource):
-    """fieldsdk's own single-clip video.json document."""
+    """fieldsdk's own single-clip video.json document (.json, or gzip-compressed .json.gz)."""
 
     name = "video-json"
 
     def can_read(self, path: Path) -> bool:
-        return path.is_file() and path.name.lower().endswith(".json")
+        return videojson.is_video_json(path)
 
     def sequence_names(self, path: Path) -> list[str]:
         return [self.read(path).name]
 
     def read(self, path: Path, sequence: str | None = None) -> Sequence:
-        seq = videojson.read_video_json(path)
+        path = Path(path)
+        if not path.is_file():
+            raise InputError("no such file", file=str(path))
+        seq = _read_cached(path)
         if sequence is not None and sequence != seq.name:
             raise InputError(f"holds sequence '{seq.name}', not '{sequence}'", file=str(path))
         return seq

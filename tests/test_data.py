@@ -1,0 +1,240 @@
+"""The typed data model: every bad input is an InputError naming field, frame and player."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fieldsdk.data import CENTRED_TOL, Cameras, Observations, Sequence, pose_root, recentre_pose
+from fieldsdk.errors import InputError
+from fieldsdk.toy import toy_sequence
+
+
+@pytest.fixture(scope="module")
+def seq() -> Sequence:
+    return toy_sequence(frames=6, players=3, seed=1)
+
+
+def cams_kw(seq: Sequence) -> dict:
+    c = seq.cameras
+    return dict(K=c.K.copy(), R=c.R.copy(), t=c.t.copy(), dist=c.dist.copy(), image_size=c.image_size)
+
+
+def obs_kw(seq: Sequence) -> dict:
+    o = seq.observations
+    return dict(boxes=o.boxes.copy(), keypoints_2d=o.keypoints_2d.copy(), pose_3d=o.pose_3d.copy())
+
+
+def expect(match: str, fn, *, field=None, frame=None, player=None) -> InputError:
+    with pytest.raises(InputError, match=match) as info:
+        fn()
+    err = info.value
+    if field is not None:
+        assert err.field == field, str(err)
+    assert err.frame == frame, str(err)
+    assert err.player == player, str(err)
+    return err
+
+
+# -- cameras ---------------------------------------------------------------------------------
+def test_cameras_accept_the_toy(seq):
+    c = Cameras(**cams_kw(seq))
+    assert c.num_frames == 6
+    np.testing.assert_allclose(c.centers[0], [0.0, -75.0, 15.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("name,shape", [("K", (6, 3, 4)), ("R", (5, 3, 3)), ("t", (6, 2)),
+                                        ("dist", (6, 5))])
+def test_camera_wrong_shapes(seq, name, shape):
+    kw = cams_kw(seq)
+    kw[name] = np.zeros(shape)
+    err = expect("expected shape", lambda: Cameras(**kw), field=f"cameras.{name}")
+    assert str(shape) in str(err)
+
+
+@pytest.mark.parametrize("name", ["K", "R", "t", "dist"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_camera_non_finite_names_frame(seq, name, bad):
+    kw = cams_kw(seq)
+    kw[name][4].flat[1] = bad
+    expect("finite", lambda: Cameras(**kw), field=f"cameras.{name}", frame=4)
+
+
+@pytest.mark.parametrize("edit", [
+    lambda K: K.__setitem__((0, 0), 0.0),          # fx = 0: singular
+    lambda K: K.__setitem__((1, 1), -5.0),         # fy < 0
+    lambda K: K.__setitem__((2, 2), 0.0),          # last row not [0, 0, 1]: singular
+    lambda K: K.__setitem__((0, 1), 3.0),          # skew: the geometry assumes none
+])
+def test_camera_K_not_invertible_pinhole(seq, edit):
+    kw = cams_kw(seq)
+    edit(kw["K"][2])
+    expect("K is not an invertible", lambda: Cameras(**kw), field="cameras.K", frame=2)
+
+
+@pytest.mark.parametrize("edit", [
+    lambda R: R * 1.01,                          # scaled
+    lambda R: R[[1, 0, 2]],                      # reflection (det -1)
+    lambda R: R + 0.01 * np.eye(3)[::-1],        # sheared
+])
+def test_camera_R_not_a_rotation(seq, edit):
+    kw = cams_kw(seq)
+    kw["R"][3] = edit(kw["R"][3])
+    expect("R is not a rotation", lambda: Cameras(**kw), field="cameras.R", frame=3)
+
+
+def test_camera_non_numeric(seq):
+    kw = cams_kw(seq)
+    kw["t"] = [["a", "b", "c"]] * 6
+    expect("numeric array", lambda: Cameras(**kw), field="cameras.t")
+
+
+def test_camera_image_size(seq):
+    kw = cams_kw(seq)
+    kw["image_size"] = (0, 1080)
+    expect("positive image size", lambda: Cameras(**kw), field="cameras.image_size")
+
+
+# -- observations ----------------------------------------------------------------------------
+@pytest.mark.parametrize("name,shape", [("boxes", (6, 3, 5)), ("keypoints_2d", (6, 3, 18, 2)),
+                                        ("keypoints_2d", (6, 2, 25, 2)), ("pose_3d", (5, 3, 25, 3))])
+def test_observation_wrong_shapes(seq, name, shape):
+    kw = obs_kw(seq)
+    kw[name] = np.zeros(shape)
+    expect("expected shape", lambda: Observations(**kw), field=f"observations.{name}")
+
+
+def test_observation_zero_frames(seq):
+    kw = {k: v[:0] for k, v in obs_kw(seq).items()}
+    expect("at least one frame", lambda: Observations(**kw), field="observations.boxes")
+
+
+@pytest.mark.parametrize("name", ["boxes", "keypoints_2d", "pose_3d"])
+def test_observation_inf_names_frame_and_player(seq, name):
+    kw = obs_kw(seq)
+    kw[name][3, 2].flat[0] = -np.inf
+    expect("got inf", lambda: Observations(**kw), field=f"observations.{name}", frame=3, player=2)
+
+
+def test_negative_box_size(seq):
+    kw = obs_kw(seq)
+    x1, y1, x2, y2 = kw["boxes"][4, 1]
+    kw["boxes"][4, 1] = (x2, y1, x1, y2)
+    expect("negative size", lambda: Observations(**kw), field="observations.boxes", frame=4, player=1)
+
+
+def test_partly_nan_box(seq):
+    kw = obs_kw(seq)
+    kw["boxes"][5, 0, 2] = np.nan
+    expect("partly NaN", lambda: Observations(**kw), field="observations.boxes", frame=5, player=0)
+
+
+def test_absent_player_is_all_nan_box(seq):
+    kw = obs_kw(seq)
+    kw["boxes"][2, 1] = np.nan
+    o = Observations(**kw)
+    assert not o.present[2, 1] and o.present.sum() == 6 * 3 - 1
+
+
+def test_joint_valid_flags(seq):
+    kw = obs_kw(seq)
+    jv = np.ones((6, 3, 25))
+    jv[1, 2, 7] = 0.5
+    expect("expected true/false", lambda: Observations(**kw, joint_valid=jv),
+           field="observations.joint_valid", frame=1, player=2)
+    jv[1, 2, 7] = 0
+    o = Observations(**kw, joint_valid=jv)
+    assert o.joint_valid.dtype == bool and not o.joint_valid[1, 2, 7] and o.joint_valid.sum() == 6 * 3 * 25 - 1
+    expect("expected shape", lambda: Observations(**kw, joint_valid=np.ones((6, 3, 24), bool)),
+           field="observations.joint_valid")
+
+
+def test_joint_valid_defaults_to_finite_and_ands_with_it(seq):
+    kw = obs_kw(seq)
+    kw["keypoints_2d"][0, 0, 11, 1] = np.nan      # half a keypoint missing -> that joint invalid
+    o = Observations(**kw)
+    assert not o.joint_valid[0, 0, 11] and o.joint_valid.sum() == 6 * 3 * 25 - 1
+    o2 = Observations(**kw, joint_valid=np.ones((6, 3, 25), bool))
+    np.testing.assert_array_equal(o2.joint_valid, o.joint_valid)
+
+
+# -- re-centring -----------------------------------------------------------------------------
+@settings(max_examples=40, deadline=None)
+@given(offset=st.tuples(*[st.floats(-50, 50)] * 3))
+def test_pose_recentred_on_hip_midpoint_whatever_its_origin(seq, offset):
+    kw = obs_kw(seq)
+    centred = seq.observations.pose_3d
+    kw["pose_3d"] = centred + np.array(offset)
+    o = Observations(**kw)
+    np.testing.assert_allclose(pose_root(o.pose_3d), 0.0, atol=1e-9)
+    np.testing.assert_allclose(o.pose_3d, centred, atol=1e-9)
+
+
+def test_pose_origin_at_the_feet_is_moved_to_the_hips(seq):
+    kw = obs_kw(seq)
+    feet = kw["pose_3d"] - kw["pose_3d"][:, :, 21:22]     # origin at the left heel (like SAM 3D Body)
+    kw["pose_3d"] = feet
+    o = Observations(**kw)
+    np.testing.assert_allclose(0.5 * (o.pose_3d[..., 9, :] + o.pose_3d[..., 12, :]), 0.0, atol=1e-12)
+
+
+def test_recentre_falls_back_to_midhip_and_marks_rootless_poses_invalid(seq):
+    kw = obs_kw(seq)
+    p = kw["pose_3d"] + 2.0
+    p[1, 0, 9] = np.nan              # right hip missing: the MidHip joint (8) is the root
+    p[2, 1, [8, 9, 12]] = np.nan     # no root at all
+    kw["pose_3d"] = p
+    o = Observations(**kw)
+    np.testing.assert_allclose(o.pose_3d[1, 0, 8], 0.0, atol=1e-12)
+    assert np.isnan(o.pose_3d[2, 1]).all() and not o.joint_valid[2, 1].any()
+
+
+def test_recentre_is_idempotent_and_exact_on_stored_float32(seq):
+    stored = seq.observations.pose_3d.astype(np.float32).astype(np.float64)
+    assert np.abs(pose_root(stored)).max() <= CENTRED_TOL
+    np.testing.assert_array_equal(recentre_pose(stored), stored)        # bit for bit
+    once = recentre_pose(stored + 1.0)
+    np.testing.assert_array_equal(recentre_pose(once), once)
+
+
+# -- sequence --------------------------------------------------------------------------------
+def test_sequence_frame_mismatch(seq):
+    cams = seq.cameras.slice(slice(0, 5))
+    with pytest.raises(InputError, match="cameras have 5 frames, observations 6"):
+        Sequence(name="x", cameras=cams, observations=seq.observations)
+
+
+def test_sequence_ground_truth_and_ids(seq):
+    with pytest.raises(InputError, match="expected shape") as info:
+        Sequence(name="x", cameras=seq.cameras, observations=seq.observations,
+                 joints_world_gt=np.zeros((6, 2, 25, 3)))
+    assert info.value.field == "joints_world_gt"
+    gt = seq.joints_world_gt.copy()
+    gt[2, 1, 0, 0] = np.inf
+    expect("got inf", lambda: Sequence(name="x", cameras=seq.cameras, observations=seq.observations,
+                                       joints_world_gt=gt), field="joints_world_gt", frame=2, player=1)
+    with pytest.raises(InputError, match="2 ids for 3 player tracks"):
+        Sequence(name="x", cameras=seq.cameras, observations=seq.observations, player_ids=["a", "b"])
+
+
+@pytest.mark.parametrize("name", ["", "a/b", "..", "x\\y"])
+def test_sequence_name_names_files(seq, name):
+    with pytest.raises(InputError, match="sequence name"):
+        Sequence(name=name, cameras=seq.cameras, observations=seq.observations)
+
+
+def test_slice_keeps_everything(seq):
+    s = seq.slice(slice(2, 5))
+    assert s.num_frames == 3 and s.num_players == 3
+    np.testing.assert_array_equal(s.observations.pose_3d, seq.observations.pose_3d[2:5])
+    np.testing.assert_array_equal(s.joints_world_gt, seq.joints_world_gt[2:5])
+
+
+def test_error_message_is_one_line_with_location():
+    err = InputError("expected x", file="a.json", field="cameras.K", frame=3, player=2)
+    assert str(err) == "a.json, field 'cameras.K', frame 3, player 2: expected x"
+    assert "\n" not in str(err)
+    assert str(err.at("b.json")) == str(err)                 # an existing location is kept
+    assert InputError("bad", field="f").at("c.json").file == "c.json"

@@ -1,0 +1,294 @@
+"""video.json: exact round trips (base64 and nested lists, plain and .gz), schema, clear errors."""
+
+from __future__ import annotations
+
+import base64
+import gzip
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from fieldsdk.data import Cameras, Observations, Sequence
+from fieldsdk.errors import InputError
+from fieldsdk.io import videojson as vj
+from fieldsdk.toy import toy_sequence
+
+
+@pytest.fixture(scope="module")
+def seq() -> Sequence:
+    s = toy_sequence(frames=8, players=4, seed=2)
+    o = s.observations
+    boxes, kp, jv = o.boxes.copy(), o.keypoints_2d.copy(), o.joint_valid.copy()
+    boxes[3, 1] = np.nan                     # absent
+    kp[2, 0, 11] = np.nan                    # one missing keypoint
+    jv[5, 2, 4] = False                      # flagged invalid although finite
+    obs = Observations(boxes=boxes, keypoints_2d=kp, pose_3d=o.pose_3d, joint_valid=jv)
+    return s.model_copy(update={"observations": obs, "pitch_points": np.array([[0.0, 0, 0], [52.5, 34, 0]])})
+
+
+def assert_same(a: Sequence, b: Sequence, exact_obs: bool) -> None:
+    for k in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(a.cameras, k), getattr(b.cameras, k))   # float64: exact
+    assert a.cameras.image_size == b.cameras.image_size
+    for k in ("boxes", "keypoints_2d", "pose_3d"):
+        x, y = getattr(a.observations, k), getattr(b.observations, k)
+        if not exact_obs:
+            x = x.astype(np.float32).astype(np.float64)
+        np.testing.assert_array_equal(x, y, err_msg=k)
+    np.testing.assert_array_equal(a.observations.joint_valid, b.observations.joint_valid)
+    gt_a = a.joints_world_gt if exact_obs else a.joints_world_gt.astype(np.float32).astype(np.float64)
+    np.testing.assert_array_equal(gt_a, b.joints_world_gt)
+    np.testing.assert_array_equal(a.pitch_points, b.pitch_points)
+    assert (a.name, a.fps, a.player_ids) == (b.name, b.fps, b.player_ids)
+
+
+@pytest.mark.parametrize("suffix", [".video.json", ".video.json.gz"])
+@pytest.mark.parametrize("binary", [True, False])
+def test_round_trip_is_exact(tmp_path, seq, binary, suffix):
+    path = vj.write_video_json(seq, tmp_path / f"clip{suffix}", binary=binary)
+    back = vj.read_video_json(path)
+    # base64: float32 observations / ground truth (exact float32 values), float64 cameras
+    assert_same(seq, back, exact_obs=not binary)
+    again = vj.read_video_json(vj.write_video_json(back, tmp_path / f"again{suffix}", binary=binary))
+    assert_same(back, again, exact_obs=True)                   # a second trip changes nothing
+    if suffix.endswith(".gz"):
+        assert gzip.open(path).read(1) == b"{"
+
+
+def test_binary_blocks_use_float32_observations_and_float64_cameras(tmp_path, seq):
+    doc = json.loads(vj.write_video_json(seq, tmp_path / "c.video.json").read_text())
+    assert doc["format"] == "fieldsdk.video" and doc["version"] == 1
+    assert doc["observations"]["boxes"]["dtype"] == "float32"
+    assert doc["cameras"]["K"]["dtype"] == "float64"
+    assert doc["observations"]["joint_valid"]["dtype"] == "bool"      # it says more than 'finite'
+    plain = toy_sequence(frames=3, players=2)
+    doc2 = vj.sequence_to_document(plain)
+    assert "joint_valid" not in doc2["observations"]                 # redundant: left out
+
+
+def test_schema_validates_written_documents(tmp_path, seq):
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = vj.json_schema()
+    assert schema["$schema"].endswith("2020-12/schema") and schema["title"] == "fieldsdk video.json"
+    for binary in (True, False):
+        jsonschema.validate(json.loads(json.dumps(vj.sequence_to_document(seq, binary=binary))), schema)
+    bad = vj.sequence_to_document(seq)
+    bad["cameras"]["K"]["encoding"] = "hex"
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, schema)
+
+
+# -- errors ----------------------------------------------------------------------------------
+def write_doc(tmp_path: Path, doc) -> Path:
+    path = tmp_path / "bad.video.json"
+    path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    return path
+
+
+def read_error(path: Path) -> InputError:
+    with pytest.raises(InputError) as info:
+        vj.read_video_json(path)
+    err = info.value
+    assert err.file == str(path) and "\n" not in str(err)
+    return err
+
+
+def test_malformed_json(tmp_path):
+    err = read_error(write_doc(tmp_path, '{"format": "fieldsdk.video", "version": 1,\n "name": }'))
+    assert "malformed JSON at line 2" in str(err)
+
+
+def test_not_an_object_and_wrong_format(tmp_path):
+    assert "top level" in str(read_error(write_doc(tmp_path, "[1, 2]")))
+    err = read_error(write_doc(tmp_path, {"format": "something.else", "version": 1}))
+    assert err.field == "format" and "fieldsdk.video" in str(err)
+
+
+@pytest.mark.parametrize("version", [2, 0, "1", None, True])
+def test_wrong_version(tmp_path, seq, version):
+    doc = vj.sequence_to_document(seq)
+    doc["version"] = version
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "version" and "reads version 1" in str(err)
+
+
+def test_missing_and_extra_fields(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    del doc["cameras"]["R"]
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "cameras.R" and "required" in str(err).lower()
+    doc = vj.sequence_to_document(seq)
+    doc["observations"]["keypoints2d"] = doc["observations"].pop("keypoints_2d")
+    err = read_error(write_doc(tmp_path, doc))
+    assert "observations" in err.field
+
+
+def test_bad_base64(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    doc["observations"]["pose_3d"]["data"] = "@@not base64@@"
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "observations.pose_3d" and "base64" in str(err)
+
+
+def test_base64_length_does_not_match_shape(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    doc["observations"]["boxes"]["data"] = base64.b64encode(b"\0" * 12).decode()
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "observations.boxes" and "12 bytes" in str(err)
+
+
+def test_wrong_shape_names_field(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    doc["observations"]["keypoints_2d"] = vj.encode(np.zeros((8, 4, 17, 2)))
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "observations.keypoints_2d" and "(8, 4, 17, 2)" in str(err)
+    doc = vj.sequence_to_document(seq)
+    doc["cameras"]["t"] = vj.encode(np.zeros((7, 3)), "float64")
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "cameras.t"
+
+
+def test_ragged_or_non_numeric_lists(tmp_path, seq):
+    doc = vj.sequence_to_document(seq, binary=False)
+    doc["cameras"]["dist"][3] = [0.1]
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "cameras.dist" and "rectangular" in str(err)
+    doc = vj.sequence_to_document(seq, binary=False)
+    doc["cameras"]["K"] = "K"
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "cameras.K" and "nested list or a base64 block" in str(err)
+
+
+def test_model_errors_carry_file_field_frame_player(tmp_path, seq):
+    doc = vj.sequence_to_document(seq, binary=False)
+    doc["observations"]["boxes"][6][3] = [10, 10, 5, 20]           # negative width
+    err = read_error(write_doc(tmp_path, doc))
+    assert (err.field, err.frame, err.player) == ("observations.boxes", 6, 3)
+    doc = vj.sequence_to_document(seq, binary=False)
+    doc["cameras"]["R"][4][0][0] = 3.0
+    err = read_error(write_doc(tmp_path, doc))
+    assert (err.field, err.frame) == ("cameras.R", 4) and "rotation" in str(err)
+    doc = vj.sequence_to_document(seq, binary=False)
+    doc["ground_truth"]["joints_world"] = doc["ground_truth"]["joints_world"][:3]
+    assert read_error(write_doc(tmp_path, doc)).field == "ground_truth.joints_world"
+
+
+def test_missing_corrupt_gz_and_binary_garbage(tmp_path):
+    assert "no such file" in str(read_error(tmp_path / "nope.video.json"))
+    gz = tmp_path / "x.video.json.gz"
+    gz.write_bytes(b"\x1f\x8b\x08 not really gzip")
+    assert "could not read" in str(read_error(gz))
+    raw = tmp_path / "y.video.json"
+    raw.write_bytes(b"\xff\xfe\x00garbage")
+    assert "UTF-8" in str(read_error(raw))
+
+
+def test_no_partial_file_when_writing_fails(tmp_path, seq, monkeypatch):
+    target = tmp_path / "out.video.json"
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(vj.json, "dumps", boom)
+    with pytest.raises(RuntimeError):
+        vj.write_video_json(seq, target)
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- property-based --------------------------------------------------------------------------
+finite = dict(allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def sequences(draw):
+    T, N = draw(st.integers(1, 4)), draw(st.integers(0, 3))
+    f32 = hnp.arrays(np.float32, (T, N, 25, 2), elements=st.floats(-1e4, 1e4, width=32, **finite))
+    kp = draw(f32).astype(np.float64)
+    pose = draw(hnp.arrays(np.float32, (T, N, 25, 3), elements=st.floats(-5, 5, width=32, **finite)))
+    nan_kp = draw(hnp.arrays(bool, (T, N, 25)))
+    kp[nan_kp] = np.nan
+    lo = draw(hnp.arrays(np.float32, (T, N, 2), elements=st.floats(0, 2000, width=32, **finite)))
+    size = draw(hnp.arrays(np.float32, (T, N, 2), elements=st.floats(0, 300, width=32, **finite)))
+    boxes = np.concatenate((lo, lo + size), -1).astype(np.float64)
+    boxes[draw(hnp.arrays(bool, (T, N)))] = np.nan
+    angles = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-3.1, 3.1, **finite)))
+    R = np.stack([_rot(a) for a in angles])
+    K = np.tile(np.array([[2000.0, 0, 960], [0, 2000.0, 540], [0, 0, 1]]), (T, 1, 1))
+    K[:, 0, 0] = K[:, 1, 1] = draw(hnp.arrays(np.float64, T, elements=st.floats(100, 9000, **finite)))
+    t = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-100, 100, **finite)))
+    dist = draw(hnp.arrays(np.float64, (T, 2), elements=st.floats(-0.5, 1.0, **finite)))
+    name = draw(st.text(st.characters(blacklist_characters="/\\\0", blacklist_categories=("Cs",)),
+                        min_size=1, max_size=12).filter(lambda s: s not in (".", "..")))
+    return Sequence(name=name, fps=draw(st.floats(1, 240, **finite)),
+                    cameras=Cameras(K=K, R=R, t=t, dist=dist),
+                    observations=Observations(boxes=boxes, keypoints_2d=kp, pose_3d=pose.astype(np.float64)),
+                    player_ids=[f"p{i}" for i in range(N)] if draw(st.booleans()) else None)
+
+
+def _rot(a: np.ndarray) -> np.ndarray:
+    cx, cy, cz = np.cos(a)
+    sx, sy, sz = np.sin(a)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                   HealthCheck.too_slow])
+@given(s=sequences(), binary=st.booleans())
+def test_property_round_trip(tmp_path, s, binary):
+    once = vj.read_video_json(vj.write_video_json(s, tmp_path / "p.video.json", binary=binary))
+    twice = vj.read_video_json(vj.write_video_json(once, tmp_path / "q.video.json", binary=binary))
+    for a in (once, twice):
+        np.testing.assert_array_equal(a.cameras.R, s.cameras.R)
+        np.testing.assert_array_equal(a.observations.boxes, s.observations.boxes)
+        np.testing.assert_array_equal(a.observations.keypoints_2d, s.observations.keypoints_2d)
+        np.testing.assert_array_equal(a.observations.joint_valid, s.observations.joint_valid)
+        np.testing.assert_allclose(a.observations.pose_3d, s.observations.pose_3d, atol=1e-5)
+        assert a.name == s.name and a.fps == s.fps
+    np.testing.assert_array_equal(twice.observations.pose_3d, once.observations.pose_3d)
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=5),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    max_leaves=20)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_property_mutated_documents_fail_cleanly(tmp_path, seq, data):
+    """Any mutation of a valid document either still loads or is an InputError naming the file."""
+    doc = vj.sequence_to_document(seq.slice(slice(0, 2)), binary=data.draw(st.booleans()))
+    node, keys = doc, []
+    while isinstance(node, dict) and node and data.draw(st.booleans()):
+        key = data.draw(st.sampled_from(sorted(node)))
+        keys.append(key)
+        parent, node = node, node[key]
+    if keys:
+        action = data.draw(st.sampled_from(["replace", "delete"]))
+        if action == "delete":
+            del parent[keys[-1]]
+        else:
+            parent[keys[-1]] = data.draw(json_values)
+    path = tmp_path / "m.video.json"
+    path.write_text(json.dumps(doc))
+    try:
+        vj.read_video_json(path)
+    except InputError as exc:
+        assert exc.file == str(path) and "\n" not in str(exc)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(max_size=200))
+def test_property_arbitrary_text_fails_cleanly(tmp_path, text):
+    path = tmp_path / "t.video.json"
+    path.write_text(text)
+    with pytest.raises(InputError):
+        vj.read_video_json(path)

@@ -38,6 +38,12 @@ def _register_commands() -> None:
     cli.add_command(info.plugins)
     cli.add_command(info.schema)
 
+    from . import train as train_cli
+
+    cli.add_command(train_cli.train)
+    cli.add_command(train_cli.refiners)
+    cli.add_command(train_cli.bench_refiners)
+
     from . import plot as plot_command
 
     cli.add_command(plot_command.plot)

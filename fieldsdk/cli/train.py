@@ -1,0 +1,96 @@
+"""``fieldsdk train``, ``fieldsdk refiners`` and ``fieldsdk bench-refiners``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+def _parse_set(values: tuple[str, ...]) -> dict:
+    out = {}
+    for v in values:
+        key, sep, raw = v.partition("=")
+        if not sep:
+            raise click.BadParameter(f"expected KEY=VALUE, got {v!r}", param_hint="--set")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+@click.command()
+@click.argument("data", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--config", "config", default="tcn", show_default=True,
+              help="TOML training config, or a built-in name (mlp, tcn, transformer, tcn_direct)")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="run directory: checkpoints, history.json, model.safetensors")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="override a config field, e.g. --set optim.epochs=10 --set mode=direct")
+@click.option("--resume", is_flag=True, help="continue from OUT/last.safetensors")
+@click.option("--install", type=click.Path(dir_okay=False, path_type=Path),
+              help="also copy the selected model here (e.g. fieldsdk/weights/tcn.safetensors)")
+@click.option("--quiet", is_flag=True, help="no progress bars")
+def train(data: Path, config: str, out: Path, sets: tuple[str, ...], resume: bool, install: Path | None,
+          quiet: bool) -> None:
+    """Train a refiner on DATA (a root with train/ and val/ FIFA-layout directories with joints_3d_gt)."""
+    import shutil
+
+    from ..training import load_config
+    from ..training import train as run_training
+
+    cfg = load_config(config, _parse_set(sets))
+    summary = run_training(cfg, data, out, resume=resume, progress=not quiet, log=click.echo)
+    click.echo(json.dumps(summary, indent=1))
+    if install is not None:
+        install.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(summary["model"], install)
+        click.echo(f"installed {summary['model']} -> {install}")
+
+
+@click.command()
+def refiners() -> None:
+    """Every learned refiner architecture: parameters, input features, shipped weights."""
+    from ..nets import build_net, count_parameters
+    from ..weights import default_weights_path, load_model
+    from ..errors import WeightsError
+
+    click.echo(f"{'NAME':12} {'PARAMS':>10} {'INPUTS':>6}  WEIGHTS")
+    for arch, inputs in (("mlp", 370), ("tcn", 370), ("transformer", 345)):
+        n = count_parameters(build_net(arch, in_features=inputs))
+        path = default_weights_path(arch)
+        try:
+            m = load_model(path, arch=arch)
+            val = m.metadata.get("metrics", {}).get("val_root_error_cm")
+            info = f"{path.name} ({m.spec.mode}, val root error {val:.2f} cm)" if val is not None else path.name
+        except WeightsError as exc:
+            info = f"(unavailable: {exc})"
+        click.echo(f"{arch:12} {n:>10,} {inputs:>6}  {info}")
+
+
+@click.command("bench-refiners")
+@click.argument("data", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--split", default="test", show_default=True, help="sub-directory of DATA to evaluate ('' for DATA)")
+@click.option("--model", "models", multiple=True, metavar="[LABEL=]REFINER[:WEIGHTS]",
+              help="rows to evaluate (default: none, mlp, tcn, transformer with shipped weights)")
+@click.option("--initializer", default="ray-ground", show_default=True)
+@click.option("--max-sequences", type=int, default=None)
+@click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), help="also write rows as JSON")
+def bench_refiners(data: Path, split: str, models: tuple[str, ...], initializer: str, max_sequences: int | None,
+                   json_out: Path | None) -> None:
+    """Geometry-only vs learned refiners on DATA/SPLIT: root error, World MPJPE, reprojection error."""
+    from ..io.atomic import atomic_path
+    from ..study import DEFAULT_ROWS, ModelRow, format_table, run_study
+
+    rows = [ModelRow.parse(m) for m in models] if models else list(DEFAULT_ROWS)
+    if not any(r.refiner == "none" for r in rows):
+        rows.insert(0, ModelRow("geometry only", "none"))
+    d = data / split if split else data
+    res = run_study(d, rows, initializer=initializer, max_sequences=max_sequences)
+    click.echo(f"data: {d} (initializer {initializer})")
+    click.echo(format_table(res))
+    if json_out:
+        with atomic_path(json_out) as tmp:
+            Path(tmp).write_text(json.dumps(res, indent=1))

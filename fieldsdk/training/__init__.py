@@ -1,0 +1,8 @@
+"""Training the learned refiners: config, data, objective, loop. See ``docs/refiners.md``."""
+
+from __future__ import annotations
+
+from .config import LossConfig, OptimConfig, TrainConfig, load_config
+from .trainer import evaluate_split, prepare_data, train
+
+__all__ = ["TrainConfig", "LossConfig", "OptimConfig", "load_config", "train", "prepare_data", "evaluate_split"]

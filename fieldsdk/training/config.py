@@ -1,0 +1,97 @@
+"""Typed training configuration (the files in ``fieldsdk/training/configs/`` are TOML of this)."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ..errors import InputError
+from ..features import FeatureConfig
+from ..windows import STRIDE, WINDOW
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class LossConfig(_Strict):
+    """Weights of the objective's terms (see :mod:`fieldsdk.training.losses`)."""
+
+    root: float = Field(1.0, ge=0, description="Smooth L1 on the normalised root (residual)")
+    axis_weights: tuple[float, float, float] = Field((1.0, 1.0, 2.0), description="x, y, z (depth) weights")
+    velocity: float = Field(0.5, ge=0, description="Smooth L1 on first differences (normalised)")
+    acceleration: float = Field(0.25, ge=0, description="Smooth L1 on second differences (normalised)")
+    consistency: float = Field(1.0, ge=0, description="masked camera-space joint distance, metres")
+    reprojection: float = Field(0.1, ge=0, description="reprojected joints vs observed 2D keypoints, 100 px units")
+    beta: float = Field(0.5, gt=0, description="Smooth L1 transition point (normalised units)")
+
+
+class OptimConfig(_Strict):
+    lr: float = 1.6788e-4
+    weight_decay: float = 3.2001e-4
+    batch_size: int = Field(64, ge=1, description="windows per step")
+    epochs: int = Field(60, ge=1, le=60)
+    steps_per_epoch: int | None = Field(None, ge=1, description="cap on steps per epoch (None: a full pass)")
+    grad_clip: float = 1.0
+    patience: int = Field(10, ge=1, description="early stopping: epochs without a better val root error")
+
+
+class DataConfig(_Strict):
+    train: str = "train"
+    val: str = "val"
+    max_sequences: int | None = Field(None, ge=1, description="use at most this many training sequences")
+    max_val_sequences: int | None = Field(None, ge=1)
+    frame_stride: int = Field(1, ge=1, description="use every k-th training window (thins the data)")
+
+
+class TrainConfig(_Strict):
+    arch: Literal["mlp", "tcn", "transformer"] = "tcn"
+    mode: Literal["residual", "direct"] = "residual"
+    initializer: str = "ray-ground"
+    initializer_config: dict[str, Any] = {}
+    window: int = WINDOW
+    stride: int = STRIDE
+    net: dict[str, Any] = {}
+    features: FeatureConfig = FeatureConfig()
+    loss: LossConfig = LossConfig()
+    optim: OptimConfig = OptimConfig()
+    data: DataConfig = DataConfig()
+    seed: int = 0
+    threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
+    save_dtype: Literal["float32", "float16"] = "float32"
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """A config from a TOML file (a bare name ``tcn`` means ``configs/tcn.toml``), with overrides.
+
+    ``overrides`` are dotted keys, e.g. ``{"optim.epochs": 5, "mode": "direct"}``.
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        if not p.suffix and not p.exists():
+            p = CONFIG_DIR / f"{p}.toml"
+        if not p.is_file():
+            known = ", ".join(sorted(q.stem for q in CONFIG_DIR.glob("*.toml")))
+            raise InputError(f"no such training config (built in: {known})", file=str(p))
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"not valid TOML ({exc})", file=str(p)) from None
+    for key, value in (overrides or {}).items():
+        d = data
+        *head, last = key.split(".")
+        for h in head:
+            d = d.setdefault(h, {})
+        d[last] = value
+    try:
+        return TrainConfig.model_validate(data)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        raise InputError(f"{e['msg']}", file=str(path) if path else None,
+                         field=".".join(str(x) for x in e["loc"])) from None

@@ -1,0 +1,152 @@
+"""Training data: FIFA-layout split directories -> flat player-frame arrays + window indices.
+
+A data root holds ``train/``, ``val/`` and ``test/``, each a FIFA-layout directory with
+``joints_3d_gt/`` (what ``fieldsdk synth`` writes). Every player-frame of every sequence
+becomes one row of flat arrays (no copy per window); a window is a ``(L,)`` row of flat
+indices, so the 41/8 overlap costs no memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from .. import geometry as geo
+from ..data import Sequence
+from ..errors import InputError
+from ..features import FeatureConfig, FeatureStats, sequence_features
+from ..io.fifa import read_sequence, sequence_names
+from ..joints import root_of
+from ..refinement import TargetStats
+from ..registry import get_registry
+from ..windows import track_windows
+
+#: per player-frame arrays a batch gathers (name -> trailing shape)
+FIELDS = ("x", "in_mask", "tgt_mask", "init", "gt_root", "gt_joints", "gt_jmask", "pose3d", "kp2d",
+          "jvalid", "K", "dist")
+
+
+@dataclass
+class SplitData:
+    """One split as flat ``(M, ...)`` tensors over its player-frames and ``(W, L)`` windows."""
+
+    arrays: dict[str, torch.Tensor]
+    windows: torch.Tensor            # (W, L) long, flat indices
+    unique: torch.Tensor             # (W, L) bool
+    description: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.windows.shape[0])
+
+    @property
+    def player_frames(self) -> int:
+        return int(self.arrays["tgt_mask"].sum())
+
+    def batch(self, idx: np.ndarray | torch.Tensor) -> dict[str, torch.Tensor]:
+        """Window batch: every field gathered to ``(B, L, ...)``, plus ``unique``."""
+        idx = torch.as_tensor(idx, dtype=torch.long)
+        flat = self.windows[idx]
+        out = {k: v[flat] for k, v in self.arrays.items()}
+        out["unique"] = self.unique[idx]
+        return out
+
+
+def split_dir(root: str | Path, split: str) -> Path:
+    d = Path(root) / split
+    if not d.is_dir():
+        raise InputError(f"missing split directory '{split}/'; expected a data root with train/, val/, test/ "
+                         "FIFA-layout directories (e.g. from `fieldsdk synth`)", file=str(d))
+    return d
+
+
+def load_split_sequences(root: str | Path, split: str, max_sequences: int | None = None) -> list[Sequence]:
+    d = split_dir(root, split)
+    names = sequence_names(d)[:max_sequences]
+    seqs = [read_sequence(d, n) for n in names]
+    for s in seqs:
+        if s.joints_world_gt is None:
+            raise InputError("training needs ground truth: joints_3d_gt/ is missing", file=str(d / "joints_3d_gt"))
+    return seqs
+
+
+def ground_truth_camera(seq: Sequence) -> np.ndarray:
+    """``(T, N, 25, 3)`` ground-truth joints in camera axes (NaN where absent)."""
+    T, N = seq.observations.shape
+    gt = torch.from_numpy(seq.joints_world_gt.reshape(T, N * 25, 3))
+    c = seq.cameras
+    return geo.world_to_camera(gt, torch.from_numpy(c.R), torch.from_numpy(c.t)).numpy().reshape(T, N, 25, 3)
+
+
+def sequence_arrays(seq: Sequence, initializer, features: FeatureConfig) -> dict[str, np.ndarray]:
+    """The per player-frame arrays of one sequence, flattened to ``(T*N, ...)`` (raw features)."""
+    o, c = seq.observations, seq.cameras
+    T, N = o.shape
+    init = initializer.initialize(seq)
+    gt_cam = ground_truth_camera(seq)
+    gt_root = root_of(gt_cam)
+    gt_jmask = np.isfinite(gt_cam).all(-1)
+    in_mask = init.valid
+    tgt_mask = in_mask & np.isfinite(gt_root).all(-1)
+    x = sequence_features(seq, features, init.extras.get("ground_cam"))
+    jv = o.joint_valid
+    f32 = np.float32
+
+    def flat(a: np.ndarray) -> np.ndarray:
+        return a.reshape(T * N, *a.shape[2:])
+
+    return {
+        "x": flat(x), "in_mask": flat(in_mask), "tgt_mask": flat(tgt_mask),
+        "init": flat(np.nan_to_num(init.root_cam)).astype(f32),
+        "gt_root": flat(np.nan_to_num(gt_root)).astype(f32),
+        "gt_joints": flat(np.nan_to_num(gt_cam)).astype(f32), "gt_jmask": flat(gt_jmask),
+        "pose3d": flat(np.where(jv[..., None], o.pose_3d, 0.0)).astype(f32),
+        "kp2d": flat(np.where(jv[..., None], o.keypoints_2d, 0.0)).astype(f32), "jvalid": flat(jv),
+        "K": np.repeat(c.K[:, None], N, 1).reshape(T * N, 3, 3).astype(f32),
+        "dist": np.repeat(c.dist[:, None], N, 1).reshape(T * N, 2).astype(f32),
+        "_valid_tn": in_mask,
+    }
+
+
+def build_split(seqs: list[Sequence], *, initializer: str = "ray-ground", initializer_config=None,
+                features: FeatureConfig | None = None, mode: str = "residual", window: int = 41,
+                stride: int = 8, feature_stats: FeatureStats | None = None,
+                target_stats: TargetStats | None = None, window_stride: int = 1,
+                progress: bool = False, name: str = "") -> tuple[SplitData, FeatureStats, TargetStats]:
+    """Flat arrays and windows of ``seqs``; fits the statistics when they are not given (training split)."""
+    features = features or FeatureConfig()
+    init_stage = get_registry().create("initializer", initializer, initializer_config or {})
+    parts, wins, uniq, offset = [], [], [], 0
+    for seq in tqdm(seqs, desc=f"features {name}".strip(), disable=not progress, leave=False):
+        a = sequence_arrays(seq, init_stage, features)
+        valid = a.pop("_valid_tn")
+        N = valid.shape[1]
+        w = track_windows(valid, window, stride)
+        if window_stride > 1:
+            keep = np.arange(len(w)) % window_stride == 0
+            w.frames, w.player, w.unique = w.frames[keep], w.player[keep], w.unique[keep]
+        wins.append(offset + w.frames * N + w.player[:, None])
+        uniq.append(w.unique)
+        offset += len(a["x"])
+        parts.append(a)
+    arrays = {k: np.concatenate([p[k] for p in parts]) for k in FIELDS}
+    if feature_stats is None:
+        feature_stats = FeatureStats.fit([arrays["x"][arrays["in_mask"]]])
+    arrays["x"] = feature_stats.apply(arrays["x"])
+    if target_stats is None:
+        m = arrays["tgt_mask"]
+        tgt = arrays["gt_root"][m].astype(np.float64)
+        if mode == "residual":
+            tgt = tgt - arrays["init"][m]
+        target_stats = TargetStats(mean=tgt.mean(0).tolist(), std=np.maximum(tgt.std(0), 1e-3).tolist())
+    W = np.concatenate(wins) if wins else np.zeros((0, window), np.int64)
+    U = np.concatenate(uniq) if uniq else np.zeros((0, window), bool)
+    desc = {"sequences": [s.name for s in seqs], "source": sorted({str(s.source) for s in seqs}),
+            "player_frames": int(arrays["tgt_mask"].sum()), "windows": int(len(W))}
+    data = SplitData({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in arrays.items()},
+                     torch.from_numpy(W), torch.from_numpy(U), desc)
+    return data, feature_stats, target_stats

@@ -1,0 +1,213 @@
+"""``fieldsdk train``: fit a refiner on a data root's train split, select on val.
+
+AdamW, batches of window, gradient clipping, model selection on the validation root
+error, early stopping, seeded (a given config, data and seed give the same run), a
+progress bar with live losses, and resumable checkpoints: after every epoch
+``OUT/last.safetensors`` (network + optimizer tensors) and ``OUT/last.json`` (epoch,
+history, best) are written atomically; ``resume=True`` continues from them. No pickles.
+The selected model is ``OUT/model.safetensors`` (see :mod:`fieldsdk.weights`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from ..errors import WeightsError
+from ..io.atomic import atomic_path
+from ..refinement import ModelSpec, RefinerModel
+from ..weights import load_model, load_tensors, save_model, save_tensors
+from .config import TrainConfig
+from .dataset import SplitData, build_split, load_split_sequences
+from .losses import anchored_root, refiner_loss
+
+
+# -- evaluation on a prepared split ----------------------------------------------------------
+@torch.no_grad()
+def evaluate_split(model: RefinerModel, data: SplitData, batch_size: int = 256) -> dict[str, float]:
+    """Root error and MPJPE (cm, camera space = world distance) with overlap-averaged predictions."""
+    M = data.arrays["x"].shape[0]
+    acc = torch.zeros(M, 3, dtype=torch.float64)
+    cnt = torch.zeros(M, dtype=torch.float64)
+    x, in_mask = data.arrays["x"], data.arrays["in_mask"]
+    model.net.eval()
+    for i in range(0, len(data), batch_size):
+        flat = data.windows[i:i + batch_size]
+        y = model.net(x[flat], in_mask[flat]).double()
+        keep = (data.unique[i:i + batch_size] & in_mask[flat]).reshape(-1)
+        acc.index_add_(0, flat.reshape(-1)[keep], y.reshape(-1, 3)[keep])
+        cnt.index_add_(0, flat.reshape(-1)[keep], torch.ones(int(keep.sum()), dtype=torch.float64))
+    ts = model.spec.target_stats
+    m = data.arrays["tgt_mask"] & (cnt > 0)
+    pred = (acc[m] / cnt[m, None]).float()
+    a = {k: v[m] for k, v in data.arrays.items()}
+    root = anchored_root(pred, a["init"], torch.tensor(ts.mean), torch.tensor(ts.std),
+                         model.spec.mode == "residual")
+    re = torch.linalg.vector_norm(root - a["gt_root"], dim=-1)
+    j = root[:, None] + a["pose3d"]
+    jm = a["jvalid"] & a["gt_jmask"]
+    je = torch.linalg.vector_norm(j - a["gt_joints"], dim=-1)
+    init_e = torch.linalg.vector_norm(a["init"] - a["gt_root"], dim=-1)
+    return {"root_error_cm": float(re.mean() * 100) if len(re) else float("nan"),
+            "mpjpe_cm": float(je[jm].mean() * 100) if jm.any() else float("nan"),
+            "init_root_error_cm": float(init_e.mean() * 100) if len(re) else float("nan"),
+            "player_frames": int(m.sum())}
+
+
+# -- checkpoints -------------------------------------------------------------------------------
+def _save_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    tensors = {f"net.{k}": v for k, v in model.net.state_dict().items()}
+    sd = opt.state_dict()
+    for i, st in sd["state"].items():
+        for k, v in st.items():
+            tensors[f"opt.{i}.{k}"] = v if torch.is_tensor(v) else torch.tensor(v)
+    save_tensors(out / "last.safetensors", tensors, {"param_groups": sd["param_groups"]})
+    with atomic_path(out / "last.json") as tmp:
+        Path(tmp).write_text(json.dumps(state, indent=1))
+
+
+def _load_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer) -> dict[str, Any]:
+    tensors, meta = load_tensors(out / "last.safetensors")
+    try:
+        state = json.loads((out / "last.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise WeightsError(f"{out / 'last.json'}: unreadable checkpoint state ({exc})") from None
+    net_sd = {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}
+    try:
+        model.net.load_state_dict(net_sd)
+    except RuntimeError as exc:
+        raise WeightsError(f"{out / 'last.safetensors'}: checkpoint does not match this config's network "
+                           f"({str(exc).splitlines()[0]})") from None
+    opt_state: dict[int, dict[str, torch.Tensor]] = {}
+    for k, v in tensors.items():
+        if k.startswith("opt."):
+            _, i, name = k.split(".", 2)
+            opt_state.setdefault(int(i), {})[name] = v
+    opt.load_state_dict({"state": opt_state, "param_groups": meta["param_groups"]})
+    return state
+
+
+def _resumable(cfg: dict | None) -> dict | None:
+    """A config with the fields a resumed run may change (the epoch budget) removed."""
+    if cfg is None:
+        return None
+    c = json.loads(json.dumps(cfg))
+    c.get("optim", {}).pop("epochs", None)
+    c.get("optim", {}).pop("patience", None)
+    return c
+
+
+# -- training ----------------------------------------------------------------------------------
+def prepare_data(cfg: TrainConfig, data_root: str | Path, progress: bool = True):
+    """Train and val :class:`SplitData` and the statistics (from train only)."""
+    kw = dict(initializer=cfg.initializer, initializer_config=cfg.initializer_config, features=cfg.features,
+              mode=cfg.mode, window=cfg.window, stride=cfg.stride, progress=progress)
+    tr_seqs = load_split_sequences(data_root, cfg.data.train, cfg.data.max_sequences)
+    train, fstats, tstats = build_split(tr_seqs, window_stride=cfg.data.frame_stride, name="train", **kw)
+    va_seqs = load_split_sequences(data_root, cfg.data.val, cfg.data.max_val_sequences)
+    val, _, _ = build_split(va_seqs, feature_stats=fstats, target_stats=tstats, name="val", **kw)
+    train.description["root"] = val.description["root"] = str(Path(data_root))
+    return train, val, fstats, tstats
+
+
+def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: bool = False,
+          progress: bool = True, log: Callable[[str], None] = print,
+          data: tuple | None = None) -> dict[str, Any]:
+    """Train ``cfg`` on ``data_root`` (train/ and val/ splits), writing to ``out``.
+
+    Returns a summary: best epoch, its validation metrics, throughput, paths. ``data``
+    may pass pre-built ``prepare_data`` output (tests, sweeps).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    t0 = time.perf_counter()
+    train_data, val_data, fstats, tstats = data or prepare_data(cfg, data_root, progress)
+    prep_s = time.perf_counter() - t0
+    log(f"data: train {train_data.description['player_frames']} player-frames in {len(train_data)} windows, "
+        f"val {val_data.description['player_frames']} player-frames ({prep_s:.0f} s to prepare)")
+    spec = ModelSpec(arch=cfg.arch, net=cfg.net, mode=cfg.mode, initializer=cfg.initializer, window=cfg.window,
+                     stride=cfg.stride, features=cfg.features, feature_stats=fstats, target_stats=tstats)
+    torch.manual_seed(cfg.seed)
+    model = RefinerModel.create(spec)
+    o = cfg.optim
+    opt = torch.optim.AdamW(model.net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+    state: dict[str, Any] = {"epoch": -1, "best_epoch": -1, "best": math.inf, "bad_epochs": 0, "history": [],
+                             "config": cfg.model_dump(mode="json")}
+    if resume and (out / "last.json").is_file():
+        state = _load_checkpoint(out, model, opt)
+        if _resumable(state.get("config")) != _resumable(cfg.model_dump(mode="json")):
+            raise WeightsError(f"{out}: checkpoint was written by a different config; use another --out "
+                               "or the same config to resume")
+        state["config"] = cfg.model_dump(mode="json")
+        log(f"resumed after epoch {state['epoch']} (best val root error {state['best']:.2f} cm)")
+    mean, std = torch.tensor(tstats.mean), torch.tensor(tstats.std)
+    residual = cfg.mode == "residual"
+    n_win = len(train_data)
+    steps = math.ceil(n_win / o.batch_size)
+    if o.steps_per_epoch:
+        steps = min(steps, o.steps_per_epoch)
+    training_desc = {"config": cfg.model_dump(mode="json"), "train_data": train_data.description,
+                     "val_data": val_data.description}
+    for epoch in range(state["epoch"] + 1, o.epochs):
+        if state["bad_epochs"] >= o.patience:
+            break
+        rng = np.random.default_rng([cfg.seed, epoch])
+        order = rng.permutation(n_win)
+        torch.manual_seed(cfg.seed * 1000 + epoch)
+        model.net.train()
+        sums: dict[str, float] = {}
+        frames, t_ep = 0, time.perf_counter()
+        bar = tqdm(range(steps), desc=f"{cfg.arch} epoch {epoch + 1}/{o.epochs}", disable=not progress,
+                   leave=False, mininterval=2.0)
+        for s in bar:
+            idx = order[(s * o.batch_size) % n_win:][:o.batch_size]
+            batch = train_data.batch(idx)
+            pred = model.net(batch["x"], batch["in_mask"])
+            loss, terms = refiner_loss(pred, batch, mean, std, cfg.loss, residual)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.net.parameters(), o.grad_clip)
+            opt.step()
+            frames += int((batch["tgt_mask"] & batch["unique"]).sum())
+            terms["loss"] = float(loss.detach())
+            for k, v in terms.items():
+                sums[k] = sums.get(k, 0.0) + v
+            bar.set_postfix({k: f"{sums[k] / (s + 1):.4f}" for k in ("loss", "root", "consistency")})
+        train_s = time.perf_counter() - t_ep
+        val = evaluate_split(model, val_data)
+        rec = {"epoch": epoch, **{f"train_{k}": v / steps for k, v in sums.items()},
+               **{f"val_{k}": v for k, v in val.items()}, "train_s": train_s,
+               "window_frames_per_s": steps * o.batch_size * cfg.window / train_s,
+               "player_frames_per_s": frames / train_s}
+        state["history"].append(rec)
+        improved = val["root_error_cm"] < state["best"]
+        if improved:
+            state.update(best=val["root_error_cm"], best_epoch=epoch, bad_epochs=0)
+            save_model(out / "model.safetensors", model, dtype=cfg.save_dtype,
+                       training={**training_desc, "epoch": epoch, "epochs_run": epoch + 1},
+                       metrics={f"val_{k}": v for k, v in val.items()})
+        else:
+            state["bad_epochs"] += 1
+        state["epoch"] = epoch
+        _save_checkpoint(out, model, opt, state)
+        log(f"epoch {epoch + 1}: loss {rec['train_loss']:.4f}  val root {val['root_error_cm']:.2f} cm "
+            f"(init {val['init_root_error_cm']:.2f})  mpjpe {val['mpjpe_cm']:.2f} cm  "
+            f"{rec['player_frames_per_s']:.0f} player-frames/s{'  *' if improved else ''}")
+    with atomic_path(out / "history.json") as tmp:
+        Path(tmp).write_text(json.dumps(state["history"], indent=1))
+    best = load_model(out / "model.safetensors") if (out / "model.safetensors").is_file() else None
+    h = state["history"]
+    return {"best_epoch": state["best_epoch"], "best_val_root_error_cm": state["best"],
+            "epochs_run": state["epoch"] + 1, "model": str(out / "model.safetensors"),
+            "player_frames_per_s": float(np.mean([r["player_frames_per_s"] for r in h])) if h else float("nan"),
+            "window_frames_per_s": float(np.mean([r["window_frames_per_s"] for r in h])) if h else float("nan"),
+            "metrics": best.metadata["metrics"] if best else {}}

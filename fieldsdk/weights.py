@@ -1,0 +1,134 @@
+"""Refiner weights as safetensors: tensors + everything needed to use them, in the metadata.
+
+The metadata (safetensors' ``__metadata__``, strings only) holds JSON under these keys:
+
+* ``format`` — ``"fieldsdk-refiner/1"``;
+* ``spec`` — the :class:`~fieldsdk.refinement.ModelSpec`: architecture and its arguments,
+  mode (residual/direct), initializer, window/stride, feature-group switches, feature
+  statistics (training split only) and target statistics;
+* ``training`` — the training config, the data set it saw, the epoch chosen;
+* ``metrics`` — validation metrics of the chosen epoch;
+* ``tensors_sha256`` — a digest of every tensor's name, dtype, shape and bytes, checked on load.
+
+Tensors may be stored as float16 (``dtype="float16"``); they are cast to float32 on load.
+Nothing is ever unpickled. Any problem on load raises :class:`~fieldsdk.errors.WeightsError`
+naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from pydantic import ValidationError
+
+from .errors import WeightsError
+from .io.atomic import atomic_path
+from .refinement import ModelSpec, RefinerModel
+
+FORMAT = "fieldsdk-refiner/1"
+WEIGHTS_DIR = Path(__file__).parent / "weights"
+
+
+def _digest(tensors: dict[str, torch.Tensor]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def save_tensors(path: str | Path, tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> Path:
+    """Write ``tensors`` with JSON ``metadata`` (+ a digest) atomically to ``path``."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+    meta = {k: json.dumps(v) for k, v in metadata.items()}
+    meta["tensors_sha256"] = _digest(tensors)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
+    return path
+
+
+def load_tensors(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Tensors and decoded metadata of a file written by :func:`save_tensors` (digest checked)."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file, safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"{path}: no such weights file")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            raw_meta = f.metadata() or {}
+        tensors = load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise WeightsError(f"{path}: not a readable safetensors file ({exc})") from None
+    try:
+        meta = {k: (v if k == "tensors_sha256" else json.loads(v)) for k, v in raw_meta.items()}
+    except json.JSONDecodeError as exc:
+        raise WeightsError(f"{path}: metadata is not valid JSON ({exc})") from None
+    want = meta.get("tensors_sha256")
+    if want is None:
+        raise WeightsError(f"{path}: metadata has no 'tensors_sha256'; not a fieldsdk file")
+    if _digest(tensors) != want:
+        raise WeightsError(f"{path}: tensor data does not match its recorded digest (file corrupted)")
+    return tensors, meta
+
+
+def save_model(path: str | Path, model: RefinerModel, *, dtype: str = "float32",
+               training: dict[str, Any] | None = None, metrics: dict[str, Any] | None = None) -> Path:
+    """Save a :class:`RefinerModel` (tensors in ``dtype``: float32 or float16)."""
+    dt = {"float32": torch.float32, "float16": torch.float16}[dtype]
+    tensors = {k: v.to(dt) if v.is_floating_point() else v for k, v in model.net.state_dict().items()}
+    meta = {"format": FORMAT, "spec": model.spec.model_dump(mode="json"),
+            "training": training if training is not None else model.metadata.get("training", {}),
+            "metrics": metrics if metrics is not None else model.metadata.get("metrics", {})}
+    return save_tensors(path, tensors, meta)
+
+
+def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
+    """Load a :class:`RefinerModel`; ``arch`` (when given) must match the file's architecture."""
+    path = Path(path)
+    tensors, meta = load_tensors(path)
+    if meta.get("format") != FORMAT:
+        raise WeightsError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    try:
+        spec = ModelSpec.model_validate(meta["spec"])
+    except (KeyError, ValidationError) as exc:
+        raise WeightsError(f"{path}: invalid model spec in metadata ({str(exc).splitlines()[0]})") from None
+    if arch is not None and spec.arch != arch:
+        raise WeightsError(f"{path}: holds a '{spec.arch}' refiner, expected '{arch}'")
+    if len(spec.feature_stats.mean) != spec.features.size or len(spec.feature_stats.std) != spec.features.size:
+        raise WeightsError(f"{path}: feature statistics have {len(spec.feature_stats.mean)} columns, "
+                           f"the enabled feature groups {spec.features.size}")
+    try:
+        model = RefinerModel.create(spec)
+    except (TypeError, ValueError) as exc:
+        raise WeightsError(f"{path}: cannot build the '{spec.arch}' network from its spec ({exc})") from None
+    own = model.net.state_dict()
+    missing = sorted(set(own) - set(tensors))
+    extra = sorted(set(tensors) - set(own))
+    if missing or extra:
+        raise WeightsError(f"{path}: tensors do not match the '{spec.arch}' network "
+                           f"(missing: {missing[:3]}, unexpected: {extra[:3]})")
+    for k, v in own.items():
+        if tuple(tensors[k].shape) != tuple(v.shape):
+            raise WeightsError(f"{path}: tensor '{k}' has shape {tuple(tensors[k].shape)}, "
+                               f"the network expects {tuple(v.shape)}")
+    model.net.load_state_dict({k: tensors[k].to(own[k].dtype) for k in own})
+    model.net.eval()
+    model.metadata = {"training": meta.get("training", {}), "metrics": meta.get("metrics", {}),
+                      "path": str(path)}
+    return model
+
+
+def default_weights_path(arch: str) -> Path:
+    """The shipped weights of ``arch`` (``fieldsdk/weights/{arch}.safetensors``)."""
+    return WEIGHTS_DIR / f"{arch}.safetensors"

@@ -1,0 +1,80 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from fieldsdk import Pipeline, PluginError, WeightsError
+from fieldsdk.cli import cli
+from fieldsdk.features import FeatureConfig, FeatureStats
+from fieldsdk.refinement import ModelSpec, RefinerModel, TargetStats
+from fieldsdk.registry import get_registry
+from fieldsdk.weights import default_weights_path, save_model
+
+from refiner_data import noisy_toy, write_data_root
+
+
+def _weights(tmp_path, arch="tcn", mode="residual"):
+    feats = FeatureConfig(joint_mask=arch != "transformer")
+    spec = ModelSpec(arch=arch, mode=mode, features=feats,
+                     feature_stats=FeatureStats(mean=[0.0] * feats.size, std=[1.0] * feats.size),
+                     target_stats=TargetStats(mean=[0.0, 0.0, 0.0], std=[0.05, 0.05, 0.2]))
+    torch.manual_seed(0)
+    return save_model(tmp_path / f"{arch}_{mode}.safetensors", RefinerModel.create(spec))
+
+
+@pytest.mark.parametrize("arch", ["mlp", "tcn", "transformer"])
+def test_learned_refiners_run_in_the_pipeline_deterministically(tmp_path, arch):
+    seq = noisy_toy(3, frames=50, players=3)
+    pipe = Pipeline(refiner=arch, refiner_config={"weights": str(_weights(tmp_path, arch))})
+    a, b = pipe.process(seq), pipe.process(seq)
+    np.testing.assert_array_equal(a.joints_world, b.joints_world)
+    init = Pipeline(refiner="none").process(seq)
+    np.testing.assert_array_equal(a.valid, init.valid)            # invalid frames stay invalid (absent player)
+    assert not a.valid[0, 0] and np.isnan(a.root_cam[0, 0]).all()
+    d = np.linalg.norm(a.root_cam - init.root_cam, axis=-1)[a.valid]
+    assert (d > 0).all() and d.max() < 5.0                         # a residual was added
+    assert a.metadata["refiner"]["parameters"] > 1e5
+
+
+def test_direct_mode_ignores_the_initial_root(tmp_path):
+    seq = noisy_toy(3, frames=50, players=2)
+    pipe = Pipeline(refiner="tcn", refiner_config={"weights": str(_weights(tmp_path, "tcn", "direct"))})
+    res = pipe.process(seq)
+    assert np.linalg.norm(res.root_cam[res.valid], axis=-1).max() < 2.0   # an absolute root near 0 (untrained)
+
+
+def test_wrong_weights_are_clear_errors(tmp_path):
+    with pytest.raises(WeightsError, match="holds a 'tcn' refiner, expected 'mlp'"):
+        Pipeline(refiner="mlp", refiner_config={"weights": str(_weights(tmp_path, "tcn"))}).process(noisy_toy(0))
+    with pytest.raises(PluginError, match="batch_size"):
+        Pipeline(refiner="tcn", refiner_config={"batch_size": 0})
+
+
+def test_registered_with_parameter_counts():
+    reg = get_registry()
+    assert {"none", "mlp", "tcn", "transformer"} <= set(reg.names("refiner"))
+    assert reg.get("refiner", "tcn").cls.summary_fields()["params"] == "1.278M"
+    assert reg.get("refiner", "transformer").cls.summary_fields()["params"] == "1.253M"
+    assert reg.get("refiner", "mlp").cls.summary_fields()["params"] == "0.194M"
+    out = CliRunner().invoke(cli, ["refiners"])
+    assert out.exit_code == 0 and "1,278,275" in out.output and "194,051" in out.output
+
+
+def test_train_and_bench_commands(tmp_path):
+    root = write_data_root(tmp_path / "data", sizes=(("train", 2), ("val", 1), ("test", 1)))
+    run = CliRunner().invoke(cli, ["train", str(root), "--config", "mlp", "--out", str(tmp_path / "run"), "--quiet",
+                                   "--set", "optim.epochs=1", "--set", "optim.steps_per_epoch=2",
+                                   "--install", str(tmp_path / "mlp.safetensors")])
+    assert run.exit_code == 0, run.output
+    assert (tmp_path / "mlp.safetensors").is_file()
+    js = tmp_path / "bench.json"
+    out = CliRunner().invoke(cli, ["bench-refiners", str(root), "--model", f"mine=mlp:{tmp_path / 'mlp.safetensors'}",
+                                   "--json", str(js)])
+    assert out.exit_code == 0, out.output
+    rows = json.loads(js.read_text())
+    assert [r["model"] for r in rows] == ["geometry only", "mine"]
+    assert rows[0]["reduction_pct"] == 0 and np.isfinite(rows[1]["reprojection_px"])
+    bad = CliRunner().invoke(cli, ["train", str(tmp_path), "--out", str(tmp_path / "r2"), "--quiet"])
+    assert bad.exit_code == 1 and "missing split directory 'train/'" in bad.output

@@ -1,0 +1,108 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from fieldsdk import InputError, WeightsError
+from fieldsdk.training import evaluate_split, load_config, prepare_data, train
+from fieldsdk.training.losses import refiner_loss
+from fieldsdk.weights import load_model, load_tensors
+
+from refiner_data import write_data_root
+
+TINY = {"net": {"channels": 32, "blocks": 2, "head_hidden": 16}, "optim.batch_size": 16, "optim.lr": 3e-3}
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    return write_data_root(tmp_path_factory.mktemp("refdata"))
+
+
+@pytest.fixture(scope="module")
+def prepared(data_root):
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1})
+    return cfg, prepare_data(cfg, data_root, progress=False)
+
+
+def test_configs_load_and_validate(tmp_path):
+    for name in ("mlp", "tcn", "transformer", "tcn_direct"):
+        cfg = load_config(name)
+        assert cfg.optim.lr == 1.6788e-4 and cfg.optim.weight_decay == 3.2001e-4
+        assert cfg.optim.batch_size == 64 and cfg.optim.epochs <= 60 and cfg.optim.patience == 10
+    assert load_config("transformer").features.size == 345
+    assert load_config("tcn_direct").mode == "direct"
+    bad = tmp_path / "bad.toml"
+    bad.write_text('arch = "tcn"\n[optim]\nlr = "fast"\n')
+    with pytest.raises(InputError, match="optim.lr"):
+        load_config(bad)
+    with pytest.raises(InputError, match="built in: mlp, tcn, tcn_direct, transformer"):
+        load_config("nope")
+
+
+def test_statistics_come_from_the_train_split_only(prepared):
+    cfg, (tr, va, fstats, tstats) = prepared
+    x_raw_mean = np.asarray(fstats.mean)
+    assert len(x_raw_mean) == 370
+    # standardised train features have ~zero mean on valid rows; val is standardised with train's stats
+    xt = tr.arrays["x"][tr.arrays["in_mask"]].numpy()
+    assert np.abs(xt.mean(0)).max() < 1e-3 + 0.05
+    assert torch.isfinite(tr.arrays["x"]).all() and torch.isfinite(va.arrays["x"]).all()
+    r = (tr.arrays["gt_root"] - tr.arrays["init"])[tr.arrays["tgt_mask"]].double()
+    np.testing.assert_allclose(tstats.mean, r.mean(0).numpy(), atol=1e-4)
+
+
+def test_loss_terms_vanish_for_a_perfect_prediction(prepared):
+    cfg, (tr, _, _, tstats) = prepared
+    b = tr.batch(np.arange(8))
+    mean, std = torch.tensor(tstats.mean), torch.tensor(tstats.std)
+    perfect = (b["gt_root"] - b["init"] - mean) / std
+    pred = perfect.clone().requires_grad_(True)
+    total, terms = refiner_loss(pred, b, mean, std, cfg.loss)
+    assert terms["root"] < 1e-9 and terms["velocity"] < 1e-9 and terms["acceleration"] < 1e-9
+    total.backward()
+    assert torch.isfinite(pred.grad).all()
+    worse, t2 = refiner_loss(perfect + 0.5, b, mean, std, cfg.loss)
+    assert worse > total and t2["consistency"] > terms["consistency"] and t2["reprojection"] > 0
+
+
+def test_training_lowers_the_loss_and_saves_a_model(tmp_path, data_root, prepared):
+    cfg, data = prepared
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 4, "optim.steps_per_epoch": 6})
+    s = train(cfg, data_root, tmp_path / "run", progress=False, log=lambda m: None, data=data)
+    h = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert h[-1]["train_loss"] < h[0]["train_loss"]
+    assert h[-1]["player_frames_per_s"] > 0
+    m = load_model(s["model"])
+    best = min(r["val_root_error_cm"] for r in h)
+    assert abs(m.metadata["metrics"]["val_root_error_cm"] - best) < 1e-9
+    assert m.metadata["training"]["train_data"]["sequences"] == ["train0", "train1", "train2"]
+    assert abs(evaluate_split(m, data[1])["root_error_cm"] - best) < 1e-3
+
+
+def test_resume_continues_the_same_run(tmp_path, data_root, prepared):
+    _, data = prepared
+    over = {**TINY, "optim.steps_per_epoch": 3}
+    straight = train(load_config("tcn", {**over, "optim.epochs": 3}), data_root, tmp_path / "a",
+                     progress=False, log=lambda m: None, data=data)
+    train(load_config("tcn", {**over, "optim.epochs": 2}), data_root, tmp_path / "b", progress=False,
+          log=lambda m: None, data=data)
+    resumed = train(load_config("tcn", {**over, "optim.epochs": 3}), data_root, tmp_path / "b", resume=True,
+                    progress=False, log=lambda m: None, data=data)
+    ta, _ = load_tensors(tmp_path / "a" / "last.safetensors")
+    tb, _ = load_tensors(tmp_path / "b" / "last.safetensors")
+    for k in ta:
+        torch.testing.assert_close(ta[k], tb[k], rtol=0, atol=0)
+    assert straight["best_val_root_error_cm"] == resumed["best_val_root_error_cm"]
+    with pytest.raises(WeightsError, match="different config"):
+        train(load_config("tcn", {**over, "optim.epochs": 3, "optim.lr": 1e-2}), data_root, tmp_path / "b",
+              resume=True, progress=False, log=lambda m: None, data=data)
+
+
+def test_direct_mode_and_transformer_train(tmp_path, data_root):
+    for name, over in (("tcn_direct", TINY), ("transformer", {"net": {"d_model": 32, "ffn": 32, "head_hidden": 16},
+                                                              "optim.batch_size": 16})):
+        cfg = load_config(name, {**over, "optim.epochs": 1, "optim.steps_per_epoch": 2})
+        s = train(cfg, data_root, tmp_path / name, progress=False, log=lambda m: None)
+        m = load_model(s["model"])
+        assert m.spec.mode == cfg.mode and m.spec.features.size == cfg.features.size

@@ -16,7 +16,6 @@ Cameras with first-frame-only ``R``/``t`` are read as a static camera, with a wa
 from __future__ import annotations
 
 import warnings
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,18 @@ from ..errors import InputError
 from .atomic import atomic_path
 
 REQUIRED = ("cameras", "boxes", "skel_2d", "skel_3d")
+
+#: What each per-sequence file holds, for error messages.
+CONTENTS = {
+    "cameras": "camera .npz (K, k, R, t)",
+    "boxes": "player boxes (T, N, 4) XYXY pixels",
+    "skel_2d": "BODY_25 2D keypoints (T, N, 25, 2) pixels",
+    "skel_3d": "BODY_25 relative 3D poses (T, N, 25, 3) metres, camera axes",
+    "joints_3d_gt": "ground-truth world joints (T, N, 25, 3)",
+}
+#: numpy raises many kinds of error on a damaged file (header parse: SyntaxError, tokenize
+#: errors; sizes: MemoryError; zip: BadZipFile, zlib.error, ...): each means "damaged file".
+_LOAD_ERRORS = (Exception,)
 
 
 class StaticCameraWarning(UserWarning):
@@ -40,67 +51,126 @@ def is_fifa_dir(path: Path) -> bool:
 def sequence_names(root: Path) -> list[str]:
     """Names listed in ``sequences.txt`` (or, without it, the camera files present)."""
     root = Path(root)
+    if not root.is_dir():
+        raise InputError("no such directory", file=str(root))
     listing = root / "sequences.txt"
     if listing.is_file():
-        names = [ln.strip() for ln in listing.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        try:
+            lines = listing.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"could not read ({exc})", file=str(listing)) from None
+        names = [ln.strip() for ln in lines if ln.strip() and not ln.strip().startswith("#")]
         if not names:
             raise InputError("lists no sequence", file=str(listing))
-        return names
+        bad = [n for n in names if "/" in n or "\\" in n or n in (".", "..")]
+        if bad:
+            raise InputError(f"sequence name '{bad[0]}' holds a path separator", file=str(listing))
+        return list(dict.fromkeys(names))
     cams = root / "cameras"
     if not cams.is_dir():
         raise InputError("not a FIFA-layout directory: expected sequences.txt or cameras/", file=str(root))
-    return sorted(p.stem for p in cams.glob("*.npz"))
+    names = sorted(p.stem for p in cams.glob("*.npz"))
+    if not names:
+        raise InputError("holds no camera file (*.npz) and there is no sequences.txt", file=str(cams))
+    return names
 
 
-def _load_npy(path: Path, field: str) -> np.ndarray:
-    if not path.is_file():
-        raise InputError(f"missing file (the sequence is listed in sequences.txt); expected {field}",
-                         file=str(path))
+def _load_array(path: Path) -> np.ndarray:
+    """A numeric ``.npy`` array (no pickles), or an :class:`InputError` naming the file."""
     try:
-        return np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise InputError(f"not a readable .npy array ({exc})", file=str(path)) from None
+        arr = np.load(path, allow_pickle=False)
+    except _LOAD_ERRORS as exc:
+        raise InputError(f"not a readable .npy array ({type(exc).__name__}: {exc})", file=str(path)) from None
+    if not isinstance(arr, np.ndarray):
+        arr.close()
+        raise InputError("expected a .npy array, got an .npz archive", file=str(path))
+    if arr.dtype.kind not in "biuf":
+        raise InputError(f"expected a numeric array, got dtype {arr.dtype}", file=str(path))
+    return arr
+
+
+def _missing(root: Path, sub: str, name: str) -> InputError:
+    present = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    path = root / sub / f"{name}{'.npz' if sub == 'cameras' else '.npy'}"
+    hint = "" if (root / sub).is_dir() else f" (the directory has no {sub}/; it has: {', '.join(present) or 'nothing'})"
+    return InputError(f"missing file: expected {CONTENTS[sub]} of sequence '{name}'{hint}", file=str(path))
+
+
+def _as_frames(arr: np.ndarray, field: str, path: Path, tail: tuple[int, ...], frames: int | None,
+               allow_first_only: bool = False) -> np.ndarray:
+    """Check ``arr`` is ``(T, *tail)`` or ``tail`` (one value for all frames) and return ``(T', *tail)``."""
+    spell = ", ".join(map(str, tail))
+    if arr.shape == tail:
+        arr = arr[None]
+    if arr.ndim != len(tail) + 1 or arr.shape[1:] != tail:
+        raise InputError(f"expected shape (T, {spell}), got {tuple(arr.shape)}", file=str(path), field=field)
+    if frames is not None and arr.shape[0] not in ((frames, 1) if allow_first_only else (frames,)):
+        extra = " or 1 (first frame only)" if allow_first_only else ""
+        raise InputError(f"has {arr.shape[0]} frames, expected {frames}{extra} (the sequence's boxes "
+                         "have that many)", file=str(path), field=field)
+    return arr
 
 
 def read_cameras(path: Path, frames: int | None = None, image_size=(1920, 1080)) -> Cameras:
-    """Read a FIFA camera ``.npz``; broadcast first-frame-only R, t to ``frames`` frames."""
+    """Read a FIFA camera ``.npz``.
+
+    ``K`` ``(T, 3, 3)``, ``k`` ``(T, 5)`` (or ``(T, 2)``), ``R`` ``(T, 3, 3)`` and ``t`` ``(T, 3)``;
+    single-frame ``K``/``k`` apply to every frame; first-frame-only ``R`` ``(1, 3, 3)`` / ``t``
+    ``(1, 3)`` are broadcast as a static camera with a :class:`StaticCameraWarning`.
+    ``frames`` is the expected T (from the boxes); by default ``K``'s.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError("missing camera file", file=str(path))
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise InputError("expected an .npz archive (K, k, R, t), got a single .npy array", file=str(path))
+        with z:
             data = {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise InputError(f"not a readable .npz archive ({exc})", file=str(path)) from None
+    except InputError:
+        raise
+    except _LOAD_ERRORS as exc:
+        raise InputError(f"not a readable .npz archive ({type(exc).__name__}: {exc})", file=str(path)) from None
     for key in ("K", "k", "R", "t"):
         if key not in data:
             raise InputError(f"missing array '{key}'; the file has {sorted(data)}", file=str(path), field=key)
+        if data[key].dtype.kind not in "biuf":
+            raise InputError(f"expected numbers, got dtype {data[key].dtype}", file=str(path), field=key)
     K, k, R, t = (np.asarray(data[x], dtype=np.float64) for x in ("K", "k", "R", "t"))
-    if K.ndim == 2:
-        K = K[None]
+    K = _as_frames(K, "K", path, (3, 3), None)
     T = frames if frames is not None else K.shape[0]
-    if K.shape[0] == 1 and T > 1:
+    if K.shape[0] == 1:
         K = np.repeat(K, T, axis=0)
+    K = _as_frames(K, "K", path, (3, 3), T)
     if k.ndim == 1:
-        k = np.repeat(k[None], T, axis=0)
-    if k.shape[-1] < 2:
-        raise InputError(f"expected distortion (T, 5) = (k1, k2, p1, p2, k3), got {k.shape}",
+        k = k[None]
+    if k.ndim != 2 or k.shape[1] not in (2, 4, 5, 8, 12, 14):
+        raise InputError(f"expected distortion (T, 5) = (k1, k2, p1, p2, k3), got {tuple(k.shape)}",
                          file=str(path), field="k")
-    if k.shape[-1] > 2 and np.abs(k[..., 2:]).max(initial=0) > 1e-12:
-        warnings.warn(f"{path}: tangential/k3 distortion is not modelled and is ignored", stacklevel=2)
-    if R.ndim == 2:
-        R, t = R[None], t.reshape(1, 3)
+    if k.shape[0] == 1:
+        k = np.repeat(k, T, axis=0)
+    k = _as_frames(k, "k", path, (k.shape[1],), T)
+    with np.errstate(invalid="ignore"):
+        unmodelled = np.abs(k[:, 2:]).max(initial=0) > 1e-12
+    if unmodelled:
+        warnings.warn(f"{path}: tangential/higher-order distortion (p1, p2, k3, ...) is not modelled "
+                      "and is ignored", stacklevel=2)
+    R = _as_frames(R, "R", path, (3, 3), T, allow_first_only=True)
+    t = _as_frames(t, "t", path, (3,), T, allow_first_only=True)
+    if R.shape[0] != t.shape[0]:
+        raise InputError(f"R has {R.shape[0]} frames but t has {t.shape[0]}", file=str(path), field="t")
     if R.shape[0] == 1 and T > 1:
         warnings.warn(f"{path}: R and t are given for the first frame only; treating the camera "
-                      "as static (rotation fixed over the clip)", StaticCameraWarning, stacklevel=2)
-        R, t = np.repeat(R, T, axis=0), np.repeat(t.reshape(1, 3), T, axis=0)
-    for name, arr in (("K", K), ("k", k), ("R", R), ("t", t)):
-        if arr.shape[0] != T:
-            raise InputError(f"has {arr.shape[0]} frames, expected {T}", file=str(path), field=name)
+                      "as static (rotation and position fixed over the clip)", StaticCameraWarning,
+                      stacklevel=2)
+        R, t = np.repeat(R, T, axis=0), np.repeat(t, T, axis=0)
     try:
         return Cameras(K=K, R=R, t=t, dist=k[:, :2], image_size=tuple(image_size))
     except InputError as exc:
-        raise exc.at(str(path)) from None
+        field = (exc.field or "").removeprefix("cameras.")
+        raise InputError(exc.detail, file=str(path), field={"dist": "k"}.get(field, field) or None,
+                         frame=exc.frame, player=exc.player) from None
 
 
 def read_pitch_points(path: Path) -> np.ndarray | None:
@@ -109,36 +179,55 @@ def read_pitch_points(path: Path) -> np.ndarray | None:
         return None
     try:
         pts = np.loadtxt(path, ndmin=2)
-    except ValueError as exc:
+    except (ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"expected rows of 'x y z' numbers ({exc})", file=str(path)) from None
-    if pts.shape[1] != 3:
+    if pts.size and pts.shape[1] != 3:
         raise InputError(f"expected 3 columns (x y z), got {pts.shape[1]}", file=str(path))
-    return pts
+    if not np.isfinite(pts).all():
+        raise InputError(f"expected finite numbers, got NaN/inf in row {_first_bad_row(pts)}", file=str(path))
+    return pts.reshape(-1, 3)
+
+
+def _first_bad_row(pts: np.ndarray) -> int:
+    return int(np.argmax(~np.isfinite(pts).all(-1))) + 1
 
 
 def read_sequence(root: Path, name: str, fps: float = 50.0) -> Sequence:
     """Load sequence ``name`` from a FIFA-layout directory ``root``."""
     root = Path(root)
-    if name not in sequence_names(root):
-        raise InputError(f"sequence '{name}' is not listed; available: {', '.join(sequence_names(root))}",
-                         file=str(root / "sequences.txt"))
+    names = sequence_names(root)
+    if name not in names:
+        raise InputError(f"sequence '{name}' is not in this directory; available: {', '.join(names)}",
+                         file=str(root))
     files = {d: root / d / f"{name}.npy" for d in ("boxes", "skel_2d", "skel_3d")}
-    arrays = {d: _load_npy(p, d) for d, p in files.items()}
-    T = arrays["boxes"].shape[0] if arrays["boxes"].ndim >= 1 else 0
-    cameras = read_cameras(root / "cameras" / f"{name}.npz", frames=T)
+    cam_path = root / "cameras" / f"{name}.npz"
+    if not any(p.is_file() for p in (cam_path, *files.values())):
+        raise InputError(f"sequence '{name}' is listed in sequences.txt but none of its files exist "
+                         f"(cameras/{name}.npz, boxes/{name}.npy, ...)", file=str(root))
+    for sub, path in (("cameras", cam_path), *files.items()):
+        if not path.is_file():
+            raise _missing(root, sub, name)
+    arrays = {d: _load_array(p) for d, p in files.items()}
+    b = arrays["boxes"]
+    if b.ndim != 3 or b.shape[-1] != 4 or b.shape[0] == 0:
+        raise InputError(f"expected shape (T, N, 4) with T >= 1, got {tuple(b.shape)}", file=str(files["boxes"]))
+    cameras = read_cameras(cam_path, frames=b.shape[0])
     try:
-        obs = Observations(boxes=arrays["boxes"], keypoints_2d=arrays["skel_2d"], pose_3d=arrays["skel_3d"])
+        obs = Observations(boxes=b, keypoints_2d=arrays["skel_2d"], pose_3d=arrays["skel_3d"])
     except InputError as exc:
         field = (exc.field or "").split(".")[-1]
-        mapping = {"boxes": "boxes", "keypoints_2d": "skel_2d", "pose_3d": "skel_3d"}
-        raise exc.at(str(files.get(mapping.get(field, "boxes")))) from None
+        sub = {"boxes": "boxes", "keypoints_2d": "skel_2d", "pose_3d": "skel_3d"}.get(field, "boxes")
+        raise InputError(exc.detail, file=str(files[sub]), frame=exc.frame, player=exc.player) from None
     gt_path = root / "joints_3d_gt" / f"{name}.npy"
-    gt = _load_npy(gt_path, "joints_3d_gt") if gt_path.is_file() else None
+    gt = _load_array(gt_path) if gt_path.is_file() else None
+    pp_path = root / "pitch_points.txt"
+    pitch_points = read_pitch_points(pp_path)
     try:
         return Sequence(name=name, fps=fps, cameras=cameras, observations=obs, joints_world_gt=gt,
-                        pitch_points=read_pitch_points(root / "pitch_points.txt"), source=str(root))
+                        pitch_points=pitch_points, source=str(root))
     except InputError as exc:
-        raise exc.at(str(gt_path) if exc.field == "joints_3d_gt" else str(root)) from None
+        file = {"joints_world_gt": gt_path, "pitch_points": pp_path}.get(exc.field or "", root)
+        raise InputError(exc.detail, file=str(file), frame=exc.frame, player=exc.player) from None
 
 
 def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.ndarray | None = None,

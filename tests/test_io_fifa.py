@@ -1,0 +1,244 @@
+"""The FIFA Skeletal Tracking Light 2026 layout: round trips, static cameras, clear errors."""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fieldsdk.errors import InputError
+from fieldsdk.io import fifa
+from fieldsdk.toy import toy_sequence
+
+
+@pytest.fixture()
+def fifa_dir(tmp_path: Path) -> Path:
+    seqs = [toy_sequence(frames=6, players=3, seed=0, name="clip_a"),
+            toy_sequence(frames=4, players=2, seed=1, name="clip_b")]
+    return fifa.write_fifa_dir(tmp_path / "fifa", seqs)
+
+
+def error_of(fn) -> InputError:
+    with pytest.raises(InputError) as info:
+        fn()
+    assert "\n" not in str(info.value)
+    return info.value
+
+
+def test_round_trip(fifa_dir):
+    assert fifa.sequence_names(fifa_dir) == ["clip_a", "clip_b"]
+    src = toy_sequence(frames=6, players=3, seed=0, name="clip_a")
+    back = fifa.read_sequence(fifa_dir, "clip_a")
+    for k in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(back.cameras, k), getattr(src.cameras, k))
+    for k in ("boxes", "keypoints_2d", "pose_3d", "joint_valid"):
+        np.testing.assert_array_equal(getattr(back.observations, k), getattr(src.observations, k))
+    np.testing.assert_array_equal(back.joints_world_gt, src.joints_world_gt)
+    assert back.source == str(fifa_dir)
+
+
+def test_names_without_sequences_txt_come_from_cameras(fifa_dir):
+    (fifa_dir / "sequences.txt").unlink()
+    assert fifa.sequence_names(fifa_dir) == ["clip_a", "clip_b"]
+    assert fifa.is_fifa_dir(fifa_dir) and not fifa.is_fifa_dir(fifa_dir / "boxes" / "clip_a.npy")
+
+
+def test_first_frame_only_R_t_is_a_static_camera_with_a_warning(tmp_path):
+    src = toy_sequence(frames=5, players=2)
+    src = src.model_copy(update={"cameras": src.cameras.model_copy(update={
+        "R": np.repeat(src.cameras.R[:1], 5, 0), "t": np.repeat(src.cameras.t[:1], 5, 0)})})
+    root = fifa.write_fifa_dir(tmp_path / "d", [src], static_camera=True)
+    with np.load(root / "cameras" / "toy.npz") as z:
+        assert z["R"].shape == (1, 3, 3) and z["t"].shape == (1, 3) and z["K"].shape == (5, 3, 3)
+    with pytest.warns(fifa.StaticCameraWarning, match="first frame only"):
+        cams = fifa.read_cameras(root / "cameras" / "toy.npz", frames=5)
+    np.testing.assert_array_equal(cams.R, np.repeat(src.cameras.R[:1], 5, 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")           # per-frame R, t: no warning
+        fifa.read_cameras(fifa.write_fifa_dir(tmp_path / "e", [src]) / "cameras" / "toy.npz")
+
+
+def save_cam(path: Path, **arrays) -> Path:
+    base = dict(K=np.tile(np.array([[3000.0, 0, 960], [0, 3000, 540], [0, 0, 1]]), (3, 1, 1)),
+                k=np.tile([0.3, 0.6, 0, 0, 0], (3, 1)), R=np.eye(3)[None], t=np.array([[0.0, 5, 60]]))
+    base.update(arrays)
+    np.savez(path, **{k: v for k, v in base.items() if v is not None})
+    return path
+
+
+@pytest.mark.parametrize("arrays,field,match", [
+    (dict(R=None), "R", "missing array 'R'"),
+    (dict(K=np.zeros((3, 3, 4))), "K", r"expected shape \(T, 3, 3\)"),
+    (dict(k=np.zeros((3, 1))), "k", "expected distortion"),
+    (dict(R=np.tile(np.eye(3), (2, 1, 1))), "R", "has 2 frames, expected 3 or 1"),
+    (dict(t=np.zeros((1, 4))), "t", r"expected shape \(T, 3\)"),
+    (dict(R=np.diag([1.0, 1, -1])[None]), "R", "not a rotation"),
+    (dict(K=np.tile(np.diag([0.0, 3000, 1]), (3, 1, 1))), "K", "not an invertible"),
+    (dict(k=np.tile([np.nan, 0, 0, 0, 0], (3, 1))), "k", "finite"),
+    (dict(t=np.array(["a", "b", "c"])), "t", "expected numbers"),
+])
+def test_bad_camera_files_name_file_and_field(tmp_path, arrays, field, match):
+    path = save_cam(tmp_path / "c.npz", **arrays)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", fifa.StaticCameraWarning)
+        err = error_of(lambda: fifa.read_cameras(path, frames=3))
+    assert err.file == str(path) and err.field == field
+    assert re.search(match, str(err)), str(err)
+
+
+def test_camera_frames_must_match_the_boxes(tmp_path):
+    path = save_cam(tmp_path / "c.npz")
+    err = error_of(lambda: fifa.read_cameras(path, frames=7))
+    assert err.field == "K" and "expected 7" in str(err)
+
+
+def test_tangential_distortion_warns(tmp_path):
+    path = save_cam(tmp_path / "c.npz", k=np.tile([0.3, 0.6, 0.01, 0, 0], (3, 1)), R=np.tile(np.eye(3), (3, 1, 1)),
+                    t=np.tile([0.0, 5, 60], (3, 1)))
+    with pytest.warns(UserWarning, match="not modelled"):
+        fifa.read_cameras(path)
+
+
+def test_missing_file_names_it(fifa_dir):
+    (fifa_dir / "skel_3d" / "clip_b.npy").unlink()
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_b"))
+    assert err.file == str(fifa_dir / "skel_3d" / "clip_b.npy") and "missing file" in str(err)
+    (fifa_dir / "cameras" / "clip_a.npz").unlink()
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(fifa_dir / "cameras" / "clip_a.npz")
+
+
+def test_sequence_listed_but_absent(fifa_dir):
+    (fifa_dir / "sequences.txt").write_text("clip_a\nclip_c\n")
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_c"))
+    assert "listed in sequences.txt but none of its files exist" in str(err)
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_x"))
+    assert "available: clip_a, clip_c" in str(err)
+
+
+def test_empty_listing_and_not_a_directory(tmp_path, fifa_dir):
+    (fifa_dir / "sequences.txt").write_text("# nothing\n\n")
+    assert "lists no sequence" in str(error_of(lambda: fifa.sequence_names(fifa_dir)))
+    assert "no such directory" in str(error_of(lambda: fifa.sequence_names(tmp_path / "nope")))
+    (tmp_path / "empty").mkdir()
+    assert "not a FIFA-layout" in str(error_of(lambda: fifa.sequence_names(tmp_path / "empty")))
+
+
+@pytest.mark.parametrize("content", [b"", b"garbage bytes", b"\x93NUMPY\x01\x00trunc"])
+def test_corrupt_npy_names_file(fifa_dir, content):
+    path = fifa_dir / "boxes" / "clip_a.npy"
+    path.write_bytes(content)
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(path) and "not a readable .npy" in str(err)
+
+
+def test_npy_where_npz_expected_and_back(fifa_dir):
+    cam = fifa_dir / "cameras" / "clip_a.npz"
+    with open(cam, "wb") as fh:
+        np.save(fh, np.zeros(3))
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(cam) and "got a single .npy array" in str(err)
+    boxes = fifa_dir / "boxes" / "clip_b.npy"
+    with open(boxes, "wb") as fh:
+        np.savez(fh, a=np.zeros(3))
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_b"))
+    assert err.file == str(boxes) and "got an .npz archive" in str(err)
+
+
+def test_truncated_npy_and_corrupt_npz(fifa_dir):
+    path = fifa_dir / "skel_2d" / "clip_a.npy"
+    path.write_bytes(path.read_bytes()[:-100])
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(path)
+    cam = fifa_dir / "cameras" / "clip_b.npz"
+    cam.write_bytes(cam.read_bytes()[:50])
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_b"))
+    assert err.file == str(cam) and "not a readable .npz" in str(err)
+
+
+def test_pickled_object_arrays_are_refused(fifa_dir):
+    path = fifa_dir / "boxes" / "clip_a.npy"
+    np.save(path, np.array([{"evil": 1}], dtype=object), allow_pickle=True)
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(path) and "pickled" in str(err)
+
+
+@pytest.mark.parametrize("sub,shape", [("boxes", (6, 3, 5)), ("skel_2d", (6, 3, 25, 3)),
+                                       ("skel_3d", (6, 2, 25, 3)), ("joints_3d_gt", (5, 3, 25, 3))])
+def test_wrong_shapes_name_the_file(fifa_dir, sub, shape):
+    path = fifa_dir / sub / "clip_a.npy"
+    np.save(path, np.zeros(shape))
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(path) and "expected shape" in str(err)
+
+
+def test_bad_values_name_file_frame_player(fifa_dir):
+    path = fifa_dir / "boxes" / "clip_a.npy"
+    b = np.load(path)
+    b[4, 2, 0] = b[4, 2, 2] + 10
+    np.save(path, b)
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert (err.file, err.frame, err.player) == (str(path), 4, 2) and "negative size" in str(err)
+
+
+def test_bad_pitch_points(fifa_dir):
+    (fifa_dir / "pitch_points.txt").write_text("1 2\n3 4\n")
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(fifa_dir / "pitch_points.txt") and "3 columns" in str(err)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_property_damaged_files_fail_cleanly(fifa_dir, data):
+    """Flipping, cutting or inserting bytes in any file loads or gives an InputError naming a file."""
+    files = sorted(p for p in fifa_dir.rglob("*") if p.is_file())
+    path = data.draw(st.sampled_from(files))
+    raw = bytearray(path.read_bytes())
+    original = bytes(raw)
+    pos = data.draw(st.integers(0, max(len(raw) - 1, 0)))
+    how = data.draw(st.sampled_from(["flip", "cut", "insert"]))
+    if how == "flip" and raw:
+        raw[pos] ^= data.draw(st.integers(1, 255))
+    elif how == "cut":
+        raw = raw[:pos]
+    else:
+        raw[pos:pos] = data.draw(st.binary(min_size=1, max_size=8))
+    path.write_bytes(bytes(raw))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for name in fifa.sequence_names(fifa_dir):
+                fifa.read_sequence(fifa_dir, name)
+    except InputError as exc:
+        assert exc.file is not None and "\n" not in str(exc)
+    finally:
+        path.write_bytes(original)
+
+
+# -- the real data (skipped when ../shared/data is absent) -----------------------------------
+def test_real_cameras_read_as_static(fifa_camera_files):
+    for path in fifa_camera_files:
+        with pytest.warns(fifa.StaticCameraWarning):
+            cams = fifa.read_cameras(path)
+        with np.load(path) as z:
+            T = z["K"].shape[0]
+            np.testing.assert_array_equal(cams.K, z["K"])
+            np.testing.assert_array_equal(cams.dist, z["k"][:, :2])
+            np.testing.assert_array_equal(cams.R, np.repeat(z["R"], T, 0))
+        assert cams.num_frames == T and 11.0 < cams.centers[0, 2] < 20.0     # README: z 11.8-19.0 m
+
+
+def test_real_directory_without_skeletons_says_which_file_is_missing(shared_data):
+    root = shared_data / "fifa-light-2026"
+    if (root / "skel_2d").is_dir():
+        pytest.skip("this copy of the data has skel_2d/")
+    names = fifa.sequence_names(root)
+    assert len(names) == 16
+    err = error_of(lambda: fifa.read_sequence(root, names[0]))
+    assert err.file == str(root / "skel_2d" / f"{names[0]}.npy")
+    assert "missing file" in str(err) and "has: boxes, cameras" in str(err)

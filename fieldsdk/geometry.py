@@ -21,8 +21,16 @@ from .validity import Invalid
 
 Tensor = torch.Tensor
 
-#: ``|d_z|`` below which a world ray counts as parallel to the pitch plane.
+#: ``|d_z| / |d|`` (sine of the elevation angle) below which a world ray counts as parallel
+#: to the pitch plane.
 PARALLEL_EPS = 1e-9
+
+
+def _finite_points(x: Tensor) -> tuple[Tensor, Tensor]:
+    """``(mask (*, N), x with non-finite rows zeroed)``: NaN rows must not reach shared parameters,
+    where ``NaN * 0`` in a backward pass would poison the gradient of every other point."""
+    finite = torch.isfinite(x).all(-1)
+    return finite, torch.where(finite[..., None], x, torch.zeros_like(x))
 
 
 def _intrinsics(K: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -65,8 +73,11 @@ def project_camera(X_cam: Tensor, K: Tensor, dist: Tensor) -> Tensor:
     Points at or behind the camera (z <= 0) give non-finite or meaningless pixels: check
     ``X_cam[..., 2] > 0`` where it matters.
     """
-    uv = _kornia_project(X_cam, K[..., None, :, :])
-    return _kornia_distort(uv, K, _opencv_dist(dist))
+    finite, X_safe = _finite_points(X_cam)
+    X_safe = torch.where(finite[..., None], X_safe, torch.ones_like(X_safe))
+    uv = _kornia_project(X_safe, K[..., None, :, :])
+    uv = _kornia_distort(uv, K, _opencv_dist(dist))
+    return torch.where(finite[..., None], uv, torch.full_like(uv, float("nan")))
 
 
 def project_world(X_world: Tensor, K: Tensor, R: Tensor, t: Tensor, dist: Tensor) -> Tensor:
@@ -74,46 +85,101 @@ def project_world(X_world: Tensor, K: Tensor, R: Tensor, t: Tensor, dist: Tensor
     return project_camera(world_to_camera(X_world, R, t), K, dist)
 
 
+def distortion_fold_radius(dist: Tensor) -> Tensor:
+    """Undistorted radius ``(*,)`` where the radial model stops being monotonic (``inf`` if never).
+
+    ``r_d = r (1 + k1 r^2 + k2 r^4)`` has ``dr_d/dr = 1 + 3 k1 s + 5 k2 s^2`` with ``s = r^2``;
+    this is the square root of its smallest positive root in ``s``. Beyond it the model folds
+    back (several undistorted points share one pixel), so only ``[0, fold)`` is invertible.
+    """
+    k1, k2 = dist[..., 0], dist[..., 1]
+    a, b = 5.0 * k2, 3.0 * k1
+    disc = b * b - 4.0 * a
+    sq = torch.sqrt(disc.clamp(min=0))
+    q = -0.5 * (b + torch.where(b < 0, -sq, sq))          # stable roots q / a and 1 / q of a s^2 + b s + 1
+    inf = torch.full_like(b, float("inf"))
+    one = torch.ones_like(b)
+    s1 = torch.where(a != 0, q / torch.where(a != 0, a, one), inf)
+    s2 = torch.where(q != 0, 1.0 / torch.where(q != 0, q, one), inf)
+    s1 = torch.where((s1 > 0) & (disc >= 0), s1, inf)
+    s2 = torch.where((s2 > 0) & (disc >= 0), s2, inf)
+    return torch.sqrt(torch.minimum(s1, s2))
+
+
 def undistort_normalized(
-    xy_d: Tensor, dist: Tensor, iters: int = 30, tol: float = 1e-13
+    xy_d: Tensor, dist: Tensor, iters: int = 60, tol: float = 1e-13
 ) -> tuple[Tensor, Tensor]:
     """Invert radial distortion exactly: ``(*, N, 2)`` distorted -> undistorted, and a bool ok ``(*, N)``.
 
-    Solves ``r (1 + k1 r^2 + k2 r^4) = r_d`` for the undistorted radius by Newton's method
-    from ``r = r_d`` (no gradient), then takes one differentiable Newton step from the
-    converged root, which carries the exact implicit derivative. ``ok`` is False where
-    the solve did not converge or the model folds over (derivative <= 0), i.e. the pixel
-    has no unique undistorted preimage.
+    Solves ``r (1 + k1 r^2 + k2 r^4) = r_d`` for the undistorted radius on the monotonic
+    branch ``[0, fold)`` (:func:`distortion_fold_radius`) with a bracketed Newton method
+    (bisection where a Newton step would leave the bracket, so it converges for any
+    ``k1, k2``, including ``k2 < 0`` and ``k1`` near 1), without gradient; then it takes one
+    differentiable Newton step from the converged root, which carries the exact implicit
+    derivative, so ``gradcheck`` holds through it. ``ok`` is False where the input is not
+    finite or the pixel lies beyond the model's fold (no undistorted preimage); the output
+    there is ``NaN`` and passes no gradient (so one bad point does not poison the gradient
+    of a distortion shared with others).
     """
     k1, k2 = dist[..., 0, None], dist[..., 1, None]
+    shape = torch.broadcast_shapes(xy_d.shape[:-1], k1.shape)
+    finite, xy_d = _finite_points(xy_d.expand(*shape, 2))
     rd = torch.linalg.vector_norm(xy_d, dim=-1)
+    eps = torch.finfo(rd.dtype).eps
+    tol = max(tol, 4 * eps)
 
     def f_df(r):
         r2 = r * r
         return r * (1 + k1 * r2 + k2 * r2 * r2) - rd, 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
 
     with torch.no_grad():
-        r = rd.detach().clone()
+        fold = distortion_fold_radius(dist)[..., None].expand(shape)
+        s_fold = fold * fold
+        rd_max = torch.where(torch.isfinite(fold), fold * (1 + k1 * s_fold + k2 * s_fold * s_fold),
+                             torch.full_like(rd, float("inf")))
+        # without a fold, g(r) >= m r with m = min_s (1 + k1 s + k2 s^2) > 0, so r <= rd / m
+        k1b, k2b = k1.expand_as(rd), k2.expand_as(rd)
+        m = torch.where((k1b < 0) & (k2b > 0), 1 - k1b * k1b / (4 * k2b.clamp(min=1e-300)),
+                        torch.ones_like(rd)).clamp(min=1e-12)
+        inside = finite & (rd <= rd_max)
+        lo = torch.zeros_like(rd)
+        hi = torch.where(torch.isfinite(fold), fold, rd / m * (1 + 1e-12) + 1e-300)
+        hi = torch.where(inside, hi, torch.zeros_like(rd))
+        r = torch.where(inside & (rd <= hi), rd, 0.5 * hi)
         for _ in range(iters):
             f, df = f_df(r)
-            step = f / torch.where(df.abs() > 1e-12, df, torch.ones_like(df))
-            r = r - step
-            if bool((step.abs() <= tol * (1 + r.abs())).all()):
+            lo = torch.where(f < 0, r, lo)
+            hi = torch.where(f > 0, r, hi)
+            newton = r - f / torch.where(df > 0, df, torch.ones_like(df))
+            take = (df > 0) & (newton >= lo) & (newton <= hi)
+            r_new = torch.where(take, newton, 0.5 * (lo + hi))
+            step = (r_new - r).abs()
+            r = r_new
+            done = (step <= tol * (1 + r)) | ((hi - lo) <= tol * (1 + r)) | ~inside
+            if bool(done.all()):
                 break
         f, df = f_df(r)
-        ok = torch.isfinite(r) & (df > 0) & (r >= 0) & (f.abs() <= 1e-9 * (1 + rd))
-        r0 = torch.where(ok, r, rd)
+        ok = inside & torch.isfinite(r) & (df > 0) & (f.abs() <= 64 * eps * (1 + rd))
+        r0 = torch.where(ok, r, torch.zeros_like(rd))
     f, df = f_df(r0)
     r = r0 - f / torch.where(ok, df, torch.ones_like(df))
     # scale = r / rd, with its limit 1 at the centre
-    small = rd < 1e-12
+    small = rd <= torch.finfo(rd.dtype).tiny
     scale = torch.where(small, torch.ones_like(rd), r / torch.where(small, torch.ones_like(rd), rd))
-    return xy_d * scale[..., None], ok
+    xy = xy_d * scale[..., None]
+    return torch.where(ok[..., None], xy, torch.full_like(xy, float("nan"))), ok
 
 
 def undistort_pixels(uv: Tensor, K: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
-    """Distorted pixels ``(*, N, 2)`` -> undistorted normalised coordinates ``(*, N, 2)``, ok ``(*, N)``."""
-    return undistort_normalized(pixels_to_normalized(uv, K), dist)
+    """Distorted pixels ``(*, N, 2)`` -> undistorted normalised coordinates ``(*, N, 2)``, ok ``(*, N)``.
+
+    ``ok`` is False (and the output NaN) for non-finite pixels and pixels beyond the fold of
+    the distortion model; see :func:`undistort_normalized`.
+    """
+    finite, uv_safe = _finite_points(uv)
+    xy, ok = undistort_normalized(pixels_to_normalized(uv_safe, K), dist)
+    ok = ok & finite
+    return torch.where(ok[..., None], xy, torch.full_like(xy, float("nan"))), ok
 
 
 def pixel_rays(uv: Tensor, K: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
@@ -122,14 +188,20 @@ def pixel_rays(uv: Tensor, K: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
     return torch.cat((xy, torch.ones_like(xy[..., :1])), dim=-1), ok
 
 
+def _nan_rows(y: Tensor, finite: Tensor) -> Tensor:
+    return torch.where(finite[..., None], y, torch.full_like(y, float("nan")))
+
+
 def world_to_camera(X: Tensor, R: Tensor, t: Tensor) -> Tensor:
-    """``(*, N, 3)`` world points -> camera frame, ``R X + t``."""
-    return X @ R.transpose(-1, -2) + t[..., None, :]
+    """``(*, N, 3)`` world points -> camera frame, ``R X + t`` (NaN rows stay NaN, pass no gradient)."""
+    finite, X = _finite_points(X)
+    return _nan_rows(X @ R.transpose(-1, -2) + t[..., None, :], finite)
 
 
 def camera_to_world(X: Tensor, R: Tensor, t: Tensor) -> Tensor:
-    """``(*, N, 3)`` camera-frame points -> world, ``R^T (X - t)``."""
-    return (X - t[..., None, :]) @ R
+    """``(*, N, 3)`` camera-frame points -> world, ``R^T (X - t)`` (NaN rows stay NaN, pass no gradient)."""
+    finite, X = _finite_points(X)
+    return _nan_rows((X - t[..., None, :]) @ R, finite)
 
 
 def camera_center(R: Tensor, t: Tensor) -> Tensor:
@@ -154,19 +226,31 @@ def intersect_ground(
 
     Returns:
         ``q_world`` ``(*, N, 3)``, ``q_cam`` ``(*, N, 3)``, and ``code`` ``(*, N)`` uint8 with
-        :class:`~fieldsdk.validity.Invalid` ``RAY_PARALLEL`` or ``BEHIND_CAMERA`` where the
-        ray has no forward hit (the points there are NaN).
+        :class:`~fieldsdk.validity.Invalid` ``NON_FINITE`` (NaN/inf ray), ``RAY_PARALLEL``
+        (``|d_z| < PARALLEL_EPS |d|``) or ``BEHIND_CAMERA`` where the ray has no forward hit.
+        The points there are NaN, and they pass no gradient (a NaN hit of one player does not
+        poison the gradient of the camera shared with the others).
     """
     C = camera_center(R, t)[..., None, :]                      # (*, 1, 3)
-    d_world = rays_cam @ R                                     # R^T d, (*, N, 3)
+    finite = torch.isfinite(rays_cam).all(-1)
+    # NaN rays are zeroed before they meet R: NaN * 0 in the matmul's backward would poison R's grad
+    r_safe = torch.where(finite[..., None], rays_cam, torch.zeros_like(rays_cam))
+    d_world = r_safe @ R                                       # R^T d, (*, N, 3)
+    finite = finite & torch.isfinite(d_world).all(-1)
     dz = d_world[..., 2]
-    parallel = dz.abs() < PARALLEL_EPS
-    lam = (height - C[..., 2]) / torch.where(parallel, torch.ones_like(dz), dz)
-    behind = ~parallel & ~(lam > 0)
-    code = torch.zeros(lam.shape, dtype=torch.uint8, device=lam.device)
-    code = torch.where(parallel, torch.tensor(int(Invalid.RAY_PARALLEL), dtype=torch.uint8), code)
-    code = torch.where(behind, torch.tensor(int(Invalid.BEHIND_CAMERA), dtype=torch.uint8), code)
-    lam = torch.where(code == 0, lam, torch.full_like(lam, float("nan")))
-    q_world = C + lam[..., None] * d_world
-    q_cam = lam[..., None] * rays_cam
+    parallel = finite & (dz.abs() < PARALLEL_EPS * torch.linalg.vector_norm(d_world, dim=-1))
+    one = torch.ones_like(dz)
+    lam = (height - C[..., 2]) / torch.where(parallel | ~finite, one, dz)
+    lam = lam.expand(dz.shape) if lam.shape != dz.shape else lam
+    behind = finite & ~parallel & ~(lam > 0)
+    code = torch.zeros(dz.shape, dtype=torch.uint8, device=dz.device)
+    code = code.masked_fill(~finite, int(Invalid.NON_FINITE))
+    code = code.masked_fill(parallel, int(Invalid.RAY_PARALLEL))
+    code = code.masked_fill(behind, int(Invalid.BEHIND_CAMERA))
+    good = code == 0
+    lam_safe = torch.where(good, lam, torch.zeros_like(lam))
+    d_safe = torch.where(finite[..., None], d_world, torch.zeros_like(d_world))
+    nan = torch.tensor(float("nan"), dtype=dz.dtype, device=dz.device)
+    q_world = torch.where(good[..., None], C + lam_safe[..., None] * d_safe, nan)
+    q_cam = torch.where(good[..., None], lam_safe[..., None] * r_safe, nan)
     return q_world, q_cam, code

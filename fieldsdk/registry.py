@@ -5,13 +5,26 @@ their hooks, and looks stages up by kind and name with errors that list what exi
 installed plugin; a comma-separated list of distribution names loads only those; an empty
 string loads none. fieldsdk's own built-ins (distribution ``fieldsdk``) always load, through
 the same entry-point group.
+
+Checks at load time (each a :class:`~fieldsdk.errors.PluginError` naming the package):
+
+* a function called ``register_*`` that is not one of the four hooks (a misspelt hook,
+  e.g. ``register_initialisers``), or a hook function not marked ``@fieldsdk.hookimpl``;
+* a hook implementation whose arguments do not match the spec (pluggy's own check);
+* a registered class that is not a subclass of its kind's base, has no ``name``, or whose
+  ``Config`` is not a :class:`~fieldsdk.stages.StageConfig` forbidding extra fields;
+* two stages of one kind with the same name.
 """
 
 from __future__ import annotations
 
+import difflib
 import importlib.metadata as md
+import inspect
 import os
+import re
 import threading
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,11 +32,24 @@ import pluggy
 
 from . import hookspecs
 from .errors import PluginError
-from .stages import STAGE_BASES, Stage
+from .stages import STAGE_BASES, Stage, StageConfig
 
 ENTRY_POINT_GROUP = "fieldsdk"
 ENV_LOAD = "FIELDSDK_LOAD_PLUGINS"
 BUILTIN_DIST = "fieldsdk"
+
+
+def normalize_dist(name: str) -> str:
+    """PEP 503 normalised distribution name: ``Fieldsdk_Example.Plugin`` -> ``fieldsdk-example-plugin``."""
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def selected_distributions() -> set[str] | None:
+    """Normalised names from ``FIELDSDK_LOAD_PLUGINS`` (None: load every installed plugin)."""
+    selected = os.environ.get(ENV_LOAD)
+    if selected is None:
+        return None
+    return {normalize_dist(s.strip()) for s in selected.split(",") if s.strip()}
 
 
 @dataclass(frozen=True)
@@ -41,6 +67,27 @@ class PluginInfo:
         return (self.cls.description or (self.cls.__doc__ or "").strip().split("\n")[0]).strip()
 
 
+def _check_hook_names(plugin: Any, label: str) -> None:
+    """Misspelt or unmarked hooks are errors, not silent no-ops."""
+    own_module = getattr(plugin, "__name__", None) if inspect.ismodule(plugin) else None
+    marker = f"{hookspecs.PROJECT}_impl"
+    for attr in dir(plugin):
+        if not attr.startswith("register_"):
+            continue
+        fn = getattr(plugin, attr, None)
+        if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
+            continue
+        if attr in hookspecs.HOOK_KINDS:
+            if not hasattr(fn, marker):
+                raise PluginError(f"plugin {label}: {attr} is not marked with @fieldsdk.hookimpl, so "
+                                  "it would never be called")
+            continue
+        close = difflib.get_close_matches(attr, list(hookspecs.HOOK_KINDS), n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]}? " if close else ""
+        raise PluginError(f"plugin {label}: unknown hook {attr}; {hint}hooks are: "
+                          f"{', '.join(hookspecs.HOOK_KINDS)}")
+
+
 class Registry:
     """Stage classes by ``(kind, name)``, built from a pluggy manager."""
 
@@ -54,31 +101,46 @@ class Registry:
     def add_plugin(self, plugin: Any, name: str | None = None, package: str = "<local>",
                    version: str = "") -> None:
         """Register a plugin object or module in-process (what entry points do for installs)."""
+        label = f"'{name or getattr(plugin, '__name__', plugin)}' from {package}"
+        _check_hook_names(plugin, label)
         try:
             self.pm.register(plugin, name=name)
+        except ValueError as exc:  # already registered under this name / object
+            raise PluginError(f"plugin {label}: {exc}") from None
+        except pluggy.PluginValidationError as exc:
+            raise PluginError(f"plugin {label}: {exc}") from None
+        try:
             self.pm.check_pending()
-        except (pluggy.PluginValidationError, ValueError) as exc:
+        except pluggy.PluginValidationError as exc:
             self.pm.unregister(plugin)
-            raise PluginError(f"plugin {name or plugin!r} from {package}: {exc}") from None
+            raise PluginError(f"plugin {label}: {exc}") from None
         self._sources[plugin] = (package, version)
         self._stages = None
 
     def load_entry_points(self) -> None:
-        selected = os.environ.get(ENV_LOAD)
-        wanted = None if selected is None else {s.strip() for s in selected.split(",") if s.strip()}
+        """Load the ``fieldsdk`` entry points that ``FIELDSDK_LOAD_PLUGINS`` selects."""
+        wanted = selected_distributions()
+        seen: set[str] = set()
         for ep in md.entry_points(group=ENTRY_POINT_GROUP):
             dist = ep.dist.name if ep.dist is not None else "<unknown>"
             version = ep.dist.version if ep.dist is not None else ""
-            if dist != BUILTIN_DIST and wanted is not None and dist not in wanted:
+            seen.add(normalize_dist(dist))
+            if normalize_dist(dist) != BUILTIN_DIST and wanted is not None and normalize_dist(dist) not in wanted:
                 continue
             if self.pm.get_plugin(f"{dist}:{ep.name}") is not None:
-                continue
+                continue  # the same distribution found twice on sys.path
             try:
                 module = ep.load()
             except Exception as exc:  # a broken third-party plugin must say who it is
                 raise PluginError(f"could not load plugin '{ep.name}' from {dist} "
                                   f"({ep.value}): {type(exc).__name__}: {exc}") from exc
             self.add_plugin(module, name=f"{dist}:{ep.name}", package=dist, version=version)
+        if wanted:
+            unknown = sorted(wanted - seen)
+            if unknown:
+                warnings.warn(f"{ENV_LOAD} names {', '.join(unknown)}, which provide no fieldsdk "
+                              f"plugin; installed plugin distributions: {', '.join(sorted(seen))}",
+                              stacklevel=2)
 
     # -- lookup ------------------------------------------------------------------------
     def _collect(self) -> dict[tuple[str, str], PluginInfo]:
@@ -89,18 +151,22 @@ class Registry:
                 package, version = self._sources.get(impl.plugin, ("<local>", ""))
 
                 def register(cls: type, _kind=kind, _base=base, _pkg=package, _ver=version) -> None:
-                    if not (isinstance(cls, type) and issubclass(cls, _base)):
-                        raise PluginError(f"{_pkg} registered {cls!r} as a {_kind}; expected a "
-                                          f"subclass of fieldsdk.stages.{_base.__name__}")
-                    if not cls.name:
-                        raise PluginError(f"{_pkg}: {cls.__name__} has no 'name'")
+                    _check_stage_class(cls, _kind, _base, _pkg)
                     key = (_kind, cls.name)
                     if key in stages:
+                        known = ", ".join(sorted(n for k, n in stages if k == _kind))
                         raise PluginError(f"duplicate {_kind} '{cls.name}': registered by "
-                                          f"{stages[key].package} and {_pkg}")
+                                          f"{stages[key].package} ({stages[key].cls.__qualname__}) and "
+                                          f"{_pkg} ({cls.__qualname__}); {_kind}s so far: {known}")
                     stages[key] = PluginInfo(_kind, cls.name, cls, _pkg, _ver)
 
-                impl.function(register=register)
+                try:
+                    impl.function(register=register)
+                except PluginError:
+                    raise
+                except Exception as exc:
+                    raise PluginError(f"{hook_name} of {impl.plugin_name} ({package}) failed: "
+                                      f"{type(exc).__name__}: {exc}") from exc
         return stages
 
     @property
@@ -121,11 +187,28 @@ class Registry:
         try:
             return self.stages[(kind, name)]
         except KeyError:
-            known = ", ".join(self.names(kind)) or "(none installed)"
-            raise PluginError(f"unknown {kind} '{name}'; available: {known}") from None
+            names = self.names(kind)
+            close = difflib.get_close_matches(name, names, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            known = ", ".join(names) or "(none installed)"
+            raise PluginError(f"unknown {kind} '{name}'{hint}; available: {known}") from None
 
     def create(self, kind: str, name: str, config: Any = None) -> Stage:
         return self.get(kind, name).cls(config)
+
+
+def _check_stage_class(cls: Any, kind: str, base: type, package: str) -> None:
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise PluginError(f"{package} registered {cls!r} as a {kind}; expected a subclass of "
+                          f"fieldsdk.stages.{base.__name__}")
+    if not cls.name or not isinstance(cls.name, str):
+        raise PluginError(f"{package}: {kind} {cls.__qualname__} has no 'name'")
+    config = getattr(cls, "Config", None)
+    if not (isinstance(config, type) and issubclass(config, StageConfig)):
+        raise PluginError(f"{package}: {kind} '{cls.name}' Config must subclass fieldsdk.StageConfig")
+    if config.model_config.get("extra") != "forbid":
+        raise PluginError(f"{package}: {kind} '{cls.name}' Config must forbid extra fields "
+                          "(keep StageConfig's model_config)")
 
 
 _lock = threading.Lock()

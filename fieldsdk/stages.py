@@ -9,12 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from .data import Cameras, Sequence
+from .errors import PluginError
 
 
 class StageConfig(BaseModel):
@@ -29,15 +30,55 @@ class Stage:
     description: ClassVar[str] = ""
     Config: ClassVar[type[StageConfig]] = StageConfig
 
+    #: Set by a front end (the CLI sets a progress bar): ``progress(done, total)`` in frames.
+    progress: Callable[[int, int], None] | None = None
+
+    def report_progress(self, done: int, total: int) -> None:
+        """A slow stage calls this as it goes (e.g. per chunk of frames); a no-op by default."""
+        if self.progress is not None:
+            self.progress(int(done), int(total))
+
     def __init__(self, config: StageConfig | dict[str, Any] | None = None) -> None:
         if isinstance(config, self.Config):
             self.config = config
-        else:
+            return
+        if config is not None and not isinstance(config, (dict, BaseModel)):
+            raise PluginError(f"{self.kind} '{self.name}' config must be a mapping, got "
+                              f"{type(config).__name__}")
+        if isinstance(config, BaseModel):
+            config = config.model_dump()
+        try:
             self.config = self.Config.model_validate(dict(config or {}))
+        except ValidationError as exc:
+            raise config_error(self.kind, self.name, self.Config, exc) from None
 
     def describe(self) -> dict[str, Any]:
-        """What goes into a result's metadata about this stage."""
-        return {"name": self.name, "config": self.config.model_dump(mode="json")}
+        """What goes into a result's metadata about this stage: name, package, version, config."""
+        from .registry import get_registry
+
+        out: dict[str, Any] = {"name": self.name}
+        info = get_registry().stages.get((self.kind, self.name))
+        if info is not None and info.cls is type(self):
+            out.update(package=info.package, version=info.version)
+        out["config"] = self.config.model_dump(mode="json")
+        return out
+
+
+def config_error(kind: str, name: str, config_cls: type[BaseModel], exc: ValidationError) -> PluginError:
+    """One-line :class:`PluginError` for a config that failed validation, listing the fields."""
+    e = exc.errors()[0]
+    field = ".".join(str(p) for p in e["loc"]) or "(config)"
+    fields = ", ".join(f"{n}: {_type_name(f.annotation)} = {f.default!r}" if not f.is_required()
+                       else f"{n}: {_type_name(f.annotation)} (required)"
+                       for n, f in config_cls.model_fields.items()) or "(none)"
+    got = "" if e["type"] in ("missing", "extra_forbidden") else f", got {e.get('input')!r}"
+    return PluginError(f"{kind} '{name}' config field '{field}': {e['msg']}{got}; its fields are: {fields}")
+
+
+def _type_name(annotation: Any) -> str:
+    if isinstance(annotation, type):
+        return annotation.__name__
+    return str(annotation).replace("typing.", "")
 
 
 @dataclass

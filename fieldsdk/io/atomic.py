@@ -9,6 +9,21 @@ from pathlib import Path
 from typing import Iterator
 
 
+def _default_mode() -> int:
+    """``0o666`` less the process umask: what ``open(path, "w")`` would have given the file."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _temp_beside(target: Path) -> str:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    os.close(fd)
+    os.chmod(tmp, _default_mode())   # mkstemp makes 0600; outputs should be ordinary files
+    return tmp
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[str]:
     """Yield a temporary path beside ``target``; on normal exit it replaces ``target``.
@@ -17,13 +32,35 @@ def atomic_path(target: str | os.PathLike) -> Iterator[str]:
     failed run never leaves a half-written output.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
-    os.close(fd)
+    tmp = _temp_beside(target)
     try:
         yield tmp
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_paths(targets: "list[str | os.PathLike]") -> Iterator[list[str]]:
+    """Like :func:`atomic_path` for several files: all of them appear only if every write succeeds.
+
+    Temporary siblings are renamed into place one after another once the block has finished
+    without error; on any exception every temporary file is removed and no target is touched.
+    """
+    paths = [Path(t) for t in targets]
+    if len(set(p.resolve() for p in paths)) != len(paths):
+        raise ValueError(f"duplicate output paths in {[str(p) for p in paths]}")
+    tmps: list[str] = []
+    try:
+        for p in paths:
+            tmps.append(_temp_beside(p))
+        yield list(tmps)
+        for tmp, p in zip(tmps, paths):
+            os.replace(tmp, p)
+    except BaseException:
+        for tmp in tmps:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
         raise

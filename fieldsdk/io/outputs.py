@@ -1,20 +1,32 @@
-"""Result writers: ``.npz``, ``.json`` and the FIFA challenge ``submission.npz``. All atomic."""
+"""Result writers: ``.npz``, ``.json`` and the FIFA challenge ``submission.npz``. All atomic.
+
+A result ``.npz`` holds ``joints_world`` ``(T, N, 25, 3)`` float32 (NaN where invalid),
+``root_cam`` and ``root_init_cam`` ``(T, N, 3)`` float32, ``valid`` ``(T, N)`` bool,
+``invalid_reason`` ``(T, N)`` uint8 and ``metadata``: a JSON string with the sequence,
+fps, player ids, the plugins used (name, package, version, config), the fieldsdk version,
+the reason-code legend and the run summary. ``.json`` holds the same as one document.
+No pickles anywhere: read with :func:`read_result_npz`.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
 from ..errors import InputError
-from .atomic import atomic_path
+from ..validity import Invalid
+from .atomic import atomic_path, atomic_paths
 
 if TYPE_CHECKING:
     from ..result import Result
 
 FORMATS = ("npz", "json", "fifa-submission")
+RESULT_FORMAT = "fieldsdk.result"
+RESULT_VERSION = 1
+SUFFIX = {"npz": ".npz", "json": ".json", "fifa-submission": ".npz"}
 
 
 def _nan_to_none(a: np.ndarray):
@@ -23,58 +35,128 @@ def _nan_to_none(a: np.ndarray):
 
 
 def result_arrays(result: "Result") -> dict[str, np.ndarray]:
+    """The arrays a result file stores, with their on-disk dtypes."""
     return {
-        "joints_world": result.joints_world.astype(np.float32),
-        "root_cam": result.root_cam.astype(np.float32),
-        "root_init_cam": result.root_init_cam.astype(np.float32),
-        "valid": result.valid.astype(bool),
-        "invalid_reason": result.invalid_reason.astype(np.uint8),
+        "joints_world": np.asarray(result.joints_world, dtype=np.float32),
+        "root_cam": np.asarray(result.root_cam, dtype=np.float32),
+        "root_init_cam": np.asarray(result.root_init_cam, dtype=np.float32),
+        "valid": np.asarray(result.valid, dtype=bool),
+        "invalid_reason": np.asarray(result.invalid_reason, dtype=np.uint8),
     }
 
 
+def _clean(obj: Any) -> Any:
+    """JSON-safe copy: non-finite floats become None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _clean(obj.item())
+    return obj
+
+
+def result_metadata(result: "Result") -> dict[str, Any]:
+    """Everything but the arrays: sequence, plugins and versions, reason codes, summary."""
+    return _clean({"format": RESULT_FORMAT, "version": RESULT_VERSION, "sequence": result.sequence,
+                   "fps": result.fps, "player_ids": result.player_ids, **result.metadata,
+                   "invalid_reason_codes": {str(int(c)): c.name for c in Invalid},
+                   "summary": result.summary()})
+
+
+def _save_npz(result: "Result", path: str) -> None:
+    meta = json.dumps(result_metadata(result), allow_nan=False)
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **result_arrays(result), metadata=np.array(meta))
+
+
+def _save_json(result: "Result", path: str) -> None:
+    doc = {**result_metadata(result),
+           **{k: (_nan_to_none(v) if v.dtype.kind == "f" else v.tolist())
+              for k, v in result_arrays(result).items()}}
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, separators=(",", ":"), allow_nan=False)
+
+
+def _save_submission(results: Sequence["Result"], path: str) -> None:
+    names = [r.sequence for r in results]
+    if len(set(names)) != len(names):
+        raise InputError(f"two results share a sequence name ({names}); submission keys must be unique")
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **{r.sequence: r.fifa_submission() for r in results})
+
+
+_SAVERS = {"npz": _save_npz, "json": _save_json}
+
+
+def _format_of(path: Path, format: str | None) -> str:
+    fmt = format or ("json" if path.suffix.lower() == ".json" else "npz")
+    if fmt not in FORMATS:
+        raise InputError(f"unknown output format '{fmt}'; expected one of {', '.join(FORMATS)}")
+    return fmt
+
+
 def write_npz(result: "Result", path: Path) -> Path:
-    meta = json.dumps({"sequence": result.sequence, "fps": result.fps, "player_ids": result.player_ids,
-                       **result.metadata, "summary": result.summary()})
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **result_arrays(result), metadata=np.array(meta))
-    return path
+        _save_npz(result, tmp)
+    return Path(path)
 
 
 def write_json(result: "Result", path: Path) -> Path:
-    doc = {"sequence": result.sequence, "fps": result.fps, "player_ids": result.player_ids,
-           "metadata": result.metadata, "summary": result.summary(),
-           **{k: (_nan_to_none(v) if v.dtype.kind == "f" else v.tolist())
-              for k, v in result_arrays(result).items()}}
     with atomic_path(path) as tmp:
-        with open(tmp, "w") as fh:
-            json.dump(doc, fh, separators=(",", ":"))
-    return path
+        _save_json(result, tmp)
+    return Path(path)
 
 
 def write_fifa_submission(results: Iterable["Result"], path: Path) -> Path:
-    """One ``(N, T, 15, 3)`` float32 array per clip, keyed by sequence name."""
-    arrays = {r.sequence: r.fifa_submission() for r in results}
+    """One ``(N, T, 15, 3)`` float32 array per clip, keyed by sequence name (NaN where invalid)."""
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-    return path
+        _save_submission(list(results), tmp)
+    return Path(path)
 
 
 def write_result(result: "Result", path: Path, format: str | None = None) -> Path:
-    fmt = format or {".json": "json"}.get(path.suffix.lower(), "npz")
-    if fmt == "npz":
-        return write_npz(result, path)
-    if fmt == "json":
-        return write_json(result, path)
+    """Write one result; ``format`` defaults from the suffix (``.json`` -> json, else npz)."""
+    path = Path(path)
+    fmt = _format_of(path, format)
     if fmt == "fifa-submission":
         return write_fifa_submission([result], path)
-    raise InputError(f"unknown output format '{fmt}'; expected one of {', '.join(FORMATS)}")
+    with atomic_path(path) as tmp:
+        _SAVERS[fmt](result, tmp)
+    return path
+
+
+def write_results(results: Sequence["Result"], paths: Sequence[Path], format: str) -> list[Path]:
+    """Write ``results[i]`` to ``paths[i]``: either every file appears or none does."""
+    fmt = _format_of(Path(paths[0]) if paths else Path("x.npz"), format)
+    if fmt == "fifa-submission":
+        raise InputError("fifa-submission writes one file for all clips: use write_fifa_submission")
+    with atomic_paths(paths) as tmps:
+        for result, tmp in zip(results, tmps):
+            _SAVERS[fmt](result, tmp)
+    return [Path(p) for p in paths]
 
 
 def read_result_npz(path: Path) -> dict:
     """Arrays and decoded metadata of a result ``.npz`` (no pickles)."""
-    with np.load(path, allow_pickle=False) as z:
-        out = {k: z[k] for k in z.files if k != "metadata"}
-        out["metadata"] = json.loads(str(z["metadata"])) if "metadata" in z.files else {}
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files if k != "metadata"}
+            out["metadata"] = json.loads(str(z["metadata"])) if "metadata" in z.files else {}
+    except (OSError, ValueError, EOFError) as exc:
+        raise InputError(f"not a readable result .npz ({exc})", file=str(path)) from None
     return out
+
+
+def read_submission(path: Path) -> dict[str, np.ndarray]:
+    """``{sequence: (N, T, 15, 3) float32}`` of a ``submission.npz``."""
+    with np.load(Path(path), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+__all__ = ["FORMATS", "result_arrays", "result_metadata", "write_npz", "write_json",
+           "write_fifa_submission", "write_result", "write_results", "read_result_npz",
+           "read_submission"]

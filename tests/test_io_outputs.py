@@ -1,0 +1,141 @@
+"""Result files (.npz, .json, submission.npz) and atomic writing: no partial file on failure."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from fieldsdk import Pipeline
+from fieldsdk.io import atomic, outputs
+from fieldsdk.joints import FIFA15_INDICES
+from fieldsdk.toy import toy_sequence
+
+
+@pytest.fixture(scope="module")
+def results():
+    pipe = Pipeline(initializer="ray-ground", refiner="none")
+    out = []
+    for seed, name in ((0, "a"), (1, "b")):
+        s = toy_sequence(frames=5, players=3, seed=seed, name=name)
+        boxes = s.observations.boxes.copy()
+        boxes[2, 1] = np.nan                                   # one absent player-frame
+        obs = s.observations.model_copy(update={"boxes": boxes})
+        out.append(pipe.process(s.model_copy(update={"observations": obs})))
+    return out
+
+
+def test_npz_arrays_dtypes_and_metadata(tmp_path, results):
+    r = results[0]
+    path = outputs.write_result(r, tmp_path / "poses.npz")
+    z = outputs.read_result_npz(path)
+    assert z["joints_world"].shape == (5, 3, 25, 3) and z["joints_world"].dtype == np.float32
+    assert z["root_cam"].shape == z["root_init_cam"].shape == (5, 3, 3)
+    assert z["valid"].dtype == bool and z["invalid_reason"].dtype == np.uint8
+    assert not z["valid"][2, 1] and np.isnan(z["joints_world"][2, 1]).all()
+    assert z["invalid_reason"][2, 1] == 1 and z["valid"].sum() == 14
+    np.testing.assert_array_equal(z["joints_world"], r.joints_world.astype(np.float32))
+    meta = z["metadata"]
+    assert meta["format"] == "fieldsdk.result" and meta["sequence"] == "a"
+    assert meta["initializer"] == {"name": "ray-ground", "package": "fieldsdk", "version": meta["fieldsdk_version"],
+                                   "config": {}}
+    assert meta["refiner"]["name"] == "none" and meta["refiner"]["package"] == "fieldsdk"
+    assert meta["summary"]["valid"] == 14 and meta["summary"]["metrics"]["root_error_cm"] < 1e-3
+    assert meta["invalid_reason_codes"]["1"] == "ABSENT"
+    with np.load(path, allow_pickle=False) as raw:             # no pickles needed to read it
+        assert set(raw.files) == {"joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason",
+                                  "metadata"}
+
+
+def test_json_output(tmp_path, results):
+    path = outputs.write_result(results[0], tmp_path / "poses.json")
+    doc = json.loads(path.read_text())                          # strict JSON: no NaN tokens
+    assert doc["joints_world"][2][1][0] == [None, None, None]
+    np.testing.assert_allclose(np.array(doc["joints_world"][0], dtype=float),
+                               results[0].joints_world[0], atol=1e-5)
+    assert doc["valid"][2][1] is False and doc["initializer"]["name"] == "ray-ground"
+
+
+def test_fifa_submission(tmp_path, results):
+    path = outputs.write_fifa_submission(results, tmp_path / "submission.npz")
+    sub = outputs.read_submission(path)
+    assert sorted(sub) == ["a", "b"]
+    for r in results:
+        arr = sub[r.sequence]
+        assert arr.shape == (3, 5, 15, 3) and arr.dtype == np.float32
+        np.testing.assert_array_equal(arr[1, 0], r.joints_world[0, 1][list(FIFA15_INDICES)])
+        assert np.isnan(arr[1, 2]).all()
+
+
+def test_outputs_are_ordinary_files(tmp_path, results):
+    path = outputs.write_result(results[0], tmp_path / "p.npz")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+
+
+def test_unknown_format(tmp_path, results):
+    from fieldsdk.errors import InputError
+
+    with pytest.raises(InputError, match="unknown output format 'csv'"):
+        outputs.write_result(results[0], tmp_path / "p.csv", format="csv")
+
+
+class Boom(RuntimeError):
+    pass
+
+
+def test_a_failure_in_the_middle_leaves_no_file(tmp_path, results, monkeypatch):
+    """The writer dies after half the bytes are on disk: neither the target nor a temp remains."""
+    real = np.savez_compressed
+
+    def half_then_die(fh, **arrays):
+        real(fh, **arrays)
+        fh.truncate(fh.tell() // 2)
+        raise Boom("disk full")
+
+    monkeypatch.setattr(outputs.np, "savez_compressed", half_then_die)
+    for call in (lambda: outputs.write_result(results[0], tmp_path / "p.npz"),
+                 lambda: outputs.write_fifa_submission(results, tmp_path / "submission.npz")):
+        with pytest.raises(Boom):
+            call()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_existing_file_survives_a_failed_rewrite(tmp_path, results, monkeypatch):
+    path = outputs.write_result(results[0], tmp_path / "p.npz")
+    before = path.read_bytes()
+    monkeypatch.setattr(outputs.np, "savez_compressed", lambda *a, **k: (_ for _ in ()).throw(Boom()))
+    with pytest.raises(Boom):
+        outputs.write_result(results[1], path)
+    assert path.read_bytes() == before and list(tmp_path.iterdir()) == [path]
+
+
+def test_several_files_all_or_none(tmp_path, results, monkeypatch):
+    paths = [tmp_path / "out" / "a.npz", tmp_path / "out" / "b.npz"]
+    calls = []
+    real = outputs._save_npz
+
+    def second_fails(result, tmp):
+        calls.append(result.sequence)
+        real(result, tmp)
+        if len(calls) == 2:
+            raise Boom("second file failed")
+
+    monkeypatch.setattr(outputs, "_save_npz", second_fails)
+    monkeypatch.setitem(outputs._SAVERS, "npz", second_fails)
+    with pytest.raises(Boom):
+        outputs.write_results(results, paths, "npz")
+    assert calls == ["a", "b"] and list((tmp_path / "out").iterdir()) == []
+    monkeypatch.undo()
+    assert [p.name for p in outputs.write_results(results, paths, "npz")] == ["a.npz", "b.npz"]
+    assert all(p.is_file() for p in paths)
+
+
+def test_atomic_paths_refuses_duplicates(tmp_path):
+    with pytest.raises(ValueError, match="duplicate"):
+        with atomic.atomic_paths([tmp_path / "x", tmp_path / "x"]):
+            pass

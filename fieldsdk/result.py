@@ -78,3 +78,22 @@ class Result(BaseModel):
         from .io.outputs import write_result
 
         return write_result(self, Path(path), format=format)
+
+    # -- exports (fieldsdk.export; pandas, pyarrow, kloppy, rerun-sdk are optional extras) --
+    def to_dataframe(self, include_absent: bool = False):
+        """The tidy long table, one row per frame, player and joint (pandas); see :mod:`fieldsdk.export.table`."""
+        from .export import to_dataframe
+
+        return to_dataframe(self, include_absent=include_absent)
+
+    def to_kloppy(self, **options: Any):
+        """The players' pitch positions as a kloppy ``TrackingDataset``; see :func:`fieldsdk.export.to_kloppy`."""
+        from .export import to_kloppy
+
+        return to_kloppy(self, **options)
+
+    def export(self, path: str | Path, format: str, **options: Any) -> list[Path]:
+        """Write as ``parquet``, ``csv``, ``kloppy``, ``fifa-submission`` or ``rerun``; see :func:`fieldsdk.export.export`."""
+        from .export import export
+
+        return export(self, path, format, **options)

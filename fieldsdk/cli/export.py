@@ -1,0 +1,64 @@
+"""``fieldsdk export``: results to Parquet, CSV, kloppy, the FIFA submission, rerun."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ..errors import InputError
+
+
+@click.command()
+@click.argument("results", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--format", "-f", "fmt", required=True,
+              type=click.Choice(("parquet", "csv", "kloppy", "fifa-submission", "rerun")),
+              help="parquet/csv: tidy long table (one row per frame, player, joint); kloppy: kloppy's "
+                   "tracking table of pitch positions (.parquet or .csv); fifa-submission: the challenge's "
+                   "submission.npz; rerun: a .rrd recording of 3D skeletons on the pitch")
+@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
+              help="output file (a directory for rerun with several results)")
+@click.option("--video", "-v", type=click.Path(path_type=Path),
+              help="the clip (video.json or FIFA directory) the results came from: adds ground truth "
+                   "(root_error, joint_error columns; ground-truth skeletons in rerun)")
+@click.option("--include-absent", is_flag=True, help="tables: keep rows of player-frames without a box")
+@click.option("--coordinates", default=None, metavar="SYSTEM",
+              help="kloppy: target coordinate system, e.g. kloppy, tracab, secondspectrum, opta "
+                   "(default fieldsdk's: centre origin, metres, y away from the main camera)")
+@click.option("--teams", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="kloppy: JSON object mapping player ids to \"home\" or \"away\"")
+def export(results, fmt, out, video, include_absent, coordinates, teams) -> None:
+    """Export RESULTS (result .npz files of `fieldsdk run`) to another tool's format."""
+    from .. import export as ex
+    from ..pipeline import Pipeline
+    from ..plots.inputs import attach_ground_truth, load_result
+
+    loaded = [load_result(p) for p in results]
+    if video is not None:
+        pipe = Pipeline()
+        names = pipe.sequence_names(video)
+        with_gt = []
+        for r in loaded:
+            name = r.sequence if len(names) > 1 else None
+            if name is not None and name not in names:
+                raise InputError(f"has no sequence '{r.sequence}' (available: {', '.join(names)})", file=str(video))
+            with_gt.append(attach_ground_truth(r, pipe.load(video, name)))
+        loaded = with_gt
+    team_map = None
+    if teams is not None:
+        try:
+            team_map = json.loads(teams.read_text())
+        except json.JSONDecodeError as exc:
+            raise InputError(f"invalid JSON: {exc.msg}", file=str(teams)) from None
+        if not isinstance(team_map, dict):
+            raise InputError("expected a JSON object {player id: \"home\" | \"away\"}", file=str(teams))
+    for name, value in (("--include-absent", include_absent or None), ("--coordinates", coordinates),
+                        ("--teams", team_map)):
+        if value is not None and fmt not in {"--include-absent": ("parquet", "csv"),
+                                             "--coordinates": ("kloppy",), "--teams": ("kloppy",)}[name]:
+            raise click.UsageError(f"{name} does not apply to --format {fmt}")
+    written = ex.export(loaded, out, fmt, include_absent=include_absent or None,
+                        coordinate_system=coordinates, teams=team_map)
+    for p in written:
+        click.echo(f"wrote {p}")

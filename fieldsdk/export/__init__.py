@@ -1,0 +1,100 @@
+"""Exports of results to the tools analysts use: pandas/Parquet/CSV, kloppy, the FIFA
+challenge submission, rerun.
+
+::
+
+    df = result.to_dataframe()                       # tidy long table (pandas)
+    ds = result.to_kloppy()                          # kloppy TrackingDataset
+    export([result], "poses.parquet", "parquet")    # or csv, kloppy, fifa-submission, rerun
+
+pandas, pyarrow and kloppy come with the ``export`` extra, rerun-sdk with ``rerun``; a
+missing one raises :class:`MissingDependencyError` saying what to install.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable
+
+from ..errors import InputError
+from ._optional import MissingDependencyError, require
+from .kloppy import fieldsdk_coordinate_system, kloppy_positions, to_kloppy
+from .rerun import write_rerun
+from .table import COLUMNS, to_columns, to_dataframe, write_table
+
+if TYPE_CHECKING:
+    from ..result import Result
+
+#: ``fieldsdk export --format`` choices.
+FORMATS = ("parquet", "csv", "kloppy", "fifa-submission", "rerun")
+#: default file suffix per format
+SUFFIX = {"parquet": ".parquet", "csv": ".csv", "kloppy": ".parquet", "fifa-submission": ".npz",
+          "rerun": ".rrd"}
+
+
+def write_kloppy(results: "Result | Iterable[Result]", path: str | Path, *,
+                 coordinate_system: Any = None, teams: dict[str, str] | None = None) -> Path:
+    """Write kloppy's own tracking table (``TrackingDataset.to_df()``: ``frame_id``, ``timestamp``,
+    ``<player>_x``, ``<player>_y``, ...) to ``.parquet`` or ``.csv``, one ``sequence`` column apart.
+
+    ``coordinate_system`` is any kloppy coordinate system or provider name (default fieldsdk's
+    frame: centre origin, metres, y away from the main camera).
+    """
+    pd = require("pandas", "the kloppy export")
+    from ..io.atomic import atomic_path
+
+    path = Path(path)
+    results = [results] if hasattr(results, "joints_world") else list(results)
+    parts = []
+    for r in results:
+        df = to_kloppy(r, teams=teams, coordinate_system=coordinate_system).to_df(engine="pandas")
+        df.insert(0, "sequence", r.sequence)
+        parts.append(df)
+    df = pd.concat(parts, ignore_index=True)
+    csv = path.suffix.lower() == ".csv"
+    if not csv:
+        require("pyarrow", "the kloppy export to Parquet")
+        df = df.dropna(axis=1, how="all")          # no ball, no speeds: all-None columns have no type
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False) if csv else df.to_parquet(tmp, index=False)
+    return path
+
+
+def export(results: "Result | Iterable[Result]", path: str | Path, format: str, **options: Any) -> list[Path]:
+    """Write ``results`` in ``format`` (one of :data:`FORMATS`) to ``path``; returns the files written.
+
+    Tables, kloppy and the submission hold every result in one file; ``rerun`` writes one
+    ``.rrd`` per result (``path`` is a directory when there are several).
+    Options: ``include_absent`` (tables), ``coordinate_system``, ``teams`` (kloppy).
+    """
+    path = Path(path)
+    results = [results] if hasattr(results, "joints_world") else list(results)
+    if not results:
+        raise InputError("nothing to export: no results")
+    if format not in FORMATS:
+        raise InputError(f"unknown export format '{format}'; expected one of {', '.join(FORMATS)}")
+    known = {"parquet": {"include_absent"}, "csv": {"include_absent"}, "kloppy": {"coordinate_system", "teams"},
+             "fifa-submission": set(), "rerun": {"pitch"}}[format]
+    extra = sorted(k for k, v in options.items() if v is not None and k not in known)
+    if extra:
+        raise InputError(f"option(s) {', '.join(extra)} do not apply to the {format} export")
+    options = {k: v for k, v in options.items() if k in known and v is not None}
+    if format in ("parquet", "csv"):
+        return [write_table(results, path, format, **options)]
+    if format == "kloppy":
+        return [write_kloppy(results, path, **options)]
+    if format == "fifa-submission":
+        from ..io.outputs import write_fifa_submission
+
+        return [write_fifa_submission(results, path)]
+    if len(results) == 1 and path.suffix:
+        return [write_rerun(results[0], path, **options)]
+    if path.suffix:
+        raise InputError(f"{len(results)} results make {len(results)} .rrd files: expected a directory",
+                         file=str(path))
+    return [write_rerun(r, path / f"{r.sequence}.rrd", **options) for r in results]
+
+
+__all__ = ["FORMATS", "SUFFIX", "COLUMNS", "export", "to_columns", "to_dataframe", "write_table", "to_kloppy",
+           "kloppy_positions", "fieldsdk_coordinate_system", "write_kloppy", "write_rerun",
+           "MissingDependencyError", "require"]

@@ -1,0 +1,31 @@
+"""Optional heavy dependencies of the exports, imported on first use with a clear message."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from ..errors import FieldsdkError
+
+#: import name -> (pip package, fieldsdk extra that installs it)
+PACKAGES: dict[str, tuple[str, str]] = {
+    "pandas": ("pandas", "export"),
+    "pyarrow": ("pyarrow", "export"),
+    "kloppy": ("kloppy", "export"),
+    "rerun": ("rerun-sdk", "rerun"),
+}
+
+
+class MissingDependencyError(FieldsdkError):
+    """An optional library an export needs is not installed."""
+
+
+def require(module: str, purpose: str) -> ModuleType:
+    """Import ``module`` or raise :class:`MissingDependencyError` naming the pip package and extra."""
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        package, extra = PACKAGES.get(module, (module, "export"))
+        raise MissingDependencyError(
+            f"{purpose} needs the optional package '{package}', which is not installed; "
+            f"install it with: pip install 'fieldsdk[{extra}]' (or pip install {package})") from None

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+import warnings
 from pathlib import Path
 
 import click
@@ -38,23 +40,76 @@ def format_summary(s: dict) -> str:
     return line
 
 
-def write_outputs(results: list[Result], out: Path, fmt: str, multi: bool) -> list[Path]:
+def output_targets(names: list[str], out: Path, fmt: str) -> list[Path]:
+    """Where ``fieldsdk run`` writes: checked before any work is done.
+
+    One sequence: ``out`` itself (``.npz``/``.json`` added when it has no suffix). Several:
+    ``out/{sequence}.npz`` (or ``.json``). ``fifa-submission``: one ``submission.npz``
+    (``out`` when it ends in ``.npz``, else ``out/submission.npz``).
+    """
     if fmt == "fifa-submission":
-        target = out if out.suffix == ".npz" else out / "submission.npz"
-        return [outputs.write_fifa_submission(results, target)]
-    suffix = ".json" if fmt == "json" else ".npz"
-    if not multi:
-        target = out if out.suffix else out.with_suffix(suffix)
-        return [outputs.write_result(results[0], target, format=fmt)]
+        return [out if out.suffix == ".npz" else out / "submission.npz"]
+    suffix = outputs.SUFFIX[fmt]
+    if len(names) == 1:
+        if out.is_dir():
+            return [out / f"{names[0]}{suffix}"]
+        return [out if out.suffix else out.with_suffix(suffix)]
     if out.suffix:
-        raise InputError(f"{len(results)} sequences need an output directory, not a file "
+        raise InputError(f"{len(names)} sequences need an output directory, not a file "
                          f"(or pick one with --sequence)", file=str(out))
-    return [outputs.write_result(r, out / f"{r.sequence}{suffix}", format=fmt) for r in results]
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a directory", file=str(out))
+    return [out / f"{n}{suffix}" for n in names]
+
+
+def write_outputs(results: list[Result], targets: list[Path], fmt: str) -> list[Path]:
+    """Write every result; either all files appear or, on any failure, none does."""
+    if fmt == "fifa-submission":
+        return [outputs.write_fifa_submission(results, targets[0])]
+    return outputs.write_results(results, targets, fmt)
+
+
+class _Progress:
+    """tqdm bars: one over sequences, one over frames when a stage reports progress."""
+
+    def __init__(self, names: list[str], quiet: bool) -> None:
+        self.quiet = quiet
+        self.seqs = tqdm(total=len(names), desc="sequences", unit="seq", leave=False,
+                         disable=quiet or len(names) < 2)
+        self.frames: tqdm | None = None
+
+    def stage_progress(self, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        if self.frames is None or self.frames.total != total:
+            self.close_frames()
+            self.frames = tqdm(total=total, desc="frames", unit="frame", leave=False,
+                               position=1 if not self.seqs.disable else 0)
+        self.frames.update(done - self.frames.n)
+
+    def close_frames(self) -> None:
+        if self.frames is not None:
+            self.frames.close()
+            self.frames = None
+
+    def close(self) -> None:
+        self.close_frames()
+        self.seqs.close()
+
+
+def _one_line_warnings(seen: set[str]):
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = str(message)
+        if text not in seen:
+            seen.add(text)
+            tqdm.write(f"Warning: {text}", file=sys.stderr)
+    return show
 
 
 @click.command()
 @click.argument("data", type=click.Path(path_type=Path))
-@click.option("--sequence", "-s", multiple=True, help="run only this sequence (repeatable)")
+@click.option("--sequence", "-s", multiple=True, metavar="NAME",
+              help="run only this sequence of a FIFA directory (repeatable)")
 @click.option("--initializer", "-i", default="ray-ground", show_default=True, help="initializer plugin")
 @click.option("--initializer-opt", "-I", multiple=True, metavar="KEY=VALUE", help="initializer config")
 @click.option("--refiner", "-r", default="none", show_default=True, help="refiner plugin")
@@ -64,27 +119,46 @@ def write_outputs(results: list[Result], out: Path, fmt: str, multi: bool) -> li
 @click.option("--calibration", type=click.Path(path_type=Path), help="path the calibration source reads")
 @click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("poses.npz"), show_default=True,
               help="output file (one sequence) or directory (several)")
-@click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default="npz", show_default=True)
-@click.option("--quiet", "-q", is_flag=True, help="no progress bar or summary")
+@click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default="npz", show_default=True,
+              help="npz / json per sequence, or the challenge's submission.npz")
+@click.option("--quiet", "-q", is_flag=True, help="no progress bar, warnings or summary")
 def run(data, sequence, initializer, initializer_opt, refiner, refiner_opt, pose_source,
         calibration_source, calibration, out, fmt, quiet) -> None:
-    """Run the pipeline on DATA (a video.json file or a FIFA-layout directory)."""
-    pipe = Pipeline(
-        pose_source=pose_source, initializer=initializer,
-        initializer_config=_parse_options(initializer_opt, "--initializer-opt"),
-        refiner=refiner, refiner_config=_parse_options(refiner_opt, "--refiner-opt"),
-        calibration_source=calibration_source, calibration_path=calibration)
-    names = pipe.sequence_names(data)
-    if sequence:
-        missing = [s for s in sequence if s not in names]
-        if missing:
-            raise InputError(f"sequence '{missing[0]}' not found; available: {', '.join(names)}",
-                             file=str(data))
-        names = list(sequence)
-    results = []
-    for name in tqdm(names, desc="sequences", unit="seq", disable=quiet or len(names) < 2):
-        results.append(pipe.process(pipe.load(data, name)))
-    paths = write_outputs(results, out, fmt, multi=len(results) > 1)
+    """Run the pipeline on DATA (a video.json file or a FIFA-layout directory).
+
+    A FIFA directory runs every sequence it lists (``--sequence NAME`` for one). Nothing is
+    written unless every sequence succeeds.
+    """
+    seen: set[str] = set()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore" if quiet else "always")
+        warnings.showwarning = _one_line_warnings(seen)
+        pipe = Pipeline(
+            pose_source=pose_source, initializer=initializer,
+            initializer_config=_parse_options(initializer_opt, "--initializer-opt"),
+            refiner=refiner, refiner_config=_parse_options(refiner_opt, "--refiner-opt"),
+            calibration_source=calibration_source, calibration_path=calibration)
+        names = pipe.sequence_names(data)
+        if sequence:
+            missing = [s for s in sequence if s not in names]
+            if missing:
+                raise InputError(f"sequence '{missing[0]}' not found; available: {', '.join(names)}",
+                                 file=str(data))
+            names = list(dict.fromkeys(sequence))
+        targets = output_targets(names, out, fmt)
+        progress = _Progress(names, quiet)
+        for stage in (pipe.initializer_stage, pipe.refiner_stage):
+            stage.progress = progress.stage_progress
+        results = []
+        try:
+            for name in names:
+                progress.seqs.set_postfix_str(name)
+                results.append(pipe.process(pipe.load(data, name)))
+                progress.close_frames()
+                progress.seqs.update(1)
+        finally:
+            progress.close()
+        paths = write_outputs(results, targets, fmt)
     if not quiet:
         for r in results:
             click.echo(format_summary(r.summary()))

@@ -1,0 +1,191 @@
+"""The command line through click's CliRunner: outputs, one-line errors, exit codes, progress."""
+
+from __future__ import annotations
+
+import json
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from fieldsdk import Refiner, hookimpl
+from fieldsdk.cli import cli
+from fieldsdk.io import fifa, outputs
+from fieldsdk.io.videojson import write_video_json
+from fieldsdk.registry import get_registry, reset_registry
+from fieldsdk.toy import toy_sequence
+
+
+@pytest.fixture()
+def runner() -> CliRunner:
+    return CliRunner()
+
+
+@pytest.fixture()
+def video(tmp_path) -> Path:
+    return write_video_json(toy_sequence(frames=6, players=3, seed=0, name="clip"), tmp_path / "clip.video.json")
+
+
+@pytest.fixture()
+def fifa_dir(tmp_path) -> Path:
+    seqs = [toy_sequence(frames=5, players=3, seed=i, name=n) for i, n in enumerate(("s1", "s2", "s3"))]
+    return fifa.write_fifa_dir(tmp_path / "fifa", seqs)
+
+
+def ok(result) -> None:
+    assert result.exit_code == 0, result.output + repr(result.exception)
+
+
+def one_line_error(result, *needles: str) -> str:
+    assert result.exit_code != 0
+    assert "Traceback" not in result.output and result.exception is None or isinstance(result.exception, SystemExit)
+    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("Error:")]
+    assert len(lines) == 1, result.output
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]
+
+
+def test_run_video_json(runner, video, tmp_path):
+    out = tmp_path / "poses.npz"
+    res = runner.invoke(cli, ["run", "--initializer", "ray-ground", "--refiner", "none", str(video), "--out", str(out)])
+    ok(res)
+    assert "clip: 6 frames, 3 tracks, 18/18 player-frames valid" in res.stdout
+    assert "root error 0.00 cm" in res.stdout and f"wrote {out}" in res.stdout
+    z = outputs.read_result_npz(out)
+    assert z["joints_world"].shape == (6, 3, 25, 3) and z["metadata"]["initializer"]["name"] == "ray-ground"
+
+
+def test_run_whole_fifa_dir_and_one_sequence(runner, fifa_dir, tmp_path):
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-o", str(tmp_path / "out")])
+    ok(res)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["s1.npz", "s2.npz", "s3.npz"]
+    res = runner.invoke(cli, ["run", str(fifa_dir), "--sequence", "s2", "-o", str(tmp_path / "one.json"),
+                              "--format", "json", "-i", "box-height", "-I", "reference=box"])
+    ok(res)
+    doc = json.loads((tmp_path / "one.json").read_text())
+    assert doc["sequence"] == "s2" and doc["initializer"]["config"]["reference"] == "box"
+
+
+def test_fifa_submission(runner, fifa_dir, tmp_path):
+    res = runner.invoke(cli, ["run", str(fifa_dir), "--format", "fifa-submission", "-o", str(tmp_path / "sub")])
+    ok(res)
+    sub = outputs.read_submission(tmp_path / "sub" / "submission.npz")
+    assert sorted(sub) == ["s1", "s2", "s3"] and sub["s1"].shape == (3, 5, 15, 3) and sub["s1"].dtype == np.float32
+
+
+def test_static_camera_warning_is_one_line(runner, tmp_path):
+    s = toy_sequence(frames=4, players=2, name="st")
+    c = s.cameras
+    s = s.model_copy(update={"cameras": c.model_copy(update={"R": np.repeat(c.R[:1], 4, 0), "t": np.repeat(c.t[:1], 4, 0)})})
+    root = fifa.write_fifa_dir(tmp_path / "d", [s], static_camera=True)
+    res = runner.invoke(cli, ["run", str(root), "-o", str(tmp_path / "p.npz")])
+    ok(res)
+    warn = [ln for ln in res.stderr.splitlines() if "first frame only" in ln]
+    assert len(warn) == 1 and warn[0].startswith("Warning: ")
+    res = runner.invoke(cli, ["run", str(root), "-q", "-o", str(tmp_path / "q.npz")])
+    ok(res)
+    assert res.output == ""
+
+
+def test_errors_are_one_line(runner, fifa_dir, video, tmp_path):
+    out = str(tmp_path / "o")
+    one_line_error(runner.invoke(cli, ["run", str(tmp_path / "nope.json")]), "nope.json", "no such file")
+    one_line_error(runner.invoke(cli, ["run", str(fifa_dir), "-s", "s9", "-o", out]),
+                   "sequence 's9' not found", "available: s1, s2, s3")
+    one_line_error(runner.invoke(cli, ["run", str(video), "-i", "ray-grund"]),
+                   "unknown initializer 'ray-grund'", "box-height, ray-ground")
+    one_line_error(runner.invoke(cli, ["run", str(video), "-i", "box-height", "-I", "refrence=box"]),
+                   "config field 'refrence'", "its fields are")
+    one_line_error(runner.invoke(cli, ["run", str(fifa_dir), "-o", str(tmp_path / "x.npz")]),
+                   "3 sequences need an output directory")
+    (fifa_dir / "skel_2d" / "s2.npy").unlink()
+    one_line_error(runner.invoke(cli, ["run", str(fifa_dir), "-o", out]),
+                   str(fifa_dir / "skel_2d" / "s2.npy"), "missing file")
+    video.write_text('{"format": "fieldsdk.video", "version": 3}')
+    one_line_error(runner.invoke(cli, ["run", str(video)]), str(video), "field 'version'", "unsupported version 3")
+
+
+def test_failure_in_the_middle_writes_nothing(runner, fifa_dir, tmp_path):
+    """s1 runs, s2 has a bad box: no output at all, not even s1's."""
+    path = fifa_dir / "boxes" / "s2.npy"
+    b = np.load(path)
+    b[3, 1, 2] = b[3, 1, 0] - 5
+    np.save(path, b)
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-o", str(tmp_path / "out")])
+    one_line_error(res, str(path), "frame 3", "player 1", "negative size")
+    assert not (tmp_path / "out").exists() or list((tmp_path / "out").iterdir()) == []
+    res = runner.invoke(cli, ["run", str(fifa_dir), "--format", "fifa-submission", "-o", str(tmp_path / "sub.npz")])
+    assert res.exit_code == 1 and not (tmp_path / "sub.npz").exists()
+
+
+class SlowRefiner(Refiner):
+    """Test refiner that reports progress per chunk of frames."""
+
+    name = "slow-test"
+
+    def refine(self, sequence, init):
+        T = sequence.num_frames
+        for done in range(0, T + 1, 2):
+            self.report_progress(min(done, T), T)
+        return init
+
+
+@pytest.fixture()
+def slow_refiner():
+    mod = types.ModuleType("slow_plugin")
+
+    @hookimpl
+    def register_refiners(register):
+        register(SlowRefiner)
+
+    register_refiners.__module__ = "slow_plugin"
+    mod.register_refiners = register_refiners
+    reset_registry()
+    get_registry().add_plugin(mod, name="slow", package="tests")
+    yield
+    reset_registry()
+
+
+def test_progress_bars(runner, fifa_dir, tmp_path, slow_refiner):
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-r", "slow-test", "-o", str(tmp_path / "out")])
+    ok(res)
+    assert "sequences:" in res.stderr and "/3 [" in res.stderr          # the bar over sequences
+    assert "frames:" in res.stderr and "/5 [" in res.stderr             # the bar the refiner drives
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-r", "slow-test", "-q", "-o", str(tmp_path / "o2")])
+    ok(res)
+    assert res.stderr == ""
+
+
+def test_plugins_lists_kind_name_version_package(runner):
+    res = runner.invoke(cli, ["plugins"])
+    ok(res)
+    header = res.stdout.splitlines()[0].split()
+    assert header[:4] == ["KIND", "NAME", "VERSION", "PACKAGE"]
+    rows = [ln.split() for ln in res.stdout.splitlines()[1:]]
+    assert ["initializer", "ray-ground"] in [r[:2] for r in rows]
+    res = runner.invoke(cli, ["plugins", "--json", "--kind", "pose-source"])
+    ok(res)
+    rows = json.loads(res.stdout)
+    assert {r["name"] for r in rows} >= {"video-json", "fifa"} and {r["kind"] for r in rows} == {"pose-source"}
+    assert all(r["package"] and r["version"] for r in rows)
+
+
+def test_schema_video(runner):
+    res = runner.invoke(cli, ["schema", "video"])
+    ok(res)
+    schema = json.loads(res.stdout)
+    assert schema["title"] == "fieldsdk video.json"
+    assert {"cameras", "observations", "name"} <= set(schema["required"])
+    one_line_error(runner.invoke(cli, ["schema", "audio"]), "audio")
+
+
+def test_real_directory_without_skeletons(runner, shared_data, tmp_path):
+    root = shared_data / "fifa-light-2026"
+    if (root / "skel_2d").is_dir():
+        pytest.skip("this copy of the data has skel_2d/")
+    res = runner.invoke(cli, ["run", str(root), "-s", "ARG_CRO_000737", "-o", str(tmp_path / "p.npz")])
+    one_line_error(res, str(root / "skel_2d" / "ARG_CRO_000737.npy"), "missing file", "has: boxes, cameras")
+    assert not (tmp_path / "p.npz").exists()

@@ -9,10 +9,12 @@ from .io.videojson import write_video_json
 from .pipeline import Pipeline
 
 
-def demo_sequence():
-    from .toy import toy_sequence
+def demo_sequence(frames: int = 300, seed: int = 0):
+    """A small simulated broadcast clip (``fieldsdk.synth``; 22 players and a referee, noisy
+    upstream observations, exact ground truth): generated, not real data."""
+    from .synth import SynthConfig, generate_sequence
 
-    return toy_sequence(frames=100, players=10, seed=0, name="demo")
+    return generate_sequence(SynthConfig(frames=frames), seed=seed, name="demo")
 
 
 def run_demo(out: Path, echo: Callable[[str], None] = print) -> dict:

@@ -48,6 +48,10 @@ def _register_commands() -> None:
 
     cli.add_command(plot_command.plot)
 
+    from . import synth as synth_command
+
+    cli.add_command(synth_command.synth)
+
     from . import export as export_command
 
     cli.add_command(export_command.export)

@@ -1,0 +1,101 @@
+"""``fieldsdk synth``: write simulated broadcast clips (a thin layer over :mod:`fieldsdk.synth`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ..errors import InputError
+
+
+def _apply_overrides(data: dict, pairs: tuple[str, ...]) -> dict:
+    """``noise.kp_sigma_rel=0.03`` style overrides into the nested config dict."""
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise click.BadParameter(f"expected KEY=VALUE, got '{pair}'", param_hint="--set")
+        try:
+            val = json.loads(value)
+        except json.JSONDecodeError:
+            val = value
+        node = data
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise click.BadParameter(f"'{p}' in '{key}' is not a config section", param_hint="--set")
+        node[parts[-1]] = val
+    return data
+
+
+def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: bool):
+    from pydantic import ValidationError
+
+    from ..synth import SynthConfig
+
+    data: dict = {}
+    if config_file is not None:
+        try:
+            data = json.loads(Path(config_file).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"not a readable JSON config ({exc})", file=str(config_file)) from None
+    data = _apply_overrides(data, overrides)
+    if no_noise:
+        data.setdefault("noise", {})["enabled"] = False
+    try:
+        return SynthConfig.model_validate(data)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        raise InputError(e["msg"], file=str(config_file) if config_file else None,
+                         field=".".join(str(x) for x in e["loc"])) from None
+
+
+@click.command()
+@click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("data/synth"), show_default=True,
+              help="output directory (FIFA layout; train/val/test below it with --split)")
+@click.option("--sequences", "-n", type=click.IntRange(min=1), default=36, show_default=True)
+@click.option("--frames", "-f", type=click.IntRange(min=2), default=750, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--split/--no-split", default=False, show_default=True,
+              help="match-disjoint train/val/test directories (no camera rig in two splits)")
+@click.option("--cameras", "cameras_dir", type=click.Path(path_type=Path, exists=True, file_okay=False),
+              help="real FIFA camera files: keep centre, intrinsics and zoom; synthesise R after frame 0")
+@click.option("--motions", "motions_dir", type=click.Path(path_type=Path, exists=True, file_okay=False),
+              help="DeepMimic motion-capture directory (instead of the procedural motion model)")
+@click.option("--report", is_flag=True, help="print the statistics table and draw pictures into OUT/report")
+@click.option("--video-json", is_flag=True, help="also write each clip as OUT[/split]/video/{seq}.video.json")
+@click.option("--config", "config_file", type=click.Path(path_type=Path, dir_okay=False),
+              help="SynthConfig as JSON (see docs/simulator.md)")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="override one config field, e.g. --set noise.kp_sigma_rel=0.03 (repeatable)")
+@click.option("--no-noise", is_flag=True, help="exact observations (noise.enabled = false)")
+@click.option("--clips-per-rig", type=click.IntRange(min=1), default=2, show_default=True,
+              help="simulated clips per stadium camera rig")
+@click.option("--quiet", "-q", is_flag=True)
+def synth(out, sequences, frames, seed, split, cameras_dir, motions_dir, report, video_json, config_file,
+          overrides, no_noise, clips_per_rig, quiet) -> None:
+    """Simulate calibrated broadcast clips with exact ground truth (simulated data, not real)."""
+    from ..synth import generate_dataset
+
+    cfg = load_config(config_file, overrides, no_noise)
+    acc = None
+    if report:
+        from ..synth.report import ReportAccumulator
+
+        acc = ReportAccumulator()
+    manifest = generate_dataset(
+        out, n_sequences=sequences, frames=frames, seed=seed, split=split, config=cfg,
+        cameras_dir=cameras_dir, motions_dir=motions_dir, video_json=video_json,
+        clips_per_rig=clips_per_rig, progress=not quiet, echo=None if quiet else click.echo,
+        on_clip=acc.add if acc is not None else None)
+    if acc is not None:
+        click.echo(acc.table())
+        table = Path(out) / "report" / "synth_report.txt"
+        table.parent.mkdir(parents=True, exist_ok=True)
+        table.write_text(acc.table() + "\n")
+        pictures = acc.pictures(Path(out) / "report") if hasattr(acc, "pictures") else []
+        click.echo(f"wrote {table}" + "".join(f", {p}" for p in pictures))
+    if not quiet:
+        click.echo(f"{manifest['n_sequences']} simulated clips x {frames} frames -> {out}")

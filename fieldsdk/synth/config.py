@@ -1,0 +1,143 @@
+"""``SynthConfig``: every knob of the broadcast simulator, typed, documented and seeded.
+
+Defaults reproduce the statistics of the real FIFA Skeletal Tracking Light clips
+(``../shared/data/README.md``) and, on the test split, the paper's ray-ground root error.
+Ranges are ``(low, high)`` tuples sampled uniformly unless a field says otherwise.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Cfg(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class CameraConfig(_Cfg):
+    """The main broadcast camera: behind one touchline, panning, tilting and zooming."""
+
+    image_size: tuple[int, int] = Field((1920, 1080), description="(width, height) pixels")
+    height_m: tuple[float, float] = Field((11.5, 19.5), description="camera centre height per rig")
+    distance_m: tuple[float, float] = Field((66.0, 89.0), description="|y| of the centre (metres from the long axis)")
+    x_sd_m: float = Field(0.3, ge=0, description="sd of the centre's x (the halfway line is x = 0)")
+    focal_px: tuple[float, float] = Field((2400.0, 7100.0), description="hard limits of the zoom")
+    focal_per_metre: tuple[float, float] = Field(
+        (47.0, 64.0), description="per-clip median focal / camera distance to the long axis, px per m (real: 40-63)")
+    zoom_sd_log: float = Field(0.13, ge=0, description="sd of log focal within a clip")
+    zoom_tau_s: float = Field(6.0, gt=0, description="time constant of the zoom process")
+    zoom_distance_gain: float = Field(0.85, description="d log f / d log(distance to the play): the operator zooms in on far play")
+    kappa1: tuple[float, float] = Field((0.30, 0.44), description="k1 = kappa1 (f / 4000)^2 (real clips: 0.32-0.41)")
+    kappa2: tuple[float, float] = Field((0.4, 2.4), description="k2 = kappa2 (f / 4000)^2")
+    principal_x: tuple[float, float] = Field((940.0, 1005.0))
+    principal_y: tuple[float, float] = Field((470.0, 540.0))
+    follow_tau_s: float = Field(0.55, gt=0, description="operator lag: critically damped follow of the play")
+    lead_s: float = Field(0.3, ge=0, description="the operator aims this far ahead of the ball's motion")
+    jitter_deg: float = Field(0.01, ge=0, description="hand jitter of pan/tilt (sd, degrees, smoothed)")
+    roll_sd_deg: float = Field(0.3, ge=0, description="per-rig roll of the camera (sd, degrees)")
+
+
+class PlayersConfig(_Cfg):
+    """Who is on the pitch and how the match moves them (procedural match play)."""
+
+    players: int = Field(22, ge=1, le=30, description="players on the pitch (two teams; 1 goalkeeper each)")
+    referee: bool = Field(True, description="add the referee as a track")
+    height_m: tuple[float, float] = Field((1.65, 1.95), description="stature limits (normal, mean 1.80, sd 0.065, clipped)")
+    max_speed: tuple[float, float] = Field((7.6, 9.2), description="per-player top speed, m/s")
+    accel: float = Field(4.0, gt=0, description="max acceleration, m/s^2")
+    decel: float = Field(6.0, gt=0, description="max deceleration, m/s^2")
+    possession_s: float = Field(2.2, gt=0, description="mean time on the ball before a pass")
+    long_ball_prob: float = Field(0.18, ge=0, le=1, description="share of passes that are lofted")
+    header_prob: float = Field(0.75, ge=0, le=1, description="a lofted ball ends in a heading duel")
+    turnover_prob: float = Field(0.15, ge=0, le=1, description="a pass is intercepted")
+    jump_rate_per_min: float = Field(0.25, ge=0, description="extra jumps (blocks, challenges) per player-minute")
+    jump_height_m: tuple[float, float] = Field((0.15, 0.5), description="apex clearance of jumps and headers")
+    kick_prob: float = Field(1.0, ge=0, le=1, description="a pass starts with a kick motion of the passer")
+
+
+class MotionConfig(_Cfg):
+    """Body motion: procedural gait model (no data files) or DeepMimic motion capture."""
+
+    source: Literal["procedural", "mocap"] = "procedural"
+    motions_dir: Path | None = Field(None, description="DeepMimic directory for source='mocap'")
+    run_flight_m: tuple[float, float, float] = Field(
+        (0.015, 0.03, 0.045), description="peak foot clearance of the running flight phase at 3.5, 6 and 9 m/s")
+
+
+class VisibilityConfig(_Cfg):
+    """When a player counts as in view, and which joints are occluded."""
+
+    min_inside: float = Field(0.6, ge=0, le=1, description="share of the box that must lie inside the image")
+    min_track_frames: int = Field(25, ge=1, description="tracks seen in fewer frames are dropped")
+    occlusion_drop: float = Field(0.7, ge=0, le=1, description="probability that a joint inside a nearer player's box is lost")
+    box_top_margin: float = Field(0.065, description="box top above the highest joint (fraction of the joint extent)")
+    box_side_margin: float = Field(0.06, description="box sides beyond the joints (fraction of the joint extent)")
+    box_bottom_margin: float = Field(0.015, description="box bottom below the lowest joint (fraction)")
+
+
+class NoiseConfig(_Cfg):
+    """Upstream errors modelled on a monocular body model (SAM 3D Body-like) and a detector.
+
+    2D keypoints: sd ``kp_sigma_px + kp_sigma_rel * box_height`` (so the *relative* error
+    grows as players get smaller), times a per-joint factor (feet, wrists worse), as an AR(1)
+    process with time constant ``kp_tau_s`` plus a white share; outliers and missing
+    episodes (feet most often). 3D relative pose: a per-track scale error with slow drift, a
+    slowly varying orientation error about the root, and temporally correlated joint noise,
+    larger along the camera's depth axis. Calibration noise (off by default) perturbs the
+    *published* cameras only.
+    """
+
+    enabled: bool = Field(True, description="False: observations are the exact projections")
+    kp_sigma_px: float = Field(0.8, ge=0)
+    kp_sigma_rel: float = Field(0.022, ge=0, description="sd per pixel of box height")
+    kp_foot_factor: float = Field(1.6, ge=0)
+    kp_wrist_factor: float = Field(1.4, ge=0)
+    kp_tau_s: float = Field(0.12, gt=0)
+    kp_white_share: float = Field(0.35, ge=0, le=1, description="share of the 2D variance that is white")
+    outlier_prob: float = Field(0.008, ge=0, le=1)
+    foot_outlier_prob: float = Field(0.015, ge=0, le=1)
+    outlier_scale_rel: float = Field(0.12, ge=0, description="sd of an outlier's offset, fraction of box height")
+    missing_prob: float = Field(0.015, ge=0, le=1)
+    foot_missing_prob: float = Field(0.05, ge=0, le=1)
+    missing_mean_frames: float = Field(6.0, ge=1, description="mean length of a missing-joint episode")
+    box_jitter_rel: float = Field(0.02, ge=0, description="sd of box edges, fraction of box height")
+    box_tau_s: float = Field(0.15, gt=0)
+    pose_scale_sd: float = Field(0.05, ge=0, description="per-track log scale error of the relative pose")
+    pose_scale_drift_sd: float = Field(0.02, ge=0)
+    pose_scale_tau_s: float = Field(3.0, gt=0)
+    orient_sd_deg: tuple[float, float, float] = Field(
+        (3.0, 6.0, 3.0), description="sd of the orientation error about camera x, y (vertical), z")
+    orient_tau_s: float = Field(1.5, gt=0)
+    joint_sd_m: float = Field(0.021, ge=0, description="per-joint 3D noise sd (x, y image axes)")
+    joint_depth_factor: float = Field(1.5, ge=0, description="joint noise along the camera depth axis")
+    joint_limb_factor: float = Field(1.4, ge=0, description="extra for wrists, ankles and feet")
+    joint_tau_s: float = Field(0.2, gt=0)
+    calib_focal_sd_rel: float = Field(0.0, ge=0, description="published focal error (relative sd)")
+    calib_rot_sd_deg: float = Field(0.0, ge=0, description="published rotation error (sd per axis)")
+    calib_pos_sd_m: float = Field(0.0, ge=0, description="published camera-centre error (sd per axis)")
+    calib_tau_s: float = Field(2.0, gt=0)
+
+
+class SynthConfig(_Cfg):
+    """Everything ``generate_sequence`` needs besides the seed.
+
+    Example::
+
+        from fieldsdk.synth import SynthConfig, generate_sequence
+        seq = generate_sequence(SynthConfig(frames=300), seed=0, name="clip")
+    """
+
+    frames: int = Field(1500, ge=2, description="frames per clip")
+    fps: float = Field(50.0, gt=0)
+    camera: CameraConfig = Field(default_factory=CameraConfig)
+    players: PlayersConfig = Field(default_factory=PlayersConfig)
+    motion: MotionConfig = Field(default_factory=MotionConfig)
+    visibility: VisibilityConfig = Field(default_factory=VisibilityConfig)
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    cameras_dir: Path | None = Field(None, description="real FIFA camera files: keep centre, K and k; synthesise R after frame 0")
+    camera_extend: Literal["reflect", "truncate"] = Field(
+        "reflect", description="a real camera shorter than `frames`: play its zoom back and forth, or cut the clip")
+    pitch_spacing_m: float = Field(1.0, gt=0, description="spacing of the generated pitch_points")

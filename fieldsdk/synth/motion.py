@@ -1,0 +1,205 @@
+"""Procedural body motion: gait, turning, kicks and jumps as joint angles (no data files).
+
+The gait is a phase oscillator per player whose stride frequency and joint amplitudes
+follow the running speed (tables below, from sports-biomechanics norms: cadence ~110
+steps/min walking to ~4.5 steps/s sprinting; hip range ~40 deg walking to ~100 deg
+sprinting; swing knee flexion ~60 deg to ~120 deg). Running has a flight phase whose
+foot clearance grows with speed. Kicks (backswing, strike, follow-through) and jumps
+(crouch, ballistic flight with both feet off the ground, landing) are episodes blended
+over the gait; blending joint *angles* keeps every bone length constant.
+
+Everything is vectorised over ``(T, N)``; the only loop over frames is the turn-rate
+limited heading filter, vectorised over players.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import MotionConfig
+from .play import ROLE_REFEREE, PlayState
+from .skeleton import Pose
+
+G = 9.81
+#: speed knots (m/s) of the gait tables
+V_KNOTS = np.array([0.0, 0.4, 1.5, 3.5, 6.0, 9.0])
+STRIDE_HZ = np.array([0.0, 0.6, 0.92, 1.38, 1.55, 2.2])      # leg cycles per second
+HIP_AMP = np.array([0.0, 0.10, 0.36, 0.52, 0.68, 0.82])       # half range of hip flexion
+HIP_BIAS = np.array([0.0, 0.0, 0.04, 0.12, 0.20, 0.28])       # forward bias of the thigh
+KNEE_SWING = np.array([0.05, 0.25, 1.0, 1.45, 1.8, 2.0])      # peak swing knee flexion
+KNEE_STANCE = np.array([0.05, 0.08, 0.2, 0.45, 0.5, 0.5])     # stance knee flexion (loading)
+LEAN = np.array([0.02, 0.03, 0.05, 0.10, 0.15, 0.24])
+ARM_AMP = np.array([0.0, 0.05, 0.3, 0.5, 0.7, 0.9])
+ELBOW = np.array([0.15, 0.2, 0.35, 1.3, 1.5, 1.6])
+#: activity labels by speed
+ACTIVITY_NAMES = ("stand", "walk", "jog", "run", "sprint")
+ACTIVITY_EDGES = np.array([0.5, 2.0, 4.0, 6.5])
+
+
+@dataclass
+class BodyMotion:
+    """Joint angles ``pose`` over ``(T, N)``, plus what the motion is doing.
+
+    Attributes:
+        clearance: ``(T, N)`` height of the lowest joint above the pitch (0 in stance).
+        airborne: ``(T, N)`` bool, both feet off the ground (jump or running flight).
+        activity: ``(T, N)`` int index into ACTIVITY_NAMES; kicking ``(T, N)``, jumping ``(T, N)`` bool.
+    """
+
+    pose: Pose
+    clearance: np.ndarray
+    airborne: np.ndarray
+    activity: np.ndarray
+    kicking: np.ndarray
+    jumping: np.ndarray
+
+
+def headings(play: PlayState, fps: float, max_rate: float = 7.0) -> np.ndarray:
+    """Body yaw ``(T, N)``: along the velocity when moving, towards the ball when slow; turn rate limited."""
+    vel, pos, ball = play.vel, play.pos, play.ball
+    T, N = vel.shape[:2]
+    speed = np.linalg.norm(vel, axis=-1)
+    to_ball = ball[:, None, :] - pos
+    want_move = np.arctan2(vel[..., 1], vel[..., 0])
+    want_ball = np.arctan2(to_ball[..., 1], to_ball[..., 0])
+    w = np.clip((speed - 0.5) / 1.0, 0, 1)
+    # blend on the circle
+    want = np.arctan2(w * np.sin(want_move) + (1 - w) * np.sin(want_ball),
+                      w * np.cos(want_move) + (1 - w) * np.cos(want_ball))
+    yaw = np.empty((T, N))
+    y = want[0].copy()
+    step = max_rate / fps
+    for f in range(T):
+        d = (want[f] - y + np.pi) % (2 * np.pi) - np.pi
+        y = y + np.clip(d, -step, step)
+        yaw[f] = y
+    return yaw
+
+
+def _episode_weight(u: np.ndarray, ramp: float = 0.15) -> np.ndarray:
+    """Blend weight in [0, 1] over an episode's progress ``u`` in [0, 1] (raised-cosine ramps)."""
+    w = np.clip(np.minimum(u, 1 - u) / ramp, 0, 1)
+    return 0.5 - 0.5 * np.cos(np.pi * w)
+
+
+def _paint(T: int, N: int, events, length_fn) -> tuple[np.ndarray, np.ndarray, list]:
+    """Progress ``u`` ``(T, N)`` (NaN outside episodes) for events ``(start_frame, player, ...)``."""
+    u = np.full((T, N), np.nan)
+    extra = np.zeros((T, N))
+    for ev in events:
+        f0, p = int(ev[0]), int(ev[1])
+        n = max(int(length_fn(ev)), 2)
+        f1 = min(f0 + n, T)
+        if f1 <= max(f0, 0):
+            continue
+        fs = np.arange(max(f0, 0), f1)
+        free = np.isnan(u[fs, p])
+        u[fs[free], p] = (fs[free] - f0) / (n - 1)
+        extra[fs[free], p] = ev[2] if len(ev) > 2 else 0.0
+    return u, extra, events
+
+
+# Kick keyframes over progress u (contact at u = 0.5): kicking leg hip flexion and knee.
+_KICK_U = np.array([0.0, 0.2, 0.38, 0.5, 0.62, 0.8, 1.0])
+_KICK_HIP = np.array([0.1, -0.15, -0.55, 0.35, 1.05, 0.5, 0.1])
+_KICK_KNEE = np.array([0.3, 0.6, 1.55, 0.35, 0.15, 0.45, 0.3])
+
+
+def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: MotionConfig,
+                      rng: np.random.Generator) -> BodyMotion:
+    """Joint angles for every player-frame of ``play``."""
+    T, N = play.vel.shape[:2]
+    dt = 1.0 / fps
+    speed = np.linalg.norm(play.vel, axis=-1)
+    yaw = headings(play, fps)
+    # gait phase: integrate the stride frequency (taller players take slightly longer strides)
+    hz = np.interp(speed, V_KNOTS, STRIDE_HZ) * (1.80 / heights)[None, :] ** 0.5
+    phase = 2 * np.pi * np.cumsum(hz * dt, axis=0) + rng.uniform(0, 2 * np.pi, N)
+    interp = {name: np.interp(speed, V_KNOTS, tab) for name, tab in (
+        ("amp", HIP_AMP), ("bias", HIP_BIAS), ("kswing", KNEE_SWING), ("kstance", KNEE_STANCE),
+        ("lean", LEAN), ("arm", ARM_AMP), ("elbow", ELBOW))}
+    pose = Pose.zeros((T, N))
+    pose.yaw = yaw
+    legs = phase[..., None] + np.array([0.0, np.pi])               # right, left
+    pose.hip_flex = interp["bias"][..., None] + interp["amp"][..., None] * np.sin(legs)
+    swing = np.maximum(0.0, np.cos(legs + 0.3)) ** 2
+    stance = np.maximum(0.0, -np.cos(legs)) ** 2
+    pose.knee = 0.05 + interp["kswing"][..., None] * swing + interp["kstance"][..., None] * stance
+    pose.ankle = 0.15 * swing - 0.45 * np.maximum(0.0, -np.sin(legs)) * np.clip(speed / 3.0, 0, 1)[..., None]
+    pose.hip_abd = 0.04 + 0.02 * np.sin(legs + 1.0)
+    pose.sh_flex = -interp["arm"][..., None] * np.sin(legs) + 0.05
+    pose.sh_abd = np.full((T, N, 2), 0.12)
+    pose.elbow = interp["elbow"][..., None] + 0.2 * interp["arm"][..., None] * np.cos(legs)
+    accel = np.gradient(speed, dt, axis=0)
+    pose.lean = interp["lean"] + np.clip(0.03 * accel, -0.1, 0.15)
+    yaw_rate = np.gradient(np.unwrap(yaw, axis=0), dt, axis=0)
+    pose.roll = np.clip(-np.arctan(speed * yaw_rate / G) * 0.6, -0.35, 0.35)
+    pose.head = 0.12 + 0.05 * np.sin(2 * phase)
+    # running flight: both feet leave the ground after each toe-off
+    knots = np.array([0.0, 2.6, 3.5, 6.0, 9.0])
+    h_flight = np.interp(speed, knots, np.concatenate(([0.0, 0.0], cfg.run_flight_m)))
+    q = np.interp(speed, [2.6, 4.0, 9.0], [0.0, 0.3, 0.45])       # flight share of a step
+    cth = np.cos(np.pi * np.maximum(q, 1e-3))
+    x = (np.cos(2 * phase - np.pi) - cth) / np.maximum(1 - cth, 1e-6)
+    clearance = h_flight * np.clip(x, 0, 1) ** 0.7 * (q > 0)
+    # kicks: 0.7 s episodes with contact in the middle, mostly with the right foot
+    kick_len = int(0.7 * fps)
+    kev = [(f - kick_len // 2, p, float(rng.random() < 0.25)) for f, p in play.kicks]
+    ku, kside, _ = _paint(T, N, kev, lambda ev: kick_len)
+    kicking = np.isfinite(ku)
+    if kicking.any():
+        u = np.nan_to_num(ku)
+        w = np.where(kicking, _episode_weight(u, 0.2), 0.0)
+        kh, kk = np.interp(u, _KICK_U, _KICK_HIP), np.interp(u, _KICK_U, _KICK_KNEE)
+        left = kside > 0.5                                            # the kicking leg index
+        kick_leg = np.stack((~left, left), -1)
+        hip_t = np.where(kick_leg, kh[..., None], 0.12)
+        knee_t = np.where(kick_leg, kk[..., None], 0.35)
+        ww = w[..., None]
+        pose.hip_flex = (1 - ww) * pose.hip_flex + ww * hip_t
+        pose.knee = (1 - ww) * pose.knee + ww * knee_t
+        pose.ankle = (1 - ww) * pose.ankle + ww * np.where(kick_leg, -0.5, 0.05)
+        pose.sh_abd = (1 - ww) * pose.sh_abd + ww * 0.6
+        pose.lean = (1 - w) * pose.lean + w * (0.05 + 0.15 * np.sin(np.pi * u))
+        clearance = clearance * (1 - w)
+    # jumps: crouch 0.25 s, ballistic flight, landing 0.25 s
+    crouch = 0.25 * fps
+
+    def jump_len(ev):
+        return 2 * crouch + 2 * np.sqrt(2 * ev[2] / G) * fps
+
+    jev = [(f - int(crouch), p, a) for f, p, a in play.jumps]
+    ju, apex, _ = _paint(T, N, jev, jump_len)
+    jumping = np.isfinite(ju)
+    if jumping.any():
+        u = np.nan_to_num(ju)
+        tof = 2 * np.sqrt(2 * np.maximum(apex, 1e-3) / G) * fps
+        n = 2 * crouch + tof
+        tf = u * (n - 1)                                              # frames into the episode
+        fly = (tf >= crouch) & (tf <= crouch + tof) & jumping
+        s = np.clip((tf - crouch) / np.maximum(tof, 1e-6), 0, 1)      # flight progress
+        ballistic = np.where(fly, 4 * apex * s * (1 - s), 0.0)
+        # knee bend: deep in the crouch and the landing, tucked slightly in flight
+        bend = np.where(tf < crouch, np.sin(np.pi * tf / crouch / 2) ** 2,
+                        np.where(fly, 0.35, np.sin(np.pi * (1 - (tf - crouch - tof) / crouch) / 2) ** 2))
+        bend = np.where(jumping, bend, 0.0)
+        w = np.where(jumping, _episode_weight(u, 0.12), 0.0)
+        ww = w[..., None]
+        pose.knee = (1 - ww) * pose.knee + ww * (0.15 + 1.1 * bend)[..., None]
+        pose.hip_flex = (1 - ww) * pose.hip_flex + ww * (0.05 + 0.7 * bend)[..., None]
+        pose.ankle = (1 - ww) * pose.ankle + ww * np.where(fly, -0.55, 0.25 * bend)[..., None]
+        arms = np.where(fly, 2.2 * np.sin(np.pi * s) + 0.3, 0.4 - 0.6 * bend)
+        pose.sh_flex = (1 - ww) * pose.sh_flex + ww * arms[..., None]
+        pose.elbow = (1 - ww) * pose.elbow + ww * 0.6
+        pose.lean = (1 - w) * pose.lean + w * (0.45 * bend + 0.05)
+        pose.head = (1 - w) * pose.head + w * np.where(fly, 0.35 * np.sin(np.pi * s) ** 4, 0.1)
+        clearance = np.where(jumping, (1 - w) * clearance + ballistic, clearance)
+    # the referee neither kicks nor jumps
+    ref = play.role == ROLE_REFEREE
+    kicking[:, ref], jumping[:, ref] = False, False
+    activity = np.digitize(speed, ACTIVITY_EDGES)
+    airborne = clearance > 1e-9
+    return BodyMotion(pose=pose, clearance=clearance, airborne=airborne, activity=activity,
+                      kicking=kicking, jumping=jumping)

@@ -1,0 +1,197 @@
+"""The broadcast simulator: physics, camera maths, determinism, loading and running the output."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from fieldsdk import geometry as geo
+from fieldsdk.cli import cli
+from fieldsdk.io.fifa import read_sequence, sequence_names
+from fieldsdk.io.videojson import read_video_json
+from fieldsdk.joints import BONES, FOOT_JOINTS
+from fieldsdk.pipeline import Pipeline
+from fieldsdk.pitch import pitch_points
+from fieldsdk.synth import SynthConfig, generate_dataset, generate_sequence, simulate
+from fieldsdk.synth.processes import ar1_filter, episodes
+
+
+@pytest.fixture(scope="module")
+def clip():
+    cfg = SynthConfig(frames=400)
+    cfg.players.jump_rate_per_min = 6.0          # many jumps so airborne episodes surely occur
+    return simulate(cfg, seed=3, name="t")
+
+
+@pytest.fixture(scope="module")
+def clean_clip():
+    cfg = SynthConfig(frames=120)
+    cfg.noise.enabled = False
+    return simulate(cfg, seed=5, name="clean")
+
+
+def _present_gt(clip):
+    gt = clip.sequence.joints_world_gt
+    p = clip.sequence.observations.present
+    return gt, p
+
+
+def test_bone_lengths_constant_per_player(clip):
+    gt, p = _present_gt(clip)
+    for child, parent in BONES:
+        L = np.linalg.norm(gt[:, :, child] - gt[:, :, parent], axis=-1)     # (T, N)
+        L = np.where(p, L, np.nan)
+        spread = np.nanmax(L, axis=0) - np.nanmin(L, axis=0)
+        assert np.nanmax(spread) < 1e-9, (child, parent, np.nanmax(spread))
+
+
+def test_no_ground_penetration_and_stance_contact(clip):
+    gt, p = _present_gt(clip)
+    assert gt[p][..., 2].min() > -1e-9                     # nothing below the pitch
+    foot_low = gt[..., list(FOOT_JOINTS), 2].min(-1)
+    stance = p & ~clip.airborne
+    assert stance.sum() > 1000
+    assert np.abs(foot_low[stance]).max() < 1e-9          # the stance foot touches the ground
+    assert (foot_low[p & clip.airborne] > 0).all()
+
+
+def test_airborne_episodes(clip):
+    p = clip.sequence.observations.present
+    cl = clip.clearance[p]
+    # jumps lift both feet by tens of centimetres, up to ~0.5 m, for a small share of frames
+    assert 0.001 < (cl > 0.10).mean() < 0.2
+    assert 0.25 < cl.max() <= 0.55
+    # running flight phases: small clearances while running
+    running = p & (clip.activity >= 3) & ~clip.jumping
+    if running.any():
+        assert (clip.clearance[running] > 0.005).mean() > 0.05
+
+
+def test_anthropometry_and_speed(clip):
+    assert ((clip.heights >= 1.65) & (clip.heights <= 1.95)).all()
+    gt = clip.sequence.joints_world_gt
+    v = np.linalg.norm(np.diff(gt[:, :, 8, :2], axis=0), axis=-1) * 50
+    assert np.nanmax(v) < 10.0
+
+
+def test_ground_truth_reprojects_onto_clean_keypoints(clean_clip):
+    """The simulator's numpy projection agrees with fieldsdk.geometry (kornia) to < 1e-6 px."""
+    s = clean_clip.sequence
+    c = s.cameras
+    T, N = s.observations.shape
+    X = torch.from_numpy(np.nan_to_num(s.joints_world_gt).reshape(T, N * 25, 3))
+    uv = geo.project_world(X, *(torch.from_numpy(a) for a in (c.K, c.R, c.t, c.dist))).numpy()
+    uv = uv.reshape(T, N, 25, 2)
+    p = s.observations.present
+    err = np.abs(uv - clean_clip.keypoints_clean)[p]
+    assert err.max() < 1e-6
+    # and the (noise-free) observations are those keypoints wherever valid
+    jv = s.observations.joint_valid
+    assert np.abs(s.observations.keypoints_2d[jv] - clean_clip.keypoints_clean[jv]).max() < 1e-9
+
+
+def test_clean_ray_ground_is_near_exact_in_stance(clean_clip):
+    from fieldsdk.synth.report import ray_ground_errors
+
+    e = ray_ground_errors(clean_clip)
+    stance = clean_clip.sequence.observations.present & (clean_clip.clearance < 1e-9)
+    ok = stance & np.isfinite(e)
+    # exact pose and keypoints: the error left is the lowest image joint not being the one on the ground
+    assert np.median(e[ok]) < 0.05
+
+
+def test_camera_statistics(clip):
+    c = clip.true_cameras
+    C = c.centers[0]
+    assert 11.0 <= C[2] <= 20.0 and 65.0 <= -C[1] <= 90.0
+    f = c.K[:, 0, 0]
+    assert f.min() >= 2400 and f.max() <= 7100 and f.std() > 0
+    assert (c.dist[:, 0] > 0.05).all() and (c.dist[:, 0] < 1.0).all()
+    assert np.allclose(c.centers, C)                       # the camera pans and tilts about a fixed centre
+    assert np.abs(np.diff(c.R, axis=0)).max() > 0           # and it does pan
+
+
+def test_determinism_per_seed():
+    cfg = SynthConfig(frames=60)
+    a, b = generate_sequence(cfg, seed=11, name="a"), generate_sequence(cfg, seed=11, name="a")
+    for x, y in ((a.observations.keypoints_2d, b.observations.keypoints_2d),
+                 (a.observations.pose_3d, b.observations.pose_3d), (a.cameras.R, b.cameras.R),
+                 (a.joints_world_gt, b.joints_world_gt), (a.observations.boxes, b.observations.boxes)):
+        np.testing.assert_array_equal(x, y)
+    c = generate_sequence(cfg, seed=12, name="a")
+    assert not np.array_equal(np.nan_to_num(a.cameras.K), np.nan_to_num(c.cameras.K))
+
+
+def test_noise_settings_do_not_change_the_motion():
+    cfg = SynthConfig(frames=60)
+    cfg2 = cfg.model_copy(deep=True)
+    cfg2.noise.kp_sigma_rel = 0.05
+    a, b = simulate(cfg, seed=2), simulate(cfg2, seed=2)
+    np.testing.assert_array_equal(a.sequence.joints_world_gt, b.sequence.joints_world_gt)
+    assert not np.allclose(np.nan_to_num(a.sequence.observations.keypoints_2d),
+                           np.nan_to_num(b.sequence.observations.keypoints_2d))
+
+
+def test_noise_model_magnitudes(clip):
+    o = clip.sequence.observations
+    jv = o.joint_valid
+    mpjpe = np.linalg.norm(o.pose_3d - clip.pose_clean, axis=-1)[jv].mean()
+    assert 0.05 < mpjpe < 0.11                              # paper: 7.7 cm
+    feet = list(FOOT_JOINTS)
+    p = o.present
+    assert (1 - jv[p][:, feet].mean()) > (1 - jv[p][:, [1, 2, 5]].mean())   # feet go missing more often
+
+
+def test_dataset_splits_are_rig_disjoint_and_load(tmp_path):
+    man = generate_dataset(tmp_path / "d", n_sequences=6, frames=40, seed=1, split=True,
+                           progress=False, video_json=True)
+    rigs = {k: set(v["rigs"]) for k, v in man["splits"].items()}
+    assert set(rigs) == {"train", "val", "test"}
+    assert not (rigs["train"] & rigs["val"]) and not (rigs["train"] & rigs["test"]) and not (rigs["val"] & rigs["test"])
+    assert json.loads((tmp_path / "d" / "synth_manifest.json").read_text())["simulated"] is True
+    test_dir = tmp_path / "d" / "test"
+    names = sequence_names(test_dir)
+    seq = read_sequence(test_dir, names[0])
+    assert seq.joints_world_gt is not None and seq.cameras.R.shape[0] == 40
+    assert seq.pitch_points is not None and len(seq.pitch_points) > 500
+    video = read_video_json(test_dir / "video" / f"{names[0]}.video.json")
+    np.testing.assert_allclose(video.cameras.K, seq.cameras.K)
+    result = Pipeline(initializer="ray-ground", refiner="none").run(test_dir, names[0])
+    assert np.isfinite(result.summary()["metrics"]["root_error_cm"])
+
+
+def test_cli_synth_then_run(tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "s"
+    r = runner.invoke(cli, ["synth", "--out", str(out), "--sequences", "1", "--frames", "30", "--seed", "0",
+                            "-q", "--set", "players.players=10"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["run", str(out), "--out", str(tmp_path / "p.npz"), "-q"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "p.npz").is_file()
+    r = runner.invoke(cli, ["synth", "--out", str(out), "--set", "noise.kp_sigma_rel=-1", "-q"])
+    assert r.exit_code == 1 and "kp_sigma_rel" in r.output
+
+
+def test_pitch_points_are_on_the_markings():
+    p = pitch_points()
+    assert 600 < len(p) < 900 and np.all(p[:, 2] == 0)
+    assert np.isclose(np.abs(p[:, 0]).max(), 52.45) and np.isclose(np.abs(p[:, 1]).max(), 33.95)
+    r = np.hypot(p[:, 0], p[:, 1])
+    assert (np.abs(r - 9.15) < 1e-3).sum() > 40            # the centre circle
+
+
+def test_processes():
+    rng = np.random.default_rng(0)
+    w = rng.standard_normal((64, 3))
+    ref = w.copy()
+    ref[1:] *= np.sqrt(1 - 0.9 ** 2)
+    for t in range(1, 64):
+        ref[t] += 0.9 * ref[t - 1]
+    np.testing.assert_allclose(ar1_filter(w, 0.9), ref, atol=1e-12)
+    e = episodes(rng, (20000, 2), np.array([0.05, 0.2]), 6.0)
+    assert np.allclose(e.mean(0), [0.05, 0.2], atol=0.04)

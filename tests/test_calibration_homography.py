@@ -194,3 +194,23 @@ def test_wc14_real_homographies(capsys):
               f"their max reprojection error {worst:.3f} px; all images: {(all_err < 1).sum()} under 1 px, "
               f"median max error {np.median(all_err):.2f} px")
     assert well >= 10
+
+
+def test_plugin_json_describes_its_template(tmp_path):
+    seq = toy_sequence(frames=3, players=2)
+    tpl = PitchTemplate(units="yards", origin="corner", y_axis="toward")
+    S = np.diag([1280 / 1920, 720 / 1080, 1.0])            # the homographies map into 1280x720 images
+    Hs = S @ _toy_homographies(seq, tpl)
+    doc = {"units": "yards", "origin": "corner", "homography_image_size": [1280, 720],
+           "principal_point": [640, 360], "homographies": Hs.tolist()}
+    (tmp_path / "h.json").write_text(json.dumps(doc))
+    cams = Pipeline(calibration_source="homography", calibration_path=tmp_path / "h.json").load(seq).cameras
+    np.testing.assert_allclose(cams.R, seq.cameras.R, atol=1e-7)
+    np.testing.assert_allclose(cams.K, seq.cameras.K, rtol=1e-7)
+    # an explicit config value wins over the file's (metres: the pitch no longer fits the image)
+    with pytest.raises(InputError, match="h.json, field 'homography', frame 0"):
+        Pipeline(calibration_source="homography", calibration_path=tmp_path / "h.json",
+                 calibration_source_config={"units": "metres", "origin": "centre", "y_axis": "away"}).load(seq)
+    (tmp_path / "bad.json").write_text(json.dumps({**doc, "units": "feet"}))
+    with pytest.raises(InputError, match="bad.json, field 'units'"):
+        Pipeline(calibration_source="homography", calibration_path=tmp_path / "bad.json").load(seq)

@@ -14,7 +14,7 @@ from fieldsdk import InputError, Pipeline
 from fieldsdk import geometry as geo
 from fieldsdk.calibration import (
     camera_from_soccernet, camera_to_soccernet, cameras_from_soccernet, pan_tilt_roll_to_rotation,
-    rotation_to_pan_tilt_roll,
+    points_from_soccernet, points_to_soccernet, rotation_to_pan_tilt_roll,
 )
 from fieldsdk.toy import toy_sequence
 
@@ -59,6 +59,8 @@ def test_projection_matches_soccernet_convention(cam):
     expected = sn_project(cam, X_sn)
     c = camera_from_soccernet(cam)
     X_field = X_sn * np.array([1.0, -1.0, -1.0])      # x kept, y and z flipped
+    np.testing.assert_array_equal(points_from_soccernet(X_sn), X_field)
+    np.testing.assert_array_equal(points_to_soccernet(X_field), X_sn)
     got = geo.project_world(*(torch.from_numpy(a) for a in (X_field, c["K"], c["R"], c["t"], c["dist"]))).numpy()
     assert np.abs(got - expected).max() < 1e-6
     # fieldsdk's frame: main camera on the -y side, above the pitch (z up)

@@ -12,12 +12,12 @@ from .homography import (
 )
 from .soccernet import (
     SOCCERNET_TO_FIELD, camera_from_soccernet, camera_to_soccernet, cameras_from_soccernet,
-    pan_tilt_roll_to_rotation, rotation_to_pan_tilt_roll,
+    pan_tilt_roll_to_rotation, points_from_soccernet, points_to_soccernet, rotation_to_pan_tilt_roll,
 )
 
 __all__ = [
     "SOCCERNET_TO_FIELD", "camera_from_soccernet", "camera_to_soccernet", "cameras_from_soccernet",
-    "pan_tilt_roll_to_rotation", "rotation_to_pan_tilt_roll",
+    "pan_tilt_roll_to_rotation", "rotation_to_pan_tilt_roll", "points_from_soccernet", "points_to_soccernet",
     "HomographyCamera", "PitchTemplate", "camera_homography", "decompose_homography",
     "focal_estimates", "template_to_world", "visible_template_points",
 ]

@@ -41,6 +41,16 @@ REQUIRED_KEYS = ("pan_degrees", "tilt_degrees", "roll_degrees", "position_meters
 _DIST_KEYS = {"radial_distortion": 6, "tangential_distortion": 2, "thin_prism_distortion": 4}
 
 
+def points_from_soccernet(X_sn: np.ndarray) -> np.ndarray:
+    """SoccerNet pitch points ``(*, 3)`` (z down, main camera at +y) -> fieldsdk pitch points ``(*, 3)``."""
+    return np.asarray(X_sn, dtype=np.float64) @ SOCCERNET_TO_FIELD.T
+
+
+def points_to_soccernet(X: np.ndarray) -> np.ndarray:
+    """fieldsdk pitch points ``(*, 3)`` -> SoccerNet's frame (the map is its own inverse)."""
+    return np.asarray(X, dtype=np.float64) @ SOCCERNET_TO_FIELD.T
+
+
 def _rz(a: np.ndarray) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     z, o = np.zeros_like(a), np.ones_like(a)

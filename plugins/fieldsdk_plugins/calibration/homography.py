@@ -5,7 +5,11 @@
 * ``.npy``: ``(3, 3)`` (one homography for every frame) or ``(T, 3, 3)``;
 * ``.txt``: three rows of three numbers (one homography) or one row of nine per frame;
 * ``.json``: a 3x3 nested list, a list of them, ``{"homography": ...}``,
-  ``{"homographies": [...]}``, or an object keyed by frame number.
+  ``{"homographies": [...]}``, or an object keyed by frame number. Beside
+  ``homography``/``homographies`` the object may describe itself with the config's keys
+  (``units``, ``origin``, ``y_axis``, ``length``, ``width``, ``homography_image_size``,
+  ``principal_point``), so ``fieldsdk run --calibration-source homography`` needs no
+  options; config values set explicitly win over the file's.
 
 The decomposition is :func:`fieldsdk.calibration.decompose_homography`; its per-frame
 diagnostics (well-posedness, reprojection error) are kept in ``source.report``.
@@ -19,6 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from pydantic import ValidationError
 from tqdm import tqdm
 
 from fieldsdk import CalibrationSource, Cameras, InputError, Sequence, StageConfig
@@ -46,15 +51,24 @@ def _as_stack(a: Any, file: str) -> np.ndarray:
                      file=file)
 
 
+#: keys a homography JSON document may carry to describe its template and image
+FILE_SETTINGS = ("units", "origin", "y_axis", "length", "width", "homography_image_size", "principal_point")
+
+
 def read_homographies(path: Path) -> np.ndarray:
     """``(T, 3, 3)`` homographies (``T = 1`` for a single one) from a .json, .npy or .txt file."""
+    return read_homography_file(path)[0]
+
+
+def read_homography_file(path: Path) -> tuple[np.ndarray, dict[str, Any]]:
+    """Homographies ``(T, 3, 3)`` and the settings a JSON document carries (see :data:`FILE_SETTINGS`)."""
     path, file = Path(path), str(path)
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
-            return _as_stack(np.load(path, allow_pickle=False), file)
+            return _as_stack(np.load(path, allow_pickle=False), file), {}
         if suffix == ".txt":
-            return _as_stack(np.loadtxt(path, ndmin=2), file)
+            return _as_stack(np.loadtxt(path, ndmin=2), file), {}
         if suffix == ".json":
             doc = json.loads(path.read_text())
         else:
@@ -65,9 +79,10 @@ def read_homographies(path: Path) -> np.ndarray:
             raise InputError(f"invalid JSON at line {exc.lineno}: {exc.msg}", file=file) from None
         raise InputError(f"cannot read homographies ({exc})", file=file) from None
     if isinstance(doc, dict):
+        settings = {k: doc[k] for k in FILE_SETTINGS if k in doc}
         for key in ("homographies", "homography"):
             if key in doc:
-                return _as_stack(doc[key], file)
+                return _as_stack(doc[key], file), settings
         try:
             keyed = {int(k): v for k, v in doc.items()}
         except ValueError:
@@ -76,8 +91,8 @@ def read_homographies(path: Path) -> np.ndarray:
         missing = sorted(set(range(max(keyed) + 1)) - set(keyed))
         if missing:
             raise InputError("no homography for this frame", file=file, frame=missing[0])
-        return np.concatenate([_as_stack(keyed[i], file) for i in range(len(keyed))])
-    return _as_stack(doc, file)
+        return np.concatenate([_as_stack(keyed[i], file) for i in range(len(keyed))]), {}
+    return _as_stack(doc, file), {}
 
 
 def resolve(path: Path, sequence_name: str) -> Path:
@@ -116,9 +131,16 @@ class HomographyCameraSource(CalibrationSource):
     report: dict[str, Any] | None = None
 
     def read(self, path: Path, sequence: Sequence) -> Cameras:
-        c = self.config
         file = resolve(path, sequence.name)
-        Hs = read_homographies(file)
+        Hs, settings = read_homography_file(file)
+        c = self.config
+        if settings:                      # the file describes itself; explicit config wins
+            merged = {**settings, **c.model_dump(include=c.model_fields_set)}
+            try:
+                c = self.Config.model_validate({**c.model_dump(), **merged})
+            except ValidationError as exc:
+                e = exc.errors()[0]
+                raise InputError(f"{e['msg']}", file=str(file), field=".".join(map(str, e["loc"]))) from None
         T = sequence.num_frames
         if len(Hs) not in (1, T):
             raise InputError(f"holds {len(Hs)} homographies, the sequence has {T} frames; expected "

@@ -13,10 +13,10 @@ not a real match.
 
 Definitions (common in football physical reports):
 
-* speed: of the root (hip midpoint) on the pitch plane, after a centred moving average of
-  ``smooth_s`` seconds (per-frame estimates jitter; differentiating raw positions inflates
-  both speed and distance);
-* distance covered: the sum of those speeds over valid frames / fps;
+* speed: of the root (hip midpoint) on the pitch plane, the slope of local least-squares
+  lines over ``smooth_s`` = 1 s (per-frame estimates jitter by decimetres; differencing
+  raw positions inflates speed and distance several times over);
+* distance covered: those speeds integrated over valid frames (trapezoids);
 * sprint: speed above 7 m/s (25.2 km/h) for at least ``min_sprint_s`` = 1 s;
 * jump: the lowest foot joint more than ``jump_min_m`` above that player's median foot
   height for at least 0.1 s; the height is the apex of that clearance. Note the
@@ -25,8 +25,9 @@ Definitions (common in football physical reports):
 * team shape, per frame: convex hull area of the outfield positions, centroid, width
   (extent across, y) and depth (extent along, x).
 
-Teams come from ``--teams`` (labels per track, comma-separated) or player ids of the
-form ``TEAM-NUMBER``; otherwise players are grouped by the half they mostly stand in
+Teams come from ``--teams`` (labels per track, comma-separated) or from player ids that
+start with a team code (``A07``, ``B01GK``, ``RED-7``; the simulator's referee ``REF`` is
+a group of its own); otherwise players are grouped by the half they mostly stand in
 ("side -x" / "side +x").
 """
 
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -104,31 +106,51 @@ def team_shape(xy: np.ndarray, members: np.ndarray) -> dict[str, np.ndarray]:
 
 
 # -- motion of each player --------------------------------------------------------------------
-def smooth(x: np.ndarray, window: int) -> np.ndarray:
-    """Centred moving average of ``x`` ``(T, N, D)`` over ``window`` frames within each valid run.
+def local_velocity(x: np.ndarray, window: int, min_frames: int | None = None) -> np.ndarray:
+    """Velocity ``(T, N, D)`` per frame (units per frame) of positions ``x`` ``(T, N, D)`` by local linear fits.
 
-    Near a run's ends the window shrinks symmetrically, so uniform motion stays exactly
-    uniform (a one-sided window would halve speeds at the ends of a clip or a gap).
+    At each valid frame, the slope of the least-squares line through the valid frames
+    among the ``window`` centred on it (gaps are simply missing samples; at the clip's
+    ends the window is cut, one-sided). Uniform motion comes out exact, where a moving
+    average would halve the speed at the ends. Frames with fewer than ``min_frames``
+    (default a quarter of the window, at least 3) valid neighbours give NaN: a slope
+    through two noisy points is noise.
     """
-    out = np.full_like(x, np.nan, dtype=float)
-    half = max(window // 2, 0)
-    for p in range(x.shape[1]):
-        ok = np.isfinite(x[:, p]).all(-1)
-        for a, b in runs_above(ok, 1):
-            seg = x[a:b, p].astype(float)
-            c = np.concatenate((np.zeros((1, seg.shape[1])), np.cumsum(seg, axis=0)))
-            i = np.arange(b - a)
-            r = np.minimum(half, np.minimum(i, b - a - 1 - i))
-            out[a:b, p] = (c[i + r + 1] - c[i - r]) / (2 * r + 1)[:, None]
-    return out
+    T = x.shape[0]
+    half = max(window // 2, 1)
+    need = max(3, window // 4) if min_frames is None else min_frames
+    ok = np.isfinite(x).all(-1)                                             # (T, N)
+    w = ok.astype(float)
+    xv = np.where(ok[..., None], x, 0.0)
+    j = np.arange(T, dtype=float)[:, None]
+
+    def window_sum(v: np.ndarray) -> np.ndarray:
+        c = np.concatenate((np.zeros((1,) + v.shape[1:]), np.cumsum(v, axis=0)))
+        lo = np.maximum(np.arange(T) - half, 0)
+        hi = np.minimum(np.arange(T) + half, T - 1) + 1
+        return c[hi] - c[lo]
+
+    m, st, stt = window_sum(w), window_sum(w * j), window_sum(w * j * j)
+    sx, stx = window_sum(xv), window_sum(xv * j[..., None])
+    den = m * stt - st * st
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = (m[..., None] * stx - st[..., None] * sx) / den[..., None]
+    good = ok & (m >= need) & (den > 0)
+    return np.where(good[..., None], v, np.nan)
 
 
-def speeds(root_xy: np.ndarray, fps: float, smooth_s: float = 0.5) -> np.ndarray:
-    """Ground speed ``(T, N)`` in m/s of roots ``(T, N, 2)``; NaN where a frame or its predecessor is missing."""
-    xy = smooth(root_xy, max(int(round(smooth_s * fps)), 1))
-    v = np.full(xy.shape[:2], np.nan)
-    v[1:] = np.linalg.norm(np.diff(xy, axis=0), axis=-1) * fps
-    return v
+def speeds(root_xy: np.ndarray, fps: float, smooth_s: float = 1.0) -> np.ndarray:
+    """Ground speed ``(T, N)`` in m/s of roots ``(T, N, 2)`` from local linear fits over ``smooth_s`` seconds.
+
+    ``smooth_s = 0`` fits each frame with its two neighbours (a central difference).
+    """
+    return np.linalg.norm(local_velocity(root_xy, max(int(round(smooth_s * fps)), 2)), axis=-1) * fps
+
+
+def distance_covered(speed: np.ndarray, fps: float) -> np.ndarray:
+    """Metres ``(N,)`` covered: trapezoids of ``speed`` ``(T, N)`` over consecutive valid frames."""
+    both = np.isfinite(speed[1:]) & np.isfinite(speed[:-1])
+    return np.where(both, 0.5 * (speed[1:] + speed[:-1]), 0.0).sum(0) / fps
 
 
 def runs_above(mask: np.ndarray, min_len: int) -> list[tuple[int, int]]:
@@ -147,14 +169,16 @@ def sprints(speed: np.ndarray, fps: float, threshold: float = SPRINT_SPEED,
         v = speed[:, p]
         for a, b in runs_above(np.nan_to_num(v) > threshold, max(int(round(min_sprint_s * fps)), 1)):
             out.append({"player": p, "start_s": a / fps, "end_s": b / fps,
-                        "peak_speed": float(np.nanmax(v[a:b])), "distance_m": float(np.nansum(v[a:b]) / fps)})
+                        "peak_speed": float(np.nanmax(v[a:b])),
+                        "distance_m": float(distance_covered(v[a:b, None], fps)[0])})
     return out
 
 
 def jumps(joints: np.ndarray, fps: float, jump_min_m: float = 0.12, min_air_s: float = 0.1) -> list[dict]:
     """Jumps in world skeletons ``(T, N, 25, 3)``: player, take-off time, apex clearance (m)."""
-    foot = np.nanmin(joints[..., list(FOOT_JOINTS), 2], axis=-1) if np.isfinite(joints).any() else \
-        np.full(joints.shape[:2], np.nan)
+    z = joints[..., list(FOOT_JOINTS), 2]
+    foot = np.where(np.isfinite(z), z, np.inf).min(-1)                  # lowest foot joint, (T, N)
+    foot[np.isinf(foot)] = np.nan
     out = []
     for p in range(foot.shape[1]):
         h = foot[:, p]
@@ -168,21 +192,22 @@ def jumps(joints: np.ndarray, fps: float, jump_min_m: float = 0.12, min_air_s: f
 
 # -- the report ---------------------------------------------------------------------------------
 def team_labels(result: Result, teams: list[str] | None = None) -> list[str]:
-    """A team label per track: given, from ``TEAM-NUMBER`` ids, or the half each mostly stands in."""
+    """A team label per track: given, from team-coded ids (two codes at least), or the half each mostly stands in."""
     N = result.valid.shape[1]
     if teams is not None:
         if len(teams) != N:
             raise SystemExit(f"--teams has {len(teams)} labels for {N} tracks")
         return list(teams)
     ids = result.player_ids or []
-    if len(ids) == N and all("-" in i for i in ids):
-        return [i.split("-", 1)[0] for i in ids]
+    codes = [re.match(r"^([A-Za-z]+)(?:[-_ ]?\d|$)", i) for i in ids]
+    if len(ids) == N and all(codes) and len({c.group(1) for c in codes}) >= 2:
+        return [c.group(1) for c in codes]
     with np.errstate(invalid="ignore"):
         mean_x = np.nanmean(np.where(result.valid, result.root_world[..., 0], np.nan), axis=0)
     return ["side -x" if not x > 0 else "side +x" for x in mean_x]
 
 
-def analyse(result: Result, teams: list[str] | None = None, smooth_s: float = 0.5) -> dict:
+def analyse(result: Result, teams: list[str] | None = None, smooth_s: float = 1.0) -> dict:
     """Every metric of this script for one result, as plain Python numbers."""
     fps = result.fps
     roots = np.where(result.valid[..., None], result.root_world.astype(float), np.nan)
@@ -190,13 +215,14 @@ def analyse(result: Result, teams: list[str] | None = None, smooth_s: float = 0.
     v = speeds(xy, fps, smooth_s)
     labels = team_labels(result, teams)
     ids = result.player_ids or [str(i) for i in range(len(labels))]
+    dist = distance_covered(v, fps)
     sp = sprints(v, fps)
     jp = jumps(result.joints_world.astype(float), fps)
     players = []
     for p, pid in enumerate(ids):
         players.append({
             "player": pid, "team": labels[p], "seen_s": float(result.valid[:, p].sum() / fps),
-            "distance_m": float(np.nansum(v[:, p]) / fps),
+            "distance_m": float(dist[p]),
             "top_speed": float(np.nanmax(v[:, p])) if np.isfinite(v[:, p]).any() else float("nan"),
             "sprints": sum(s["player"] == p for s in sp),
             "max_jump_m": max((j["height_m"] for j in jp if j["player"] == p), default=0.0),
@@ -216,6 +242,23 @@ def analyse(result: Result, teams: list[str] | None = None, smooth_s: float = 0.
             "jumps": [{**j, "player": ids[j["player"]]} for j in jp]}
 
 
+def ground_truth_check(result: Result, teams: list[str] | None = None) -> dict | None:
+    """The same metrics from the ground truth on the same player-frames, and how far the estimate is off."""
+    if result.joints_world_gt is None:
+        return None
+    gt = np.where(result.valid[..., None, None], result.joints_world_gt, np.nan).astype(np.float32)
+    truth = analyse(result.model_copy(update={"joints_world": gt}), teams or team_labels(result))
+    est = analyse(result, teams or team_labels(result))
+    d = np.array([(e["distance_m"], t["distance_m"], e["top_speed"], t["top_speed"])
+                  for e, t in zip(est["players"], truth["players"]) if t["seen_s"] > 1.0])
+    if len(d) == 0:
+        return None
+    return {"players": len(d),
+            "distance_error_median_pct": float(np.median(np.abs(d[:, 0] - d[:, 1]) / np.maximum(d[:, 1], 1e-9)) * 100),
+            "top_speed_error_median": float(np.median(np.abs(d[:, 2] - d[:, 3]))),
+            "sprints": (len(est["sprints"]), len(truth["sprints"]))}
+
+
 def format_report(report: dict) -> str:
     lines = [f"{report['sequence']}: {report['seconds']:.1f} s",
              f"{'player':>10} {'team':>8} {'seen s':>7} {'dist m':>7} {'top m/s':>8} {'sprints':>7} {'jump m':>6}"]
@@ -224,6 +267,8 @@ def format_report(report: dict) -> str:
                      f"{p['top_speed']:8.2f} {p['sprints']:7d} {p['max_jump_m']:6.2f}")
     lines.append(f"{'team':>10} {'frames':>7} {'hull m2':>8} {'width m':>8} {'depth m':>8}")
     for team, s in report["teams"].items():
+        if not s["frames_with_3_plus"]:
+            continue                      # e.g. the referee: no shape
         lines.append(f"{team:>10} {s['frames_with_3_plus']:7d} {s['mean_hull_area']:8.1f} "
                      f"{s['mean_width']:8.1f} {s['mean_depth']:8.1f}")
     return "\n".join(lines)
@@ -258,8 +303,16 @@ def main(argv: list[str] | None = None) -> dict:
     else:
         clip = pipe.load(args.clip, args.sequence)
     result = pipe.run(clip)
-    report = analyse(result, args.teams.split(",") if args.teams else None)
+    teams = args.teams.split(",") if args.teams else None
+    report = analyse(result, teams)
     print(format_report(report))
+    check = ground_truth_check(result, teams)
+    if check is not None:
+        report["ground_truth_check"] = check
+        print(f"against the clip's ground truth ({check['players']} players seen > 1 s): distance off by "
+              f"{check['distance_error_median_pct']:.1f} % (median), top speed by "
+              f"{check['top_speed_error_median']:.2f} m/s (median); sprints {check['sprints'][0]} estimated, "
+              f"{check['sprints'][1]} true")
     if args.out is not None:
         from fieldsdk import plots
         from fieldsdk.io.atomic import atomic_path
@@ -267,8 +320,8 @@ def main(argv: list[str] | None = None) -> dict:
         args.out.mkdir(parents=True, exist_ok=True)
         with atomic_path(args.out / "report.json") as tmp:
             Path(tmp).write_text(json.dumps(report, indent=2))
-        teams = team_labels(result, args.teams.split(",") if args.teams else None)
-        plots.save_figure(plots.plot_trajectories(result, teams=teams), args.out / "trajectories.png")
+        plots.save_figure(plots.plot_trajectories(result, teams=team_labels(result, teams)),
+                          args.out / "trajectories.png")
         plots.save_figure(plots.plot_heatmap(result), args.out / "heatmap.png")
         print(f"wrote {args.out / 'report.json'}, trajectories.png, heatmap.png")
     return report

@@ -57,13 +57,25 @@ def test_speeds_sprints_and_distance_on_known_motion(tactics):
     v = np.concatenate((np.full(150, 8.0), np.full(150, 2.0)))          # 3 s sprint, 3 s jog
     x = np.concatenate(([0.0], np.cumsum(v[1:]) / fps))
     xy = np.stack((x, np.zeros_like(x)), -1)[:, None, :]
-    speed = tactics.speeds(xy, fps, smooth_s=0.0)
-    assert np.allclose(speed[1:150, 0], 8.0) and np.allclose(speed[151:, 0], 2.0)
-    assert np.nansum(speed) / fps == pytest.approx(x[-1])
-    sp = tactics.sprints(tactics.speeds(xy, fps, smooth_s=0.5), fps)
+    speed = tactics.speeds(xy, fps, smooth_s=0.0)                       # central differences
+    assert np.allclose(speed[1:149, 0], 8.0) and np.allclose(speed[151:-1, 0], 2.0)
+    assert np.isnan(speed[[0, -1], 0]).all()                           # 2 points make no slope here
+    assert tactics.distance_covered(speed, fps)[0] == pytest.approx(x[-1] - (8 + 2) / fps, rel=1e-3)
+    smooth = tactics.speeds(xy, fps, smooth_s=1.0)                     # local lines: exact on uniform parts
+    assert np.allclose(smooth[:125, 0], 8.0) and np.allclose(smooth[176:, 0], 2.0)
+    assert tactics.distance_covered(smooth, fps)[0] == pytest.approx(x[-1], rel=0.02)
+    gappy = xy.copy()
+    gappy[60:70] = gappy[200:203] = np.nan                               # gaps are missing samples only
+    g = tactics.speeds(gappy, fps, smooth_s=1.0)
+    assert np.allclose(g[:125][np.isfinite(g[:125])], 8.0) and np.isnan(g[60:70]).all()
+    noisy = xy + np.random.default_rng(0).normal(0, 0.2, xy.shape)     # decimetre jitter, as estimates have
+    assert np.nanmax(tactics.speeds(noisy, fps, smooth_s=0.0)) > 15    # raw differences: absurd speeds
+    assert np.nanmax(tactics.speeds(noisy, fps, smooth_s=1.0)) < 8.6
+    sp = tactics.sprints(smooth, fps)
     assert len(sp) == 1 and sp[0]["player"] == 0
-    assert sp[0]["start_s"] == pytest.approx(0.0, abs=0.1) and sp[0]["end_s"] == pytest.approx(3.0, abs=0.3)
+    assert sp[0]["start_s"] == 0.0 and sp[0]["end_s"] == pytest.approx(3.0, abs=0.3)
     assert sp[0]["peak_speed"] == pytest.approx(8.0, abs=1e-6)
+    assert sp[0]["distance_m"] == pytest.approx(8.0 * sp[0]["end_s"], rel=0.03)
     assert tactics.sprints(speed[:40], fps) == []                        # 0.8 s above 7 m/s is no sprint
 
 
@@ -85,16 +97,19 @@ def test_team_labels(tactics):
     assert set(tactics.team_labels(res)) <= {"side -x", "side +x"}
     res2 = res.model_copy(update={"player_ids": ["RED-1", "RED-2", "BLUE-1", "BLUE-7"]})
     assert tactics.team_labels(res2) == ["RED", "RED", "BLUE", "BLUE"]
+    res3 = res.model_copy(update={"player_ids": ["A01GK", "A02", "B07", "REF"]})   # the simulator's ids
+    assert tactics.team_labels(res3) == ["A", "A", "B", "REF"]
+    assert set(tactics.team_labels(res)) <= {"side -x", "side +x"}            # toy ids p0..p3: one code
 
 
 def test_analyse_distances_match_ground_truth(tactics):
     seq = toy_sequence(frames=100, players=5, seed=2)
     res = Pipeline().run(seq)
-    report = tactics.analyse(res, smooth_s=0.0)
+    report = tactics.analyse(res)
     gt = root_of(seq.joints_world_gt)[..., :2]
-    want = np.linalg.norm(np.diff(gt, axis=0), axis=-1).sum(0)
+    want = np.linalg.norm(np.diff(gt, axis=0), axis=-1).sum(0)          # toy players walk straight lines
     got = np.array([p["distance_m"] for p in report["players"]])
-    assert np.allclose(got, want, rtol=1e-4)
+    assert np.allclose(got, want, rtol=1e-6)
     assert all(p["sprints"] == 0 and p["max_jump_m"] == 0.0 for p in report["players"])  # walkers
     assert "hull m2" in tactics.format_report(report)
 
@@ -106,3 +121,34 @@ def test_tactical_analysis_runs_on_generated_data(tactics, tmp_path, capsys):
     assert report["players"] and report["teams"]
     assert json.loads((tmp_path / "report.json").read_text())["sequence"] == report["sequence"]
     assert (tmp_path / "trajectories.png").stat().st_size > 10_000
+
+
+@pytest.fixture()
+def fresh_registry():
+    from fieldsdk.registry import reset_registry
+
+    reset_registry()
+    yield
+    reset_registry()
+
+
+def test_write_a_plugin_registers_and_runs(fresh_registry, capsys):
+    mod = _load("write_a_plugin")
+    out = mod.main([])
+    text = capsys.readouterr().out
+    assert "registered initializer 'box-bottom' from write-a-plugin-example" in text
+    assert out["ray-ground"]["root_error_cm"] < 1e-3                 # noise-free toy: exact
+    # the box bottom is the lowest foot joint's pixel, not the root's foot point: a few dm off
+    assert 2.0 < out["box-bottom"]["root_error_cm"] < 40.0
+    assert out["box-bottom"]["evaluated"] == 400
+
+
+def test_write_a_plugin_config_is_validated(fresh_registry):
+    from fieldsdk import PluginError
+
+    mod = _load("write_a_plugin")
+    mod.main([])
+    with pytest.raises(PluginError, match="contact"):
+        Pipeline(initializer="box-bottom", initializer_config={"contact": 2.0})
+    with pytest.raises(PluginError, match="contakt"):
+        Pipeline(initializer="box-bottom", initializer_config={"contakt": 1.0})

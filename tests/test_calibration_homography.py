@@ -185,6 +185,7 @@ def test_wc14_real_homographies(capsys):
         err = float(np.abs(np.linalg.norm(uv - uv_h[vis], axis=-1)).max())
         all_err.append(err)
         if cam.well_posed:
+            assert 5 < cam.center[2] < 40 and 40 < -cam.center[1] < 120, name   # a broadcast gantry
             well += 1
             worst = max(worst, err)
             assert err < 1.0, f"{name}: {err:.3f} px"

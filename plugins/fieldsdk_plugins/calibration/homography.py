@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import ValidationError
+from pydantic import Field, ValidationError
 from tqdm import tqdm
 
 from fieldsdk import CalibrationSource, Cameras, InputError, Sequence, StageConfig
@@ -113,20 +113,19 @@ class HomographyCameraSource(CalibrationSource):
     name = "homography"
 
     class Config(StageConfig):
-        units: Literal["metres", "yards"] = "metres"
-        origin: Literal["centre", "corner"] = "centre"
-        y_axis: Literal["auto", "away", "toward"] = "auto"
-        #: pitch size in template units (default 105 x 68 m, 115 x 74 yd)
-        length: float | None = None
-        width: float | None = None
-        #: (width, height) of the images the homographies map into (default: the sequence's)
-        homography_image_size: tuple[int, int] | None = None
-        #: principal point in those images' pixels (default: the centre)
-        principal_point: tuple[float, float] | None = None
-        refine: bool = True
-        focal_tolerance: float = 0.02
-        #: raise on frames whose decomposition is not well posed (default: warn)
-        require_well_posed: bool = False
+        units: Literal["metres", "yards"] = Field("metres", description="template units")
+        origin: Literal["centre", "corner"] = Field("centre", description="template origin: pitch centre or the corner at (0, 0)")
+        y_axis: Literal["auto", "away", "toward"] = Field(
+            "auto", description="template y relative to the main camera; auto: the one putting the camera above the pitch")
+        length: float | None = Field(None, description="pitch length in template units (default 105 m / 115 yd)")
+        width: float | None = Field(None, description="pitch width in template units (default 68 m / 74 yd)")
+        homography_image_size: tuple[int, int] | None = Field(
+            None, description="(width, height) the homographies map into (default the sequence's)")
+        principal_point: tuple[float, float] | None = Field(
+            None, description="principal point in those pixels (default the image centre)")
+        refine: bool = Field(True, description="fit f, R, t to the homography on the visible pitch")
+        focal_tolerance: float = Field(0.02, description="relative focal agreement for a well-posed frame")
+        require_well_posed: bool = Field(False, description="raise on ill-posed frames (default: warn)")
 
     report: dict[str, Any] | None = None
 

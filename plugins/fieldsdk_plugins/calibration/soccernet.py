@@ -18,6 +18,8 @@ import re
 from pathlib import Path
 from typing import Any, Literal
 
+from pydantic import Field
+
 from fieldsdk import CalibrationSource, Cameras, InputError, Sequence, StageConfig
 from fieldsdk.calibration import cameras_from_soccernet
 from fieldsdk.calibration.soccernet import REQUIRED_KEYS
@@ -97,12 +99,11 @@ class SoccerNetCameraSource(CalibrationSource):
     name = "soccernet-json"
 
     class Config(StageConfig):
-        #: what to do with distortion terms fieldsdk cannot model (k3..k6, p1, p2, s1..s4)
-        unsupported_distortion: Literal["error", "drop"] = "error"
-        #: largest |term| still taken as zero
-        tolerance: float = 0.0
-        #: (width, height) the parameters refer to; default twice the principal point
-        source_image_size: tuple[int, int] | None = None
+        unsupported_distortion: Literal["error", "drop"] = Field(
+            "error", description="distortion fieldsdk cannot model (k3..k6, p1, p2, s1..s4): error, or drop (inexact)")
+        tolerance: float = Field(0.0, description="largest |term| still taken as zero")
+        source_image_size: tuple[int, int] | None = Field(
+            None, description="(width, height) the parameters refer to (default twice the principal point)")
 
     def read(self, path: Path, sequence: Sequence) -> Cameras:
         cams, file = read_soccernet_cameras(path, sequence.name, sequence.num_frames)

@@ -130,15 +130,22 @@ def test_facing_follows_heading():
         assert np.allclose(plots.facing(j), [np.cos(heading), np.sin(heading)], atol=1e-9)
 
 
-def test_pitch_markings_dimensions():
-    lines = plots.pitch_polylines()
+def test_pitch_markings_follow_fieldsdk_pitch():
+    from fieldsdk import pitch
+
+    lines = plots.pitch_polylines(step=0.5)
+    coarse = pitch.pitch_polylines()
+    assert len(lines) == len(coarse)
+    for dense, p in zip(lines, coarse):
+        assert (dense[:, 2] == 0).all()
+        assert np.linalg.norm(np.diff(dense, axis=0), axis=1).max() <= 0.5 + 1e-9
+        # same ends, every vertex of the model kept, and the path length unchanged
+        assert np.allclose(dense[[0, -1], :2], p[[0, -1]])
+        assert all(np.linalg.norm(dense[:, :2] - v, axis=1).min() < 1e-12 for v in p)
+        assert np.linalg.norm(np.diff(dense, axis=0), axis=1).sum() == pytest.approx(
+            np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
     outline = lines[0]
-    assert outline[:, 0].min() == -52.5 and outline[:, 0].max() == 52.5
-    assert outline[:, 1].min() == -34 and outline[:, 1].max() == 34
-    assert np.allclose(np.linalg.norm(lines[2][:, :2], axis=1), 9.15)    # centre circle
-    assert all((p[:, 2] == 0).all() for p in lines)
-    steps = np.concatenate([np.linalg.norm(np.diff(p, axis=0), axis=1) for p in lines])
-    assert steps.max() <= 0.5 + 1e-9
+    assert outline[:, 0].max() == pytest.approx(52.45) and outline[:, 1].max() == pytest.approx(33.95)
 
 
 def test_sequence_without_ground_truth_is_a_clear_error(seq):

@@ -11,10 +11,8 @@ import numpy as np
 from ..errors import InputError
 from ..io.atomic import atomic_path
 from ..joints import root_of
-
-#: Standard pitch of the world frame: length along x, width along y (metres).
-PITCH_LENGTH = 105.0
-PITCH_WIDTH = 68.0
+from ..pitch import LENGTH as PITCH_LENGTH  # noqa: F401  (re-exported: x extent, metres)
+from ..pitch import WIDTH as PITCH_WIDTH  # noqa: F401  (y extent)
 
 TEAM_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e")
 GT_COLOUR = "#111111"

@@ -14,6 +14,8 @@ Shapes: ``T`` frames, ``N`` players, 25 BODY_25 joints. Arrays in and out are nu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -21,9 +23,12 @@ from . import geometry as geo
 from .data import Sequence
 from .joints import FOOT_JOINTS, L_HIP, R_HIP
 from .stages import RootEstimate
-from .validity import Invalid, combine
+from .validity import Invalid
 
 _FOOT = torch.tensor(FOOT_JOINTS)
+
+#: default chunk of the ``*_sequence`` drivers, in player-frames (bounds peak memory).
+CHUNK_PLAYER_FRAMES = 1 << 17
 
 
 def _cams(seq: Sequence, dtype=torch.float64):
@@ -31,8 +36,31 @@ def _cams(seq: Sequence, dtype=torch.float64):
     return tuple(torch.as_tensor(a, dtype=dtype) for a in (c.K, c.R, c.t, c.dist))
 
 
+def _mark(mask: torch.Tensor, reason: Invalid) -> torch.Tensor:
+    """``uint8`` code tensor: ``reason`` where ``mask``, else OK."""
+    return mask.to(torch.uint8) * int(reason)
+
+
+def _combine(*codes: torch.Tensor) -> torch.Tensor:
+    """First non-OK code per element, in argument order (torch twin of :func:`validity.combine`)."""
+    out = codes[0]
+    for c in codes[1:]:
+        out = torch.where(out == 0, c, out)
+    return out
+
+
+def _frame_chunks(T: int, N: int, chunk: int | None):
+    """Frame slices holding about ``chunk`` player-frames each (all frames when ``chunk`` is None)."""
+    step = T if not chunk else max(1, int(chunk) // max(N, 1))
+    for a in range(0, max(T, 1), max(step, 1)):
+        yield slice(a, min(a + step, T))
+
+
 def lowest_foot_joint(keypoints_2d: torch.Tensor, joint_valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Index (BODY_25) of the lowest valid foot keypoint per player-frame.
+
+    The lowest keypoint in the image is the one with the largest ``v`` among the valid
+    (flagged and finite) ankles, heels and toes.
 
     Args:
         keypoints_2d: ``(*, 25, 2)`` pixels.
@@ -41,11 +69,12 @@ def lowest_foot_joint(keypoints_2d: torch.Tensor, joint_valid: torch.Tensor) -> 
     Returns:
         ``joint`` ``(*,)`` long (BODY_25 index) and ``found`` ``(*,)`` bool.
     """
-    v = keypoints_2d[..., _FOOT, 1]
-    ok = joint_valid[..., _FOOT] & torch.isfinite(v)
-    v = torch.where(ok, v, torch.full_like(v, -float("inf")))
+    foot = _FOOT.to(keypoints_2d.device)
+    uv = keypoints_2d[..., foot, :]
+    ok = joint_valid[..., foot] & torch.isfinite(uv).all(-1)
+    v = torch.where(ok, uv[..., 1], torch.full_like(uv[..., 1], -float("inf")))
     best = v.argmax(dim=-1)
-    return _FOOT[best], ok.any(dim=-1)
+    return foot[best], ok.any(dim=-1)
 
 
 def ray_ground(
@@ -54,6 +83,10 @@ def ray_ground(
     present: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The paper's ray–ground root initialisation, batched.
+
+    Per player-frame: the lowest valid foot keypoint ``j`` (max image ``v`` among ankles,
+    heels and toes whose 2D and 3D are valid) is undistorted, its ray meets the pitch plane
+    z = 0 at ``q_cam`` (camera axes), and ``root_cam = q_cam - pose_3d[j]``.
 
     Args:
         keypoints_2d: ``(T, N, 25, 2)``; joint_valid ``(T, N, 25)``; pose_3d ``(T, N, 25, 3)``
@@ -64,40 +97,50 @@ def ray_ground(
 
     Returns:
         ``root_cam`` ``(T, N, 3)``, ``ground_cam`` ``(T, N, 3)`` (the pitch hit of the ray),
-        ``joint`` ``(T, N)`` (the foot joint used) and ``code`` ``(T, N)`` uint8.
+        ``joint`` ``(T, N)`` (the foot joint used) and ``code`` ``(T, N)`` uint8
+        (:class:`~fieldsdk.validity.Invalid`: ``ABSENT``; ``NON_FINITE`` where feet are
+        flagged valid but hold NaN/inf; ``NO_FOOT``; ``UNDISTORT_FAILED``; ``RAY_PARALLEL``;
+        ``BEHIND_CAMERA``). Invalid player-frames are NaN.
     """
-    joint, found = lowest_foot_joint(keypoints_2d, joint_valid)
+    usable = joint_valid & torch.isfinite(pose_3d).all(-1)
+    joint, found = lowest_foot_joint(keypoints_2d, usable)
+    flagged = joint_valid[..., _FOOT.to(joint_valid.device)].any(-1)
     uv = torch.gather(keypoints_2d, -2, joint[..., None, None].expand(*joint.shape, 1, 2))[..., 0, :]
     uv = torch.where(found[..., None], uv, torch.zeros_like(uv))
     rays, ok = geo.pixel_rays(uv, K, dist)                       # (T, N, 3)
     _, q_cam, hit_code = geo.intersect_ground(rays, R, t)
     offset = torch.gather(pose_3d, -2, joint[..., None, None].expand(*joint.shape, 1, 3))[..., 0, :]
+    offset = torch.where(found[..., None], offset, torch.zeros_like(offset))
     root = q_cam - offset
-    T, N = joint.shape
-    absent = torch.zeros((T, N), dtype=torch.bool) if present is None else ~present
-    code = combine(
-        np.where(absent.numpy(), int(Invalid.ABSENT), 0).astype(np.uint8),
-        np.where(found.numpy(), 0, int(Invalid.NO_FOOT)).astype(np.uint8),
-        np.where(ok.numpy(), 0, int(Invalid.UNDISTORT_FAILED)).astype(np.uint8),
-        hit_code.numpy(),
-        np.where(torch.isfinite(root).all(-1).numpy(), 0, int(Invalid.NON_FINITE)).astype(np.uint8),
+    absent = torch.zeros_like(found) if present is None else ~present.to(torch.bool)
+    code = _combine(
+        _mark(absent, Invalid.ABSENT),
+        _mark(~found & flagged, Invalid.NON_FINITE),
+        _mark(~found, Invalid.NO_FOOT),
+        _mark(~ok, Invalid.UNDISTORT_FAILED),
+        hit_code,
+        _mark(~torch.isfinite(root).all(-1), Invalid.NON_FINITE),
     )
-    bad = torch.from_numpy(code != 0)
+    bad = (code != 0)[..., None]
     nan = torch.full_like(root, float("nan"))
-    return (torch.where(bad[..., None], nan, root), torch.where(bad[..., None], nan, q_cam),
-            joint, torch.from_numpy(code))
+    return torch.where(bad, nan, root), torch.where(bad, nan, q_cam), joint, code
 
 
-def ray_ground_sequence(seq: Sequence, dtype=torch.float64) -> RootEstimate:
-    """:func:`ray_ground` on a :class:`~fieldsdk.data.Sequence`."""
+def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES) -> RootEstimate:
+    """:func:`ray_ground` on a :class:`~fieldsdk.data.Sequence`, ``chunk`` player-frames at a time."""
     o = seq.observations
     K, R, t, dist = _cams(seq, dtype)
     T, N = o.shape
-    root, ground, joint, code = ray_ground(
-        torch.as_tensor(o.keypoints_2d, dtype=dtype), torch.as_tensor(o.joint_valid),
-        torch.as_tensor(o.pose_3d, dtype=dtype), K, R, t, dist, torch.as_tensor(o.present))
-    return RootEstimate(root.numpy(), code.numpy(),
-                        {"ground_cam": ground.numpy(), "foot_joint": joint.numpy()})
+    kp, jv, pose = (torch.as_tensor(o.keypoints_2d), torch.as_tensor(o.joint_valid), torch.as_tensor(o.pose_3d))
+    present = torch.as_tensor(o.present)
+    root = np.full((T, N, 3), np.nan)
+    ground = np.full((T, N, 3), np.nan)
+    joint = np.zeros((T, N), dtype=np.int64)
+    code = np.zeros((T, N), dtype=np.uint8)
+    for f in _frame_chunks(T, N, chunk):
+        r, g, j, c = ray_ground(kp[f].to(dtype), jv[f], pose[f].to(dtype), K[f], R[f], t[f], dist[f], present[f])
+        root[f], ground[f], joint[f], code[f] = r.numpy(), g.numpy(), j.numpy(), c.numpy()
+    return RootEstimate(root, code, {"ground_cam": ground, "foot_joint": joint})
 
 
 def _spread(xy: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -109,6 +152,11 @@ def _spread(xy: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (((xy0 - c[..., None, :]) ** 2 * w).sum((-2, -1)) / n[..., 0]).sqrt()
 
 
+def _extent(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``max - min`` of the masked ``values`` ``(*, J)`` -> ``(*,)`` (negative where none)."""
+    return values.masked_fill(~mask, -1e30).amax(-1) - values.masked_fill(~mask, 1e30).amin(-1)
+
+
 def box_height(
     keypoints_2d: torch.Tensor, joint_valid: torch.Tensor, pose_3d: torch.Tensor,
     boxes: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, *,
@@ -117,77 +165,184 @@ def box_height(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Depth from apparent size, batched over ``(T, N)``.
 
-    The root is placed on the ray through the observed 2D root (hip midpoint keypoints;
-    box centre when hips are missing) at the depth ``Z`` where the relative skeleton,
-    projected through the (undistorted) pinhole, has the observed 2D spread: the RMS
-    spread of the valid keypoints (``reference="keypoints"``) or the box height divided by
-    ``box_margin`` against the skeleton's vertical extent (``reference="box"``).
-    ``Z`` is found by fixed-point iteration ``Z <- Z * s(Z) / s_obs`` (``s`` ∝ 1/Z).
+    The root is placed on the ray through the observed 2D root (the hips' keypoints; the
+    box centre when hips are missing) at the depth ``Z`` where the relative skeleton
+    placed there has the observed 2D size:
+
+    * ``reference="keypoints"``: the RMS spread of the valid keypoints, undistorted, against
+      the spread of the same joints of the skeleton through the pinhole;
+    * ``reference="box"``: the box height in pixels divided by ``box_margin`` (box height /
+      joint extent), against the vertical pixel extent of the skeleton projected with the
+      camera's distortion (so strong distortion does not bias it).
+
+    ``Z`` is found by the fixed-point iteration ``Z <- Z * s(Z) / s_obs`` (``s`` ∝ 1/Z), and
+    with hips visible the ray is re-aimed at each step so that the placed skeleton's hip
+    midpoint projects onto the observed one (the 2D midpoint of two hips is not the image
+    of their 3D midpoint). Needs no ground contact, so it answers for airborne players.
 
     Args:
         keypoints_2d ``(T, N, 25, 2)``, joint_valid ``(T, N, 25)``, pose_3d ``(T, N, 25, 3)``,
         boxes ``(T, N, 4)``, K ``(T, 1, 3, 3)``, dist ``(T, 1, 2)``.
 
     Returns:
-        ``root_cam`` ``(T, N, 3)`` and ``code`` ``(T, N)`` uint8.
+        ``root_cam`` ``(T, N, 3)`` and ``code`` ``(T, N)`` uint8 (``ABSENT``,
+        ``UNDISTORT_FAILED`` where neither hips nor box centre give a ray, ``NO_SCALE`` where
+        the size cannot be measured, ``NON_FINITE``); invalid player-frames are NaN.
     """
+    if reference not in ("keypoints", "box"):
+        raise ValueError(f"reference must be 'keypoints' or 'box', got {reference!r}")
     xy, ok_und = geo.undistort_pixels(keypoints_2d, K, dist)         # (T, N, 25, 2)
-    mask = joint_valid & ok_und & torch.isfinite(xy).all(-1)
-    # observed size, and the 2D anchor the root ray passes through
+    pose_ok = torch.isfinite(pose_3d).all(-1)
+    # the same joints on both sides of the size comparison: valid 2D that undistorts, and 3D
+    mask = joint_valid & ok_und & pose_ok
+    rel = torch.where(pose_ok[..., None], pose_3d, torch.zeros_like(pose_3d))
+    # the 2D anchor the root ray passes through
     box_c = torch.stack(((boxes[..., 0] + boxes[..., 2]) / 2, (boxes[..., 1] + boxes[..., 3]) / 2), -1)
     box_xy, ok_box = geo.undistort_pixels(box_c[..., None, :], K, dist)
     hips = mask[..., R_HIP] & mask[..., L_HIP]
-    root_xy = torch.where(hips[..., None], 0.5 * (xy[..., R_HIP, :] + xy[..., L_HIP, :]), box_xy[..., 0, :])
+    zero2 = torch.zeros_like(box_xy[..., 0, :])
+    hip_mid = torch.where(hips[..., None], 0.5 * (xy[..., R_HIP, :] + xy[..., L_HIP, :]), zero2)
+    root_xy = torch.where(hips[..., None], hip_mid, torch.where(ok_box, box_xy[..., 0, :], zero2))
     if reference == "keypoints":
-        s_obs = _spread(xy, mask)
+        s_obs = _spread(torch.where(mask[..., None], xy, torch.zeros_like(xy)), mask)
         enough = mask.sum(-1) >= min_joints
-    elif reference == "box":
-        # top and bottom of the box, undistorted, in normalised coordinates
-        cx = box_c[..., 0]
-        tb = torch.stack((torch.stack((cx, boxes[..., 1]), -1), torch.stack((cx, boxes[..., 3]), -1)), -2)
-        tb_xy, ok_tb = geo.undistort_pixels(tb, K, dist)
-        s_obs = (tb_xy[..., 1, 1] - tb_xy[..., 0, 1]) / box_margin
-        enough = ok_tb.all(-1)
+        size_mask = mask
+        fy = torch.ones_like(s_obs)
     else:
-        raise ValueError(f"reference must be 'keypoints' or 'box', got {reference!r}")
-    pose_ok = torch.isfinite(pose_3d).all(-1)
-    size_mask = (mask if reference == "keypoints" else torch.ones_like(mask)) & pose_ok
-    ray = torch.cat((root_xy, torch.ones_like(root_xy[..., :1])), -1)      # (T, N, 3)
+        s_obs = (boxes[..., 3] - boxes[..., 1]) / box_margin                 # pixels
+        enough = torch.isfinite(s_obs)
+        size_mask = pose_ok
+        fy = K[..., 1, 1].expand_as(s_obs)
+    s_safe = torch.where(torch.isfinite(s_obs) & (s_obs > 0), s_obs, torch.ones_like(s_obs))
     # initial guess from the skeleton's vertical extent and the pinhole scale
-    rel = torch.where(pose_ok[..., None], pose_3d, torch.zeros_like(pose_3d))
-    extent = (rel[..., 1].masked_fill(~pose_ok, -1e9).amax(-1) - rel[..., 1].masked_fill(~pose_ok, 1e9).amin(-1))
-    Z = (extent / s_obs.clamp(min=1e-9)).clamp(1.0, 1e4)
+    Z = (fy * _extent(rel[..., 1], pose_ok).clamp(min=0.1) / s_safe).clamp(1.0, 1e4)
     if reference == "keypoints":
         Z = Z * 0.35  # spread is ~1/3 of the height; only the start of the iteration
     for _ in range(iters):
-        P = Z[..., None, None] * ray[..., None, :] + rel                       # (T, N, 25, 3)
-        proj = P[..., :2] / P[..., 2:3].clamp(min=1e-6)
+        ray = torch.cat((root_xy, torch.ones_like(root_xy[..., :1])), -1)  # (T, N, 3)
+        P = Z[..., None, None] * ray[..., None, :] + rel                    # (T, N, 25, 3)
+        P = torch.cat((P[..., :2], P[..., 2:3].clamp(min=1e-6)), -1)
+        proj = P[..., :2] / P[..., 2:3]
         if reference == "keypoints":
             s = _spread(proj, size_mask)
         else:
-            s = (proj[..., 1].masked_fill(~size_mask, -1e9).amax(-1)
-                 - proj[..., 1].masked_fill(~size_mask, 1e9).amin(-1))
-        Z = (Z * s / s_obs.clamp(min=1e-12)).clamp(0.5, 1e4)
-    root = Z[..., None] * ray
-    T, N = root.shape[:2]
-    absent = torch.zeros((T, N), dtype=torch.bool) if present is None else ~present
+            s = _extent(geo.project_camera(P, K, dist)[..., 1], size_mask)
+        Z = (Z * s / s_safe).clamp(0.5, 1e4)
+        # re-aim the ray: the placed hips' projected midpoint onto the observed one
+        proj_mid = 0.5 * (proj[..., R_HIP, :] + proj[..., L_HIP, :])
+        root_xy = torch.where(hips[..., None], root_xy + (hip_mid - proj_mid), root_xy)
+    root = Z[..., None] * torch.cat((root_xy, torch.ones_like(root_xy[..., :1])), -1)
+    absent = torch.zeros_like(hips) if present is None else ~present.to(torch.bool)
     good_obs = enough & (s_obs > 0) & torch.isfinite(s_obs)
-    code = combine(
-        np.where(absent.numpy(), int(Invalid.ABSENT), 0).astype(np.uint8),
-        np.where(hips.numpy() | ok_box[..., 0].numpy(), 0, int(Invalid.UNDISTORT_FAILED)).astype(np.uint8),
-        np.where(good_obs.numpy(), 0, int(Invalid.NO_SCALE)).astype(np.uint8),
-        np.where(torch.isfinite(root).all(-1).numpy(), 0, int(Invalid.NON_FINITE)).astype(np.uint8),
+    code = _combine(
+        _mark(absent, Invalid.ABSENT),
+        _mark(~(hips | ok_box[..., 0]), Invalid.UNDISTORT_FAILED),
+        _mark(~good_obs, Invalid.NO_SCALE),
+        _mark(~torch.isfinite(root).all(-1), Invalid.NON_FINITE),
     )
-    bad = torch.from_numpy(code != 0)
-    return torch.where(bad[..., None], torch.full_like(root, float("nan")), root), torch.from_numpy(code)
+    bad = (code != 0)[..., None]
+    return torch.where(bad, torch.full_like(root, float("nan")), root), code
 
 
-def box_height_sequence(seq: Sequence, dtype=torch.float64, **kw) -> RootEstimate:
-    """:func:`box_height` on a :class:`~fieldsdk.data.Sequence`."""
+def box_height_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,
+                        **kw) -> RootEstimate:
+    """:func:`box_height` on a :class:`~fieldsdk.data.Sequence`, ``chunk`` player-frames at a time."""
     o = seq.observations
     K, _, _, dist = _cams(seq, dtype)
-    root, code = box_height(
-        torch.as_tensor(o.keypoints_2d, dtype=dtype), torch.as_tensor(o.joint_valid),
-        torch.as_tensor(o.pose_3d, dtype=dtype), torch.as_tensor(o.boxes, dtype=dtype),
-        K[:, None], dist[:, None], present=torch.as_tensor(o.present), **kw)
-    return RootEstimate(root.numpy(), code.numpy())
+    T, N = o.shape
+    kp, jv, pose, boxes = (torch.as_tensor(o.keypoints_2d), torch.as_tensor(o.joint_valid),
+                           torch.as_tensor(o.pose_3d), torch.as_tensor(o.boxes))
+    present = torch.as_tensor(o.present)
+    root = np.full((T, N, 3), np.nan)
+    code = np.zeros((T, N), dtype=np.uint8)
+    for f in _frame_chunks(T, N, chunk):
+        r, c = box_height(kp[f].to(dtype), jv[f], pose[f].to(dtype), boxes[f].to(dtype),
+                          K[f, None], dist[f, None], present=present[f], **kw)
+        root[f], code[f] = r.numpy(), c.numpy()
+    return RootEstimate(root, code)
+
+
+def _undistort_radius_scalar(rd: float, k1: float, k2: float, iters: int = 60) -> float | None:
+    """Scalar twin of :func:`fieldsdk.geometry.undistort_normalized` on the radius (None: no preimage)."""
+    a, b = 5.0 * k2, 3.0 * k1
+    disc = b * b - 4.0 * a
+    fold = math.inf
+    if disc >= 0:
+        sq = math.sqrt(disc)
+        q = -0.5 * (b + (-sq if b < 0 else sq))
+        for s in ((q / a) if a != 0 else math.inf, (1.0 / q) if q != 0 else math.inf):
+            if 0 < s < fold ** 2:
+                fold = math.sqrt(s)
+    if math.isfinite(fold):
+        s = fold * fold
+        if rd > fold * (1 + k1 * s + k2 * s * s):
+            return None
+        hi = fold
+    else:
+        m = 1 - k1 * k1 / (4 * k2) if (k1 < 0 and k2 > 0) else 1.0
+        hi = rd / max(m, 1e-12) * (1 + 1e-12) + 1e-300
+    lo, r = 0.0, (rd if rd <= hi else 0.5 * hi)
+    for _ in range(iters):
+        r2 = r * r
+        f, df = r * (1 + k1 * r2 + k2 * r2 * r2) - rd, 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
+        if f < 0:
+            lo = r
+        elif f > 0:
+            hi = r
+        newton = r - f / df if df > 0 else math.nan
+        r_new = newton if (df > 0 and lo <= newton <= hi) else 0.5 * (lo + hi)
+        step, r = abs(r_new - r), r_new
+        if step <= 1e-13 * (1 + r) or hi - lo <= 1e-13 * (1 + r):
+            break
+    r2 = r * r
+    return r if 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2 > 0 else None
+
+
+def ray_ground_loop(seq: Sequence) -> RootEstimate:
+    """The same maths as :func:`ray_ground_sequence`, one player-frame at a time in plain Python.
+
+    A slow reference for tests and for the throughput benchmark; do not use it for work.
+    """
+    o, c = seq.observations, seq.cameras
+    T, N = o.shape
+    kp, jv, pose, present = o.keypoints_2d, o.joint_valid, o.pose_3d, o.present
+    root = np.full((T, N, 3), np.nan)
+    code = np.zeros((T, N), dtype=np.uint8)
+    for t in range(T):
+        (fx, _, cx), (_, fy, cy), _ = c.K[t].tolist()
+        k1, k2 = c.dist[t].tolist()
+        R, tt = c.R[t].tolist(), c.t[t].tolist()
+        C = [-(R[0][i] * tt[0] + R[1][i] * tt[1] + R[2][i] * tt[2]) for i in range(3)]
+        for n in range(N):
+            if not present[t, n]:
+                code[t, n] = Invalid.ABSENT
+                continue
+            best, v_best = -1, -math.inf
+            for j in FOOT_JOINTS:
+                u, v = kp[t, n, j].tolist()
+                if (jv[t, n, j] and math.isfinite(u) and math.isfinite(v)
+                        and all(math.isfinite(x) for x in pose[t, n, j].tolist()) and v > v_best):
+                    best, v_best = j, v
+            if best < 0:
+                code[t, n] = Invalid.NO_FOOT
+                continue
+            u, v = kp[t, n, best].tolist()
+            xd, yd = (u - cx) / fx, (v - cy) / fy
+            rd = math.hypot(xd, yd)
+            r = _undistort_radius_scalar(rd, k1, k2)
+            if r is None:
+                code[t, n] = Invalid.UNDISTORT_FAILED
+                continue
+            scale = r / rd if rd > 0 else 1.0
+            ray = (xd * scale, yd * scale, 1.0)
+            d = [R[0][i] * ray[0] + R[1][i] * ray[1] + R[2][i] * ray[2] for i in range(3)]
+            if abs(d[2]) < geo.PARALLEL_EPS * math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2):
+                code[t, n] = Invalid.RAY_PARALLEL
+                continue
+            lam = -C[2] / d[2]
+            if not lam > 0:
+                code[t, n] = Invalid.BEHIND_CAMERA
+                continue
+            off = pose[t, n, best].tolist()
+            root[t, n] = (lam * ray[0] - off[0], lam * ray[1] - off[1], lam * ray[2] - off[2])
+    return RootEstimate(root, code)

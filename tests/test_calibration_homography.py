@@ -54,6 +54,18 @@ def test_exact_recovery_for_every_template_convention(template, auto):
     np.testing.assert_allclose(refined.center, -R.T @ t, atol=1e-6)
 
 
+def test_known_off_centre_principal_point():
+    K, R, t = broadcast_camera(f=1800.0, pp=(600.0, 385.0))
+    tpl = PitchTemplate(units="yards", origin="corner", y_axis="toward")
+    H = camera_homography(K, R, t) @ template_to_world(tpl)
+    cam = decompose_homography(H, (1280, 720), principal_point=(600.0, 385.0), template=tpl)
+    np.testing.assert_allclose(cam.K, K, rtol=1e-9)
+    np.testing.assert_allclose(cam.R, R, atol=1e-9)
+    assert cam.well_posed
+    centred = decompose_homography(H, (1280, 720), template=tpl)     # wrong assumption: not well posed
+    assert not centred.well_posed and centred.max_error_px > 0.1
+
+
 def test_noisy_homography_is_refined_and_flagged():
     K, R, t = broadcast_camera(f=3200.0, center=(-10, -75, 16))
     tpl = PitchTemplate(units="yards", origin="corner", y_axis="toward")

@@ -13,7 +13,8 @@ them. Any of kloppy's coordinate systems is one call away::
     ds.to_df()                                              # <player>_x, <player>_y columns
 
 fieldsdk does not know teams: all players go to the home team unless ``teams`` maps player
-ids to ``"home"`` or ``"away"``. There is no ball.
+ids to ``"home"`` or ``"away"``. Jersey numbers are the track index + 1 (kloppy needs one).
+There is no ball.
 """
 
 from __future__ import annotations

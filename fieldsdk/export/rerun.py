@@ -44,15 +44,11 @@ def _log_skeletons(rec, rr, base: str, joints: np.ndarray, ok: np.ndarray, ids: 
     finite = np.isfinite(j).all(-1)
     cls = np.repeat(n, 25)[finite.ravel()]
     rec.log(f"{base}/joints", rr.Points3D(j[finite], radii=0.04, colors=colours[cls], class_ids=cls))
-    strips, strip_cls = [], []
-    for k, jj in zip(n, j):
-        for c, p in _BONES:
-            if np.isfinite(jj[[c, p]]).all():
-                strips.append(jj[[p, c]])
-                strip_cls.append(k)
-    if strips:
-        rec.log(f"{base}/bones", rr.LineStrips3D(np.stack(strips), radii=0.02,
-                                                 colors=colours[np.asarray(strip_cls)]))
+    segs = np.stack((j[:, _BONES[:, 1]], j[:, _BONES[:, 0]]), axis=2)      # (n, bones, 2, 3) parent -> child
+    ok_seg = np.isfinite(segs).all(axis=(2, 3))
+    if ok_seg.any():
+        seg_cls = np.broadcast_to(n[:, None], ok_seg.shape)[ok_seg]
+        rec.log(f"{base}/bones", rr.LineStrips3D(segs[ok_seg], radii=0.02, colors=colours[seg_cls]))
     roots = root_of(j)
     rec.log(f"{base}/roots", rr.Points3D(roots, radii=0.06, colors=colours[n],
                                          labels=[ids[k] for k in n], show_labels=False))

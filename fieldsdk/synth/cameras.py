@@ -174,8 +174,10 @@ def broadcast_cameras(rig: CameraRig, ball: np.ndarray, players: np.ndarray, fps
     if rig.real is not None:
         R = look_at(C, target)
         # keep the real frame-0 rotation exactly: carry its residual (roll and aim) along
-        residual = rig.real.R0 @ R[0].T
-        R = residual[None] @ R
+        # (orthonormalised: the published R0 is a rotation only to float32 precision)
+        U, _, Vt = np.linalg.svd(rig.real.R0 @ R[0].T)
+        R = (U @ Vt)[None] @ R
+        R[0] = rig.real.R0
         K = rig.real.K
         dist_k = rig.real.dist
         if len(K) < T:
@@ -189,8 +191,11 @@ def broadcast_cameras(rig: CameraRig, ball: np.ndarray, players: np.ndarray, fps
         K[:, 0, 2], K[:, 1, 2] = rig.principal
         K[:, 2, 2] = 1.0
         s2 = (f / F_REF) ** 2
-        dist_k = np.stack((rig.kappa1 * s2, rig.kappa2 * s2), -1)
+        # the real lenses stay within k1 0.08-0.99 and k2 -1.1-3.3 over the whole zoom range
+        dist_k = np.stack((np.clip(rig.kappa1 * s2, 0.05, 1.0), np.clip(rig.kappa2 * s2, -1.1, 3.4)), -1)
     t = -np.einsum("tij,j->ti", R, C)
+    if rig.real is not None:
+        t[0] = rig.real.t0
     return K, R, t, dist_k
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from .config import MotionConfig
 from .play import ROLE_REFEREE, PlayState
-from .skeleton import Pose
+from .skeleton import Pose, body_joints
 
 G = 9.81
 #: speed knots (m/s) of the gait tables
@@ -40,7 +40,8 @@ ACTIVITY_EDGES = np.array([0.5, 2.0, 4.0, 6.5])
 
 @dataclass
 class BodyMotion:
-    """Joint angles ``pose`` over ``(T, N)``, plus what the motion is doing.
+    """Joint angles ``pose`` over ``(T, N)`` (or body-frame joints ``body`` and ``yaw``), plus
+    what the motion is doing.
 
     Attributes:
         clearance: ``(T, N)`` height of the lowest joint above the pitch (0 in stance).
@@ -48,12 +49,21 @@ class BodyMotion:
         activity: ``(T, N)`` int index into ACTIVITY_NAMES; kicking ``(T, N)``, jumping ``(T, N)`` bool.
     """
 
-    pose: Pose
+    pose: Pose | None
     clearance: np.ndarray
     airborne: np.ndarray
     activity: np.ndarray
     kicking: np.ndarray
     jumping: np.ndarray
+    yaw: np.ndarray | None = None
+    body: np.ndarray | None = None
+
+    def body_joints(self, heights: np.ndarray) -> np.ndarray:
+        """Body-frame joints ``(T, N, 25, 3)`` (from the joint angles, or given directly by mocap)."""
+        return self.body if self.body is not None else body_joints(self.pose, heights[None, :])
+
+    def headings(self) -> np.ndarray:
+        return self.yaw if self.yaw is not None else self.pose.yaw
 
 
 def headings(play: PlayState, fps: float, max_rate: float = 7.0) -> np.ndarray:
@@ -76,6 +86,20 @@ def headings(play: PlayState, fps: float, max_rate: float = 7.0) -> np.ndarray:
         y = y + np.clip(d, -step, step)
         yaw[f] = y
     return yaw
+
+
+def running_flight(speed: np.ndarray, phase: np.ndarray, cfg: MotionConfig) -> np.ndarray:
+    """Clearance ``(T, N)`` of the running flight phase: both feet leave the ground after each toe-off.
+
+    From 2.6 m/s on, a share ``q`` of every step (0.3 at 4 m/s, 0.45 at 9 m/s) is in the air,
+    with a peak clearance of ``cfg.run_flight_m`` at 3.5 / 6 / 9 m/s.
+    """
+    knots = np.array([0.0, 2.6, 3.5, 6.0, 9.0])
+    h_flight = np.interp(speed, knots, np.concatenate(([0.0, 0.0], cfg.run_flight_m)))
+    q = np.interp(speed, [2.6, 4.0, 9.0], [0.0, 0.3, 0.45])       # flight share of a step
+    cth = np.cos(np.pi * np.maximum(q, 1e-3))
+    x = (np.cos(2 * phase - np.pi) - cth) / np.maximum(1 - cth, 1e-6)
+    return h_flight * np.clip(x, 0, 1) ** 0.7 * (q > 0)
 
 
 def _episode_weight(u: np.ndarray, ramp: float = 0.15) -> np.ndarray:
@@ -137,13 +161,7 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
     yaw_rate = np.gradient(np.unwrap(yaw, axis=0), dt, axis=0)
     pose.roll = np.clip(-np.arctan(speed * yaw_rate / G) * 0.6, -0.35, 0.35)
     pose.head = 0.12 + 0.05 * np.sin(2 * phase)
-    # running flight: both feet leave the ground after each toe-off
-    knots = np.array([0.0, 2.6, 3.5, 6.0, 9.0])
-    h_flight = np.interp(speed, knots, np.concatenate(([0.0, 0.0], cfg.run_flight_m)))
-    q = np.interp(speed, [2.6, 4.0, 9.0], [0.0, 0.3, 0.45])       # flight share of a step
-    cth = np.cos(np.pi * np.maximum(q, 1e-3))
-    x = (np.cos(2 * phase - np.pi) - cth) / np.maximum(1 - cth, 1e-6)
-    clearance = h_flight * np.clip(x, 0, 1) ** 0.7 * (q > 0)
+    clearance = running_flight(speed, phase, cfg)
     # kicks: 0.7 s episodes with contact in the middle, mostly with the right foot
     kick_len = int(0.7 * fps)
     kev = [(f - kick_len // 2, p, float(rng.random() < 0.25)) for f, p in play.kicks]
@@ -202,4 +220,4 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
     activity = np.digitize(speed, ACTIVITY_EDGES)
     airborne = clearance > 1e-9
     return BodyMotion(pose=pose, clearance=clearance, airborne=airborne, activity=activity,
-                      kicking=kicking, jumping=jumping)
+                      kicking=kicking, jumping=jumping, yaw=yaw)

@@ -27,7 +27,7 @@ from .motion import BodyMotion, procedural_motion
 from .noise import box_noise, calibration_noise, keypoint_noise, pose_noise
 from .play import ROLE_GOALKEEPER, ROLE_REFEREE, PlayState, simulate_play
 from .processes import ar1
-from .skeleton import HEAD_TOP, body_joints, place_in_world
+from .skeleton import HEAD_TOP, place_in_world
 
 STREAMS = ("rig", "play", "body", "camera", "visibility", "noise")
 
@@ -155,8 +155,8 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     N0 = len(play.team)
     heights = _statures(N0, *cfg.players.height_m, rngs["body"])
     motion = _motion(cfg, play, heights, rngs["body"])
-    body = body_joints(motion.pose, heights[None, :])
-    joints, _ = place_in_world(body, motion.pose.yaw, play.pos, motion.clearance)   # (T, N, 25, 3)
+    body = motion.body_joints(heights)
+    joints, _ = place_in_world(body, motion.headings(), play.pos, motion.clearance)   # (T, N, 25, 3)
     K, R, t, dist = broadcast_cameras(rig, play.ball, play.pos, fps, cfg.camera, rngs["camera"])
     W, H = cfg.camera.image_size
     uv, z = project_points(joints.reshape(T, N0 * NUM_JOINTS, 3), K, R, t, dist)

@@ -292,3 +292,18 @@ def test_property_arbitrary_text_fails_cleanly(tmp_path, text):
     path.write_text(text)
     with pytest.raises(InputError):
         vj.read_video_json(path)
+
+
+def test_compact_for_a_2000_frame_22_player_clip():
+    """Base64 float32: ~4/3 of the raw bytes, whatever the values (measured sizes: docs/formats.md)."""
+    T, N = 2000, 22
+    rng = np.random.default_rng(0)
+    lo = rng.uniform(0, 1800, (T, N, 2))
+    cams = Cameras(K=np.tile(np.array([[3000.0, 0, 960], [0, 3000, 540], [0, 0, 1]]), (T, 1, 1)),
+                   R=np.tile(np.eye(3), (T, 1, 1)), t=np.zeros((T, 3)), dist=np.zeros((T, 2)))
+    obs = Observations(boxes=np.concatenate((lo, lo + 50), -1), keypoints_2d=rng.uniform(0, 1900, (T, N, 25, 2)),
+                       pose_3d=rng.normal(0, 0.5, (T, N, 25, 3)))
+    text = json.dumps(vj.sequence_to_document(Sequence(name="big", cameras=cams, observations=obs)),
+                      separators=(",", ":"))
+    raw = 4 * T * N * (4 + 50 + 75) + 8 * T * (9 + 9 + 3 + 2)
+    assert len(text) < 1.34 * raw + 10_000 and len(text) / 1e6 < 31.5

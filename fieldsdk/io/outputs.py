@@ -146,9 +146,33 @@ def read_result_npz(path: Path) -> dict:
         with np.load(path, allow_pickle=False) as z:
             out = {k: z[k] for k in z.files if k != "metadata"}
             out["metadata"] = json.loads(str(z["metadata"])) if "metadata" in z.files else {}
-    except (OSError, ValueError, EOFError) as exc:
-        raise InputError(f"not a readable result .npz ({exc})", file=str(path)) from None
+    except Exception as exc:  # any damage to the archive or its metadata JSON
+        raise InputError(f"not a readable result .npz ({type(exc).__name__}: {exc})", file=str(path)) from None
     return out
+
+
+#: metadata keys that are the file's own, not the run's (dropped when a Result is rebuilt)
+_FILE_KEYS = ("format", "version", "sequence", "fps", "player_ids", "invalid_reason_codes", "summary")
+_ARRAYS = ("joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason")
+
+
+def read_result(path: Path) -> "Result":
+    """A :class:`~fieldsdk.Result` back from a result ``.npz`` (without ground truth: files carry none)."""
+    from ..result import Result
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such result file", file=str(path))
+    z = read_result_npz(path)
+    missing = [k for k in _ARRAYS if k not in z]
+    if missing:
+        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))
+    meta = z["metadata"]
+    return Result(sequence=meta.get("sequence", path.stem), fps=float(meta.get("fps") or 50.0),
+                  joints_world=z["joints_world"], root_cam=z["root_cam"], root_init_cam=z["root_init_cam"],
+                  valid=z["valid"].astype(bool), invalid_reason=z["invalid_reason"].astype(np.uint8),
+                  metadata={k: v for k, v in meta.items() if k not in _FILE_KEYS},
+                  player_ids=meta.get("player_ids"))
 
 
 def read_submission(path: Path) -> dict[str, np.ndarray]:
@@ -159,4 +183,4 @@ def read_submission(path: Path) -> dict[str, np.ndarray]:
 
 __all__ = ["FORMATS", "result_arrays", "result_metadata", "write_npz", "write_json",
            "write_fifa_submission", "write_result", "write_results", "read_result_npz",
-           "read_submission"]
+           "read_result", "read_submission"]

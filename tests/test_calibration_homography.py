@@ -161,7 +161,7 @@ def _wc14_homographies():
     sio = pytest.importorskip("scipy.io")
     Hs, names = [], []
     for split in ("test", "train_val"):
-        for i, e in enumerate(sio.loadmat(WC14 / f"{split}.mat")["annotation"][0]):
+        for e in sio.loadmat(WC14 / f"{split}.mat")["annotation"][0]:
             Hs.append(np.asarray(e["homography"], dtype=np.float64))
             names.append(f"{split}/{e['image_name'][0]}")
     return Hs, names

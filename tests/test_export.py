@@ -112,6 +112,8 @@ def test_kloppy_coordinate_systems(result):
     from fieldsdk import InputError
     with pytest.raises(InputError, match="teams.*nobody"):
         to_kloppy(result, teams={"nobody": "home"})
+    with pytest.raises(InputError, match="unknown orientation 'sideways'.*fixed-home-away"):
+        to_kloppy(result, orientation="sideways")
     with pytest.raises(InputError, match="'home' or 'away'"):
         to_kloppy(result, teams={ids[0]: "left"})
 

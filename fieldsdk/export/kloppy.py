@@ -37,10 +37,9 @@ PITCH_WIDTH = 68.0
 
 def fieldsdk_coordinate_system(pitch_length: float = PITCH_LENGTH, pitch_width: float = PITCH_WIDTH):
     """fieldsdk's pitch frame as a kloppy ``CustomCoordinateSystem`` (centre origin, y up, metres)."""
-    k = require("kloppy", "the kloppy export")
+    require("kloppy", "the kloppy export")
     from kloppy.domain import CustomCoordinateSystem, Dimension, MetricPitchDimensions, Origin, VerticalOrientation
 
-    del k
     dims = MetricPitchDimensions(
         x_dim=Dimension(-pitch_length / 2, pitch_length / 2),
         y_dim=Dimension(-pitch_width / 2, pitch_width / 2),
@@ -101,10 +100,15 @@ def to_kloppy(result: "Result", *, teams: Mapping[str, str] | None = None,
         frames.append(create_frame(frame_id=f, timestamp=timedelta(seconds=f / fps), ball_coordinates=None,
                                    players_data=players_data, period=period, ball_state=None,
                                    ball_owning_team=None, other_data={}))
+    try:
+        orientation = Orientation.NOT_SET if orientation is None else Orientation(orientation)
+    except ValueError:
+        raise InputError(f"unknown orientation {orientation!r}; expected one of "
+                         f"{', '.join(o.value for o in Orientation)}", field="orientation") from None
     cs = fieldsdk_coordinate_system(pitch_length, pitch_width)
     metadata = Metadata(
         teams=[home, away], periods=[period], pitch_dimensions=cs.pitch_dimensions, coordinate_system=cs,
-        orientation=Orientation.NOT_SET if orientation is None else Orientation(orientation), flags=DatasetFlag(0), provider=Provider.OTHER, frame_rate=fps,
+        orientation=orientation, flags=DatasetFlag(0), provider=Provider.OTHER, frame_rate=fps,
         game_id=result.sequence,
         attributes={"source": "fieldsdk", "sequence": result.sequence, "position": "root ground point"})
     dataset = TrackingDataset(records=frames, metadata=metadata)

@@ -114,9 +114,11 @@ class HomographyCameraSource(CalibrationSource):
 
     class Config(StageConfig):
         units: Literal["metres", "yards"] = Field("metres", description="template units")
-        origin: Literal["centre", "corner"] = Field("centre", description="template origin: pitch centre or the corner at (0, 0)")
+        origin: Literal["centre", "corner"] = Field(
+            "centre", description="template origin: pitch centre or the corner at (0, 0)")
         y_axis: Literal["auto", "away", "toward"] = Field(
-            "auto", description="template y relative to the main camera; auto: the one putting the camera above the pitch")
+            "auto", description="template y relative to the main camera; auto: the one putting the camera "
+                                "above the pitch")
         length: float | None = Field(None, description="pitch length in template units (default 105 m / 115 yd)")
         width: float | None = Field(None, description="pitch width in template units (default 68 m / 74 yd)")
         homography_image_size: tuple[int, int] | None = Field(

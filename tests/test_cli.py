@@ -108,6 +108,13 @@ def test_errors_are_one_line(runner, fifa_dir, video, tmp_path):
     one_line_error(runner.invoke(cli, ["run", str(video)]), str(video), "field 'version'", "unsupported version 3")
 
 
+def test_unwritable_output_is_one_line(runner, video, tmp_path):
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("not a directory")
+    one_line_error(runner.invoke(cli, ["run", str(video), "-o", str(blocker / "sub" / "p.npz")]),
+                   "could not write output")
+
+
 def test_failure_in_the_middle_writes_nothing(runner, fifa_dir, tmp_path):
     """s1 runs, s2 has a bad box: no output at all, not even s1's."""
     path = fifa_dir / "boxes" / "s2.npy"

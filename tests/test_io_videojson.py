@@ -74,6 +74,7 @@ def test_binary_blocks_use_float32_observations_and_float64_cameras(tmp_path, se
 def test_schema_validates_written_documents(tmp_path, seq):
     jsonschema = pytest.importorskip("jsonschema")
     schema = vj.json_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
     assert schema["$schema"].endswith("2020-12/schema") and schema["title"] == "fieldsdk video.json"
     for binary in (True, False):
         jsonschema.validate(json.loads(json.dumps(vj.sequence_to_document(seq, binary=binary))), schema)

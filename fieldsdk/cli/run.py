@@ -64,9 +64,13 @@ def output_targets(names: list[str], out: Path, fmt: str) -> list[Path]:
 
 def write_outputs(results: list[Result], targets: list[Path], fmt: str) -> list[Path]:
     """Write every result; either all files appear or, on any failure, none does."""
-    if fmt == "fifa-submission":
-        return [outputs.write_fifa_submission(results, targets[0])]
-    return outputs.write_results(results, targets, fmt)
+    try:
+        if fmt == "fifa-submission":
+            return [outputs.write_fifa_submission(results, targets[0])]
+        return outputs.write_results(results, targets, fmt)
+    except OSError as exc:
+        where = exc.filename or (targets[0] if targets else None)
+        raise InputError(f"could not write output ({exc.strerror or exc})", file=str(where)) from None
 
 
 class _Progress:

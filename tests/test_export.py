@@ -179,3 +179,11 @@ def test_cli_export(seq, tmp_path):
     assert out.exit_code == 1 and "missing.npz" in out.output and "Traceback" not in out.output
     out = run(cli, ["export", str(npz), "-f", "fifa-submission", "-o", str(tmp_path / "s.npz")])
     assert out.exit_code == 0 and read_submission(tmp_path / "s.npz")[r.sequence].shape == r.fifa_submission().shape
+    # a bare name gets the format's suffix, a directory a file named after the sequence
+    assert run(cli, ["export", str(npz), "-f", "parquet", "-o", str(tmp_path / "bare")]).exit_code == 0
+    assert (tmp_path / "bare.parquet").is_file()
+    (tmp_path / "dir").mkdir()
+    assert run(cli, ["export", str(npz), "-f", "csv", "-o", str(tmp_path / "dir")]).exit_code == 0
+    assert (tmp_path / "dir" / f"{r.sequence}.csv").is_file()
+    out = run(cli, ["export", str(npz), str(npz), "-f", "rerun", "-o", str(tmp_path / "rrd")])
+    assert out.exit_code == 1 and "share a sequence name" in out.output

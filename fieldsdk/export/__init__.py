@@ -60,11 +60,25 @@ def write_kloppy(results: "Result | Iterable[Result]", path: str | Path, *,
     return path
 
 
+def _target(path: Path, format: str, results: list) -> Path:
+    """``path`` as given when it names a file; a directory gets a default file name, a bare name a suffix."""
+    suffix = SUFFIX[format]
+    if path.is_dir() or (format == "rerun" and len(results) > 1):
+        if format == "rerun":
+            return path
+        name = "submission" if format == "fifa-submission" else (
+            results[0].sequence if len(results) == 1 else "results")
+        return path / f"{name}{suffix}"
+    return path if path.suffix else path.with_suffix(suffix)
+
+
 def export(results: "Result | Iterable[Result]", path: str | Path, format: str, **options: Any) -> list[Path]:
     """Write ``results`` in ``format`` (one of :data:`FORMATS`) to ``path``; returns the files written.
 
     Tables, kloppy and the submission hold every result in one file; ``rerun`` writes one
-    ``.rrd`` per result (``path`` is a directory when there are several).
+    ``.rrd`` per result (``path`` is a directory when there are several). A ``path`` without
+    a suffix gets the format's (:data:`SUFFIX`); an existing directory gets a file named after
+    the sequence (``submission.npz`` for the submission).
     Options: ``include_absent`` (tables), ``coordinate_system``, ``teams`` (kloppy).
     """
     path = Path(path)
@@ -79,6 +93,7 @@ def export(results: "Result | Iterable[Result]", path: str | Path, format: str, 
     if extra:
         raise InputError(f"option(s) {', '.join(extra)} do not apply to the {format} export")
     options = {k: v for k, v in options.items() if k in known and v is not None}
+    path = _target(path, format, results)
     if format in ("parquet", "csv"):
         return [write_table(results, path, format, **options)]
     if format == "kloppy":
@@ -92,6 +107,9 @@ def export(results: "Result | Iterable[Result]", path: str | Path, format: str, 
     if path.suffix:
         raise InputError(f"{len(results)} results make {len(results)} .rrd files: expected a directory",
                          file=str(path))
+    names = [r.sequence for r in results]
+    if len(set(names)) != len(names):
+        raise InputError(f"two results share a sequence name ({', '.join(names)}); one .rrd each needs unique names")
     return [write_rerun(r, path / f"{r.sequence}.rrd", **options) for r in results]
 
 

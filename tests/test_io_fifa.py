@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -242,3 +243,44 @@ def test_real_directory_without_skeletons_says_which_file_is_missing(shared_data
     err = error_of(lambda: fifa.read_sequence(root, names[0]))
     assert err.file == str(root / "skel_2d" / f"{names[0]}.npy")
     assert "missing file" in str(err) and "has: boxes, cameras" in str(err)
+
+
+@st.composite
+def small_sequences(draw):
+    from hypothesis.extra import numpy as hnp
+
+    from fieldsdk.data import Cameras, Observations, Sequence
+
+    T, N = draw(st.integers(1, 4)), draw(st.integers(0, 3))
+    fin = dict(allow_nan=False, allow_infinity=False)
+    kp = draw(hnp.arrays(np.float64, (T, N, 25, 2), elements=st.floats(-1e4, 1e4, **fin)))
+    kp[draw(hnp.arrays(bool, (T, N, 25)))] = np.nan
+    pose = draw(hnp.arrays(np.float64, (T, N, 25, 3), elements=st.floats(-3, 3, **fin)))
+    lo = draw(hnp.arrays(np.float64, (T, N, 2), elements=st.floats(0, 2000, **fin)))
+    boxes = np.concatenate((lo, lo + draw(hnp.arrays(np.float64, (T, N, 2), elements=st.floats(0, 300, **fin)))), -1)
+    boxes[draw(hnp.arrays(bool, (T, N)))] = np.nan
+    a = draw(hnp.arrays(np.float64, T, elements=st.floats(-3.1, 3.1, **fin)))
+    R = np.stack([np.array([[np.cos(x), -np.sin(x), 0], [np.sin(x), np.cos(x), 0], [0, 0, 1.0]]) for x in a])
+    K = np.tile(np.array([[2000.0, 0, 960], [0, 2000.0, 540], [0, 0, 1]]), (T, 1, 1))
+    seq = Sequence(name=draw(st.from_regex(r"[A-Za-z0-9_]{1,10}", fullmatch=True)),
+                   cameras=Cameras(K=K, R=R, t=draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-99, 99, **fin))),
+                                   dist=draw(hnp.arrays(np.float64, (T, 2), elements=st.floats(-0.5, 1, **fin)))),
+                   observations=Observations(boxes=boxes, keypoints_2d=kp, pose_3d=pose))
+    return seq
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seq=small_sequences(), static=st.booleans())
+def test_property_round_trip(tmp_path, seq, static):
+    if static:
+        c = seq.cameras
+        seq = seq.model_copy(update={"cameras": c.model_copy(update={
+            "R": np.repeat(c.R[:1], c.num_frames, 0), "t": np.repeat(c.t[:1], c.num_frames, 0)})})
+    root = fifa.write_fifa_dir(Path(tempfile.mkdtemp(dir=tmp_path)), [seq], static_camera=static)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", fifa.StaticCameraWarning)
+        back = fifa.read_sequence(root, seq.name)
+    for k in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(back.cameras, k), getattr(seq.cameras, k))
+    for k in ("boxes", "keypoints_2d", "pose_3d", "joint_valid"):
+        np.testing.assert_array_equal(getattr(back.observations, k), getattr(seq.observations, k))

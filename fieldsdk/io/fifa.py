@@ -232,7 +232,11 @@ def read_sequence(root: Path, name: str, fps: float = 50.0) -> Sequence:
 
 def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.ndarray | None = None,
                    static_camera: bool = False) -> Path:
-    """Write ``sequences`` in the FIFA layout under ``root`` (each file written atomically)."""
+    """Write ``sequences`` in the FIFA layout under ``root`` (each file written atomically).
+
+    The layout has no joint-validity array: invalid joints are NaN in ``skel_2d``.
+    ``static_camera`` writes ``R``, ``t`` of the first frame only (like the public release).
+    """
     root = Path(root)
     for sub in REQUIRED + ("joints_3d_gt",):
         (root / sub).mkdir(parents=True, exist_ok=True)
@@ -243,9 +247,10 @@ def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.nd
         with atomic_path(root / "cameras" / f"{seq.name}.npz") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, K=c.K, k=k, R=R, t=t)
-        skel3d = np.where(o.joint_valid[..., None], o.pose_3d, np.nan)
+        # joint validity travels as NaN in skel_2d; skel_3d is kept whole, so that a joint
+        # invalid in 2D (a hip, say) never takes the pose's root with it
         skel2d = np.where(o.joint_valid[..., None], o.keypoints_2d, np.nan)
-        for sub, arr in (("boxes", o.boxes), ("skel_2d", skel2d), ("skel_3d", skel3d)):
+        for sub, arr in (("boxes", o.boxes), ("skel_2d", skel2d), ("skel_3d", o.pose_3d)):
             _save_npy(root / sub / f"{seq.name}.npy", arr)
         if seq.joints_world_gt is not None:
             _save_npy(root / "joints_3d_gt" / f"{seq.name}.npy", seq.joints_world_gt)

@@ -217,8 +217,11 @@ def test_plugin_json_describes_its_template(tmp_path):
     doc = {"units": "yards", "origin": "corner", "homography_image_size": [1280, 720],
            "principal_point": [640, 360], "homographies": Hs.tolist()}
     (tmp_path / "h.json").write_text(json.dumps(doc))
-    cams = Pipeline(calibration_source="homography", calibration_path=tmp_path / "h.json").load(seq).cameras
+    pipe = Pipeline(calibration_source="homography", calibration_path=tmp_path / "h.json")
+    cams = pipe.load(seq).cameras
     np.testing.assert_allclose(cams.R, seq.cameras.R, atol=1e-7)
+    report = pipe.run(seq).metadata["calibration_source"]["report"]      # diagnostics travel with the result
+    assert report["well_posed"] == 3 and report["max_error_px"] < 1e-5 and report["ill_posed_frames"] == []
     np.testing.assert_allclose(cams.K, seq.cameras.K, rtol=1e-7)
     # an explicit config value wins over the file's (metres: the pitch no longer fits the image)
     with pytest.raises(InputError, match="h.json, field 'homography', frame 0"):

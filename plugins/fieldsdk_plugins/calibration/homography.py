@@ -131,6 +131,13 @@ class HomographyCameraSource(CalibrationSource):
 
     report: dict[str, Any] | None = None
 
+    def describe(self) -> dict[str, Any]:
+        """Config, and the last read's diagnostics (they go into the result's metadata)."""
+        out = super().describe()
+        if self.report is not None:
+            out["report"] = {**self.report, "ill_posed_frames": self.report["ill_posed_frames"][:100]}
+        return out
+
     def read(self, path: Path, sequence: Sequence) -> Cameras:
         file = resolve(path, sequence.name)
         Hs, settings = read_homography_file(file)

@@ -58,6 +58,15 @@ def test_run_video_json(runner, video, tmp_path):
     assert z["joints_world"].shape == (6, 3, 25, 3) and z["metadata"]["initializer"]["name"] == "ray-ground"
 
 
+def test_run_gzipped_video_json(runner, tmp_path):
+    video = write_video_json(toy_sequence(frames=4, players=2, name="gz"), tmp_path / "gz.video.json.gz")
+    res = runner.invoke(cli, ["run", str(video), "-o", str(tmp_path / "out")])
+    ok(res)
+    assert (tmp_path / "out.npz").is_file() and "gz: 4 frames, 2 tracks" in res.stdout
+    res = runner.invoke(cli, ["run", str(video), "-s", "other", "-o", str(tmp_path / "o2")])
+    one_line_error(res, "sequence 'other' not found", "available: gz")
+
+
 def test_run_whole_fifa_dir_and_one_sequence(runner, fifa_dir, tmp_path):
     res = runner.invoke(cli, ["run", str(fifa_dir), "-o", str(tmp_path / "out")])
     ok(res)

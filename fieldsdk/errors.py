@@ -38,6 +38,10 @@ class InputError(FieldsdkError):
             where.append(f"player {self.player}")
         return (": ".join([", ".join(where), self.detail]) if where else self.detail)
 
+    def __reduce__(self):
+        # keep the location when the error crosses a process boundary (data-loader workers)
+        return (_rebuild_input_error, (self.detail, self.file, self.field, self.frame, self.player))
+
     def at(self, file: str | None = None, **kw) -> "InputError":
         """A copy of this error located in ``file`` (and any other missing location fields)."""
         return InputError(
@@ -47,6 +51,10 @@ class InputError(FieldsdkError):
             frame=self.frame if self.frame is not None else kw.get("frame"),
             player=self.player if self.player is not None else kw.get("player"),
         )
+
+
+def _rebuild_input_error(detail, file, field, frame, player) -> InputError:
+    return InputError(detail, file=file, field=field, frame=frame, player=player)
 
 
 class PluginError(FieldsdkError):

@@ -238,3 +238,11 @@ def test_error_message_is_one_line_with_location():
     assert "\n" not in str(err)
     assert str(err.at("b.json")) == str(err)                 # an existing location is kept
     assert InputError("bad", field="f").at("c.json").file == "c.json"
+
+
+def test_error_survives_pickling():
+    import pickle
+
+    err = pickle.loads(pickle.dumps(InputError("bad", file="f.npy", field="boxes", frame=1, player=0)))
+    assert (err.detail, err.file, err.field, err.frame, err.player) == ("bad", "f.npy", "boxes", 1, 0)
+    assert str(err) == "f.npy, field 'boxes', frame 1, player 0: bad"

@@ -168,8 +168,9 @@ def test_pose_recentred_on_hip_midpoint_whatever_its_origin(seq, offset):
     centred = seq.observations.pose_3d
     kw["pose_3d"] = centred + np.array(offset)
     o = Observations(**kw)
-    np.testing.assert_allclose(pose_root(o.pose_3d), 0.0, atol=1e-9)
-    np.testing.assert_allclose(o.pose_3d, centred, atol=1e-9)
+    # an offset under CENTRED_TOL (1 um) counts as centred already and is kept as it is
+    np.testing.assert_allclose(pose_root(o.pose_3d), 0.0, atol=CENTRED_TOL + 1e-9)
+    np.testing.assert_allclose(o.pose_3d, centred, atol=CENTRED_TOL + 1e-9)
 
 
 def test_pose_origin_at_the_feet_is_moved_to_the_hips(seq):

@@ -49,8 +49,9 @@ class PitchTemplate(BaseModel):
         y_axis: ``away`` (y grows away from the main camera, as in fieldsdk), ``toward``
             (y grows toward it, as in an image of the pitch seen from the main camera), or
             ``auto`` (pick the one that puts the camera above the pitch).
-        length, width: pitch size in template units (default 105 x 68 m, 115 x 74 yd);
+        length: pitch length in template units (default 105 m, 115 yd); with ``width``,
             used to move a corner origin to the centre.
+        width: pitch width in template units (default 68 m, 74 yd).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -174,14 +175,17 @@ class HomographyCamera:
     """A camera recovered from a pitch homography, with how well it is determined.
 
     Attributes:
-        K, R, t: ``(3, 3)``, ``(3, 3)``, ``(3,)`` in the fieldsdk pitch frame (metres).
+        K: ``(3, 3)`` intrinsics (square pixels, zero skew).
+        R: ``(3, 3)`` world-to-camera rotation in the fieldsdk pitch frame.
+        t: ``(3,)`` world-to-camera translation (metres).
         focal_estimates: ``(2,)`` f from the orthogonality and equal-norm constraints (NaN
             where not positive).
         focal_agreement: ``|f1 - f2| / mean(f1, f2)`` (inf when either is missing).
         well_posed: both estimates positive and within the focal tolerance.
         y_axis: the template y orientation used (``away`` or ``toward``).
-        max_error_px, mean_error_px: reprojection of the visible pitch grid through the
-            camera against the homography.
+        max_error_px: worst reprojection of the visible pitch grid through the camera,
+            against the homography (pixels).
+        mean_error_px: its mean.
         visible: how many grid points the homography shows in the image.
     """
 

@@ -55,7 +55,8 @@ def to_kloppy(result: "Result", *, teams: Mapping[str, str] | None = None,
 
     Args:
         teams: player id -> ``"home"`` or ``"away"`` (default: everyone home).
-        pitch_length, pitch_width: the pitch size the coordinate system declares (metres).
+        pitch_length: the pitch length the coordinate system declares (metres).
+        pitch_width: the pitch width it declares (metres).
         coordinate_system: transform to this kloppy coordinate system or provider name
             (e.g. ``"kloppy"``, ``"tracab"``, ``"secondspectrum"``) before returning.
         orientation: the attacking directions as a kloppy ``Orientation`` or its value, e.g.

@@ -195,3 +195,37 @@ def test_processes():
     np.testing.assert_allclose(ar1_filter(w, 0.9), ref, atol=1e-12)
     e = episodes(rng, (20000, 2), np.array([0.05, 0.2]), 6.0)
     assert np.allclose(e.mean(0), [0.05, 0.2], atol=0.04)
+
+
+def test_calibration_noise_perturbs_only_the_published_cameras():
+    cfg = SynthConfig(frames=50)
+    cfg.noise.calib_focal_sd_rel, cfg.noise.calib_rot_sd_deg, cfg.noise.calib_pos_sd_m = 0.02, 0.1, 0.5
+    noisy = simulate(cfg, seed=8)
+    clean = simulate(SynthConfig(frames=50), seed=8)
+    np.testing.assert_allclose(noisy.true_cameras.K, clean.true_cameras.K)
+    rel = noisy.sequence.cameras.K[:, 0, 0] / noisy.true_cameras.K[:, 0, 0]
+    assert 0.001 < np.abs(rel - 1).max() < 0.1
+    dC = np.linalg.norm(noisy.sequence.cameras.centers - noisy.true_cameras.centers, axis=1)
+    assert 0.01 < dC.max() < 3.0
+
+
+def test_report_table_and_pictures(tmp_path, clip):
+    pytest.importorskip("matplotlib")
+    from fieldsdk.synth.report import ReportAccumulator
+
+    acc = ReportAccumulator()
+    acc.add(clip, "test")
+    s = acc.stats()
+    assert 3 < s["local_mpjpe"] < 12 and s["rg_split"] == "test"
+    assert s["rg_bins"][-1][0] > s["rg_bins"][0][0]          # higher above the ground, larger error
+    table = acc.table()
+    assert "66/83/95/111/136" in table and "ray-ground" in table
+    pics = acc.pictures(tmp_path)
+    assert all(p.is_file() and p.stat().st_size > 10_000 for p in pics)
+
+
+def test_demo_sequence_is_a_simulated_clip():
+    from fieldsdk.demo import demo_sequence
+
+    seq = demo_sequence(frames=40)
+    assert seq.num_frames == 40 and seq.num_players >= 5 and "synth" in seq.source

@@ -144,10 +144,32 @@ def zoom_track(aim: np.ndarray, center: np.ndarray, fps: float, cfg: CameraConfi
     dist = np.linalg.norm(np.concatenate((aim, np.zeros((T, 1))), 1) - center, axis=1)
     logf = np.log(med) + cfg.zoom_distance_gain * (np.log(dist) - np.log(ref))
     logf = logf + smooth_noise(rng, (T,), cfg.zoom_tau_s * fps / 2.5, cfg.zoom_sd_log)
+    logf = _operator_zoom(logf, fps, cfg.zoom_deadband_log, cfg.zoom_rate_log)
     lo, hi = np.log(cfg.focal_px[0]), np.log(cfg.focal_px[1])
     # soft clip that keeps the zoom smooth near the lens limits
     mid, half = (lo + hi) / 2, (hi - lo) / 2
     return np.exp(mid + half * np.tanh((logf - mid) / half))
+
+
+def _operator_zoom(target: np.ndarray, fps: float, deadband: float, rate: float) -> np.ndarray:
+    """The operator holds the zoom until the wanted log focal ``target`` ``(T,)`` drifts more than
+    ``deadband`` away, then zooms towards it (at most ``rate`` per second, eased) until close."""
+    out = np.empty_like(target)
+    c = float(target[0])
+    v = 0.0
+    moving = False
+    dt = 1.0 / fps
+    for f, tg in enumerate(target.tolist()):
+        err = tg - c
+        if not moving and abs(err) > deadband:
+            moving = True
+        if moving and abs(err) < deadband / 4:
+            moving = False
+        want = np.clip(2.0 * err, -rate, rate) if moving else 0.0
+        v += np.clip(want - v, -2.0 * rate * dt * 2, 2.0 * rate * dt * 2)      # eased start/stop
+        c += v * dt
+        out[f] = c
+    return out
 
 
 def broadcast_cameras(rig: CameraRig, ball: np.ndarray, players: np.ndarray, fps: float,

@@ -101,6 +101,9 @@ def simulate_play(cfg: PlayersConfig, frames: int, fps: float, rng: np.random.Ge
     kicks: list[tuple[int, int]] = []
     jumps: list[tuple[int, int, float]] = []
     jump_p = cfg.jump_rate_per_min / 60.0 * dt
+    burst_p = cfg.sprint_rate_per_min / 60.0 * dt
+    burst_left = np.zeros(N)
+    burst_target = np.zeros((N, 2))
     for f in range(frames):
         # -- the ball ---------------------------------------------------------------------
         if flight is None:
@@ -147,6 +150,19 @@ def simulate_play(cfg: PlayersConfig, frames: int, fps: float, rng: np.random.Ge
             press = opp[np.argsort(d)[:2]]
             target[press] = ball
             cap[press] = vmax[press] * 0.9
+        # sprints: runs in behind (team on the ball) and recovery runs, ~2-4 s at top speed
+        start = (rng.random(N) < burst_p) & (burst_left <= 0) & (role == ROLE_FIELD)
+        if start.any():
+            k = np.nonzero(start)[0]
+            ahead = np.where(in_poss[k], 1.0, -1.0) * side[k]
+            burst_target[k, 0] = pos[k, 0] + ahead * rng.uniform(15, 30, len(k))
+            burst_target[k, 1] = pos[k, 1] + rng.normal(0, 8, len(k))
+            burst_target[k] = np.clip(burst_target[k], -half, half)
+            burst_left[k] = rng.uniform(2.0, 4.0, len(k))
+        bursting = burst_left > 0
+        target[bursting] = burst_target[bursting]
+        cap[bursting] = vmax[bursting]
+        burst_left -= dt
         if holder >= 0:
             goal = np.array([side[holder] * LENGTH / 2, 0.0])
             g = goal - pos[holder]

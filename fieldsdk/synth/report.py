@@ -10,6 +10,7 @@ are not on disk). Root errors are computed on the test split when there is one.
 from __future__ import annotations
 
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -26,6 +27,7 @@ ROWS = (
     ("visible", "track-frames visible (per clip, min-max)", "58-92 %"),
     ("box_h", "box height p5/25/50/75/95 (px)", "66/83/95/111/136"),
     ("focal", "focal length min-max (px)", "2418-7083"),
+    ("zoom", "zoom speed |d log f / dt| p50/p95 (1/s)", "0.021/0.115"),
     ("k1", "k1 min-max", "0.08-0.99"),
     ("k2", "k2 min-max", "-1.06-3.33"),
     ("cam_y", "camera centre y (m)", "-67 to -88"),
@@ -60,11 +62,14 @@ class ReportAccumulator:
         self.parts: dict[str, list] = defaultdict(list)
         self.splits: set[str] = set()
         self.n = 0
+        self.example: SynthClip | None = None
 
     def add(self, clip: SynthClip, split: str = "all") -> None:
         seq, o = clip.sequence, clip.sequence.observations
         p = o.present
         a = self.parts
+        if self.example is None or (split == "test" and "test" not in self.splits):
+            self.example = clip
         self.n += 1
         self.splits.add(split)
         a["tracks"].append(seq.num_players)
@@ -72,6 +77,7 @@ class ReportAccumulator:
         a["box_h"].append((o.boxes[..., 3] - o.boxes[..., 1])[p])
         c = clip.true_cameras
         a["focal"].append(c.K[:, 0, 0])
+        a["zoom"].append(np.abs(np.diff(np.log(c.K[:, 0, 0]))) * seq.fps)
         a["k1"].append(c.dist[:, 0])
         a["k2"].append(c.dist[:, 1])
         a["cam"].append(c.centers[0])
@@ -111,6 +117,7 @@ class ReportAccumulator:
             "box_h": tuple(np.percentile(cat["box_h"], [5, 25, 50, 75, 95])),
             "focal": (cat["focal"].min(), cat["focal"].max()), "k1": (cat["k1"].min(), cat["k1"].max()),
             "k2": (cat["k2"].min(), cat["k2"].max()),
+            "zoom": tuple(np.percentile(cat["zoom"], [50, 95])),
             "cam_y": (cam[:, 1].min(), cam[:, 1].max()), "cam_z": (cam[:, 2].min(), cam[:, 2].max()),
             "speed": tuple(np.percentile(cat["speed"], [50, 95])) + (cat["speed"].max(),),
             "airborne": tuple(float((clear > h).mean()) for h in (0.02, 0.10, 0.25)),
@@ -130,6 +137,7 @@ class ReportAccumulator:
             "box_h": lambda v: "/".join(f"{x:.0f}" for x in v),
             "focal": lambda v: f"{v[0]:.0f}-{v[1]:.0f}",
             "k1": lambda v: f"{v[0]:.2f}-{v[1]:.2f}", "k2": lambda v: f"{v[0]:.2f}-{v[1]:.2f}",
+            "zoom": lambda v: f"{v[0]:.3f}/{v[1]:.3f}",
             "cam_y": lambda v: f"{v[1]:.1f} to {v[0]:.1f}", "cam_z": lambda v: f"{v[0]:.1f}-{v[1]:.1f}",
             "speed": lambda v: "/".join(f"{x:.1f}" for x in v),
             "airborne": lambda v: " / ".join(f"{100 * x:.2f} %" for x in v),
@@ -149,3 +157,13 @@ class ReportAccumulator:
         lines.append(f"(root errors on the {'test split' if s['rg_split'] == 'test' else 'generated clips'}; "
                      "simulated data, not real)")
         return "\n".join(lines)
+
+    def pictures(self, out_dir: Path) -> list[Path]:
+        """Draw the example clip (the first test clip): top view with tracks, and one frame."""
+        if self.example is None:
+            return []
+        from .pictures import draw_frame, draw_top_view
+
+        out_dir = Path(out_dir)
+        return [draw_top_view(self.example, out_dir / "synth_top_view.png"),
+                draw_frame(self.example, out_dir / "synth_frame.png")]

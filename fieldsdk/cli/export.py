@@ -31,10 +31,11 @@ from ..errors import InputError
 def export(results, fmt, out, video, include_absent, coordinates, teams) -> None:
     """Export RESULTS (result .npz files of `fieldsdk run`) to another tool's format."""
     from .. import export as ex
+    from ..io.outputs import read_result
     from ..pipeline import Pipeline
-    from ..plots.inputs import attach_ground_truth, load_result
+    from ..plots.inputs import attach_ground_truth
 
-    loaded = [load_result(p) for p in results]
+    loaded = [read_result(p) for p in results]
     if video is not None:
         pipe = Pipeline()
         names = pipe.sequence_names(video)

@@ -247,15 +247,18 @@ def ground_truth_check(result: Result, teams: list[str] | None = None) -> dict |
     if result.joints_world_gt is None:
         return None
     gt = np.where(result.valid[..., None, None], result.joints_world_gt, np.nan).astype(np.float32)
-    truth = analyse(result.model_copy(update={"joints_world": gt}), teams or team_labels(result))
-    est = analyse(result, teams or team_labels(result))
-    d = np.array([(e["distance_m"], t["distance_m"], e["top_speed"], t["top_speed"])
-                  for e, t in zip(est["players"], truth["players"]) if t["seen_s"] > 1.0])
+    labels = teams or team_labels(result)
+    truth = analyse(result.model_copy(update={"joints_world": gt}), labels)
+    est = analyse(result, labels)
+    raw = analyse(result, labels, smooth_s=0.0)            # central differences of per-frame estimates
+    d = np.array([(e["distance_m"], t["distance_m"], e["top_speed"], t["top_speed"], r["top_speed"])
+                  for e, t, r in zip(est["players"], truth["players"], raw["players"]) if t["seen_s"] > 1.0])
     if len(d) == 0:
         return None
     return {"players": len(d),
             "distance_error_median_pct": float(np.median(np.abs(d[:, 0] - d[:, 1]) / np.maximum(d[:, 1], 1e-9)) * 100),
             "top_speed_error_median": float(np.median(np.abs(d[:, 2] - d[:, 3]))),
+            "top_speed_error_median_raw": float(np.median(np.abs(d[:, 4] - d[:, 3]))),
             "sprints": (len(est["sprints"]), len(truth["sprints"]))}
 
 
@@ -311,8 +314,8 @@ def main(argv: list[str] | None = None) -> dict:
         report["ground_truth_check"] = check
         print(f"against the clip's ground truth ({check['players']} players seen > 1 s): distance off by "
               f"{check['distance_error_median_pct']:.1f} % (median), top speed by "
-              f"{check['top_speed_error_median']:.2f} m/s (median); sprints {check['sprints'][0]} estimated, "
-              f"{check['sprints'][1]} true")
+              f"{check['top_speed_error_median']:.2f} m/s (median; {check['top_speed_error_median_raw']:.1f} m/s "
+              f"from raw frame differences); sprints {check['sprints'][0]} estimated, {check['sprints'][1]} true")
     if args.out is not None:
         from fieldsdk import plots
         from fieldsdk.io.atomic import atomic_path

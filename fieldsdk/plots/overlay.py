@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -12,6 +13,13 @@ from ..errors import InputError
 from ..joints import BONES
 from ._common import GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, new_figure, player_colours
 from .markings import pitch_points
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..data import Sequence
+    from ..result import Result
 
 
 def project_points(points_world: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
@@ -54,10 +62,11 @@ def _load_image(image, size: tuple[int, int]) -> np.ndarray:
     return img
 
 
-def plot_overlay(sequence, frame: int = 0, *, result=None, image=None, pitch: bool = True,
-                 boxes: bool = True, keypoints: bool = True, skeletons: bool = True,
-                 ground_truth: bool = True, teams=None, ax=None, length: float = PITCH_LENGTH,
-                 width: float = PITCH_WIDTH):
+def plot_overlay(sequence: "Sequence", frame: int = 0, *, result: "Result | None" = None,
+                 image: "np.ndarray | str | Path | None" = None, pitch: bool = True, boxes: bool = True,
+                 keypoints: bool = True, ground_truth: bool = True, teams: "list[str] | None" = None,
+                 ax: "Axes | None" = None, length: float = PITCH_LENGTH,
+                 width: float = PITCH_WIDTH) -> "Figure":
     """The broadcast frame ``frame`` of ``sequence`` with what fieldsdk sees and answers.
 
     Draws, through the sequence's camera (with its distortion): the pitch markings, the
@@ -68,7 +77,17 @@ def plot_overlay(sequence, frame: int = 0, *, result=None, image=None, pitch: bo
 
     Args:
         sequence: the :class:`~fieldsdk.Sequence` (cameras and observations).
+        frame: frame index (negative counts from the end).
+        result: a :class:`~fieldsdk.Result` of this sequence; its skeletons are projected.
         image: ``(H, W, 3)`` array or an image path; default a blank frame.
+        pitch: draw the pitch markings (the sequence's ``pitch_points`` when it has them).
+        boxes: draw the observed boxes.
+        keypoints: draw the observed 2D keypoints.
+        ground_truth: draw the sequence's ground-truth skeletons, dashed.
+        teams: N team labels to colour by team.
+        ax: an Axes to draw into.
+        length: pitch length of the drawn markings, metres.
+        width: pitch width, metres.
 
     Returns the Figure.
     """

@@ -6,12 +6,19 @@ broadcast camera (on the -y side) sits below the picture, as a viewer sees the m
 
 from __future__ import annotations
 
-from typing import Sequence as Seq
+from typing import TYPE_CHECKING, Sequence as Seq
 
 import numpy as np
 
 from ..errors import InputError
 from ..joints import L_HIP, R_HIP
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..data import Sequence
+    from ..result import Result
+
 from ._common import (GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, WorldTracks, new_figure, player_colours,
                       world_tracks)
 
@@ -61,8 +68,9 @@ def facing(joints: np.ndarray) -> np.ndarray:
         return fwd / n
 
 
-def plot_positions(data, frame: int = 0, *, teams: Seq[str] | None = None, ax=None, show_ids: bool = True,
-                   ground_truth: bool = True, length: float = PITCH_LENGTH, width: float = PITCH_WIDTH):
+def plot_positions(data: "Result | Sequence", frame: int = 0, *, teams: Seq[str] | None = None,
+                   ax: "Axes | None" = None, show_ids: bool = True, ground_truth: bool = True,
+                   length: float = PITCH_LENGTH, width: float = PITCH_WIDTH) -> "Figure":
     """Every player's root on the pitch at ``frame``, with facing arrows.
 
     Args:
@@ -71,6 +79,10 @@ def plot_positions(data, frame: int = 0, *, teams: Seq[str] | None = None, ax=No
         frame: frame index (negative counts from the end).
         teams: N team labels to colour by team; default one colour per player.
         ax: draw into this Axes instead of a new Figure.
+        show_ids: label each player with its id.
+        ground_truth: draw the ground truth when ``data`` carries it.
+        length: pitch length (x extent), metres.
+        width: pitch width (y extent), metres.
 
     Returns:
         The matplotlib Figure.
@@ -106,8 +118,9 @@ def plot_positions(data, frame: int = 0, *, teams: Seq[str] | None = None, ax=No
     return ax.figure
 
 
-def plot_trajectories(data, *, frames=None, teams: Seq[str] | None = None, ax=None, show_ids: bool = True,
-                      length: float = PITCH_LENGTH, width: float = PITCH_WIDTH):
+def plot_trajectories(data: "Result | Sequence", *, frames: "slice | tuple[int, int] | None" = None,
+                      teams: Seq[str] | None = None, ax: "Axes | None" = None, show_ids: bool = True,
+                      length: float = PITCH_LENGTH, width: float = PITCH_WIDTH) -> "Figure":
     """Root paths over ``frames`` (a slice or ``(start, stop)``; default all): a dot at the start, an arrow at the end.
 
     Gaps where a player is invalid stay gaps. Returns the Figure.
@@ -142,8 +155,9 @@ def plot_trajectories(data, *, frames=None, teams: Seq[str] | None = None, ax=No
     return ax.figure
 
 
-def plot_heatmap(data, *, frames=None, players: Seq[int] | None = None, bins: tuple[int, int] = (21, 14),
-                 ax=None, cmap: str = "magma", length: float = PITCH_LENGTH, width: float = PITCH_WIDTH):
+def plot_heatmap(data: "Result | Sequence", *, frames: "slice | tuple[int, int] | None" = None,
+                 players: Seq[int] | None = None, bins: tuple[int, int] = (21, 14), ax: "Axes | None" = None,
+                 cmap: str = "magma", length: float = PITCH_LENGTH, width: float = PITCH_WIDTH) -> "Figure":
     """Where players spent their time: valid root positions binned on the pitch, in player-seconds.
 
     Args:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence as Seq
+from typing import TYPE_CHECKING, Sequence as Seq
 
 import numpy as np
 
@@ -10,6 +10,13 @@ from ..errors import InputError
 from ..joints import BONES
 from ._common import GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, new_figure, player_colours, world_tracks
 from .markings import pitch_points
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..data import Sequence
+    from ..result import Result
 
 
 def _bones_xyz(joints: np.ndarray) -> np.ndarray:
@@ -20,19 +27,26 @@ def _bones_xyz(joints: np.ndarray) -> np.ndarray:
     return out
 
 
-def plot_skeleton_3d(data, frame: int = 0, *, players: Seq[int] | None = None, teams: Seq[str] | None = None,
-                     whole_pitch: bool = False, margin: float = 3.0, elev: float = 22.0, azim: float = -70.0,
-                     ground_truth: bool = True, ax=None, length: float = PITCH_LENGTH,
-                     width: float = PITCH_WIDTH):
+def plot_skeleton_3d(data: "Result | Sequence", frame: int = 0, *, players: Seq[int] | None = None,
+                     teams: Seq[str] | None = None, whole_pitch: bool = False, margin: float = 3.0,
+                     elev: float = 22.0, azim: float = -70.0, ground_truth: bool = True,
+                     ax: "Axes | None" = None, length: float = PITCH_LENGTH,
+                     width: float = PITCH_WIDTH) -> "Figure":
     """World skeletons at ``frame`` in 3D on the pitch markings, axes in metres at equal scale.
 
     Args:
         data: a :class:`~fieldsdk.Result` (its ground truth dashed black when present) or a
             :class:`~fieldsdk.Sequence` (its ground truth).
         players: track indices to draw (default all valid ones).
+        teams: N team labels to colour by team.
         whole_pitch: show the whole pitch instead of the players' extent plus ``margin``.
-        elev, azim: the view angles in degrees.
+        margin: metres around the players' extent.
+        elev: view elevation, degrees.
+        azim: view azimuth, degrees.
+        ground_truth: draw the ground truth when ``data`` carries it.
         ax: a 3D Axes to draw into.
+        length: pitch length, metres.
+        width: pitch width, metres.
 
     Returns the Figure.
     """

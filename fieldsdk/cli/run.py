@@ -128,10 +128,10 @@ def _one_line_warnings(seen: set[str]):
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar, warnings or summary")
 def run(data, sequence, initializer, initializer_opt, refiner, refiner_opt, pose_source,
         calibration_source, calibration, out, fmt, quiet) -> None:
-    """Run the pipeline on DATA (a video.json file or a FIFA-layout directory).
+    """Run the pipeline on DATA: a video.json (or .video.json.gz) file or a FIFA-layout directory.
 
-    A FIFA directory runs every sequence it lists (``--sequence NAME`` for one). Nothing is
-    written unless every sequence succeeds.
+    A FIFA directory runs every sequence it lists (--sequence NAME for one). Nothing is
+    written unless every sequence succeeds. File formats: docs/formats.md.
     """
     seen: set[str] = set()
     with warnings.catch_warnings():

@@ -175,12 +175,12 @@ def test_save_figure_is_atomic(result, tmp_path, monkeypatch):
         plots.save_figure(fig, tmp_path / "fig.gif")
 
 
-def test_load_result_round_trip(result, tmp_path):
-    path = result.save(tmp_path / "r.npz")
-    back = plots.inputs.load_result(path)
-    assert np.array_equal(back.joints_world, result.joints_world, equal_nan=True)
-    assert np.array_equal(back.valid, result.valid) and back.player_ids == result.player_ids
-    assert back.metadata["initializer"]["name"] == "ray-ground"
+def test_attach_ground_truth_checks_the_pair(result, seq):
+    bare = result.model_copy(update={"joints_world_gt": None})
+    back = plots.inputs.attach_ground_truth(bare, seq)
+    assert back.joints_world_gt is seq.joints_world_gt
+    with pytest.raises(InputError, match="do not belong together"):
+        plots.inputs.attach_ground_truth(bare, toy_sequence(frames=5, players=4))
 
 
 @pytest.fixture(scope="module")

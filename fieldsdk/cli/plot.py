@@ -44,11 +44,12 @@ def _frame_range(text: str | None):
 def plot(data, kind, frame, frames, players, video, sequence, image, out, dpi) -> None:
     """Draw DATA (a result .npz of `fieldsdk run`, or a clip with ground truth) as a figure."""
     from .. import plots
+    from ..io.outputs import read_result
     from ..pipeline import Pipeline
 
     result = seq = None
     if plots.inputs.is_result_file(data):
-        result = plots.inputs.load_result(data)
+        result = read_result(data)
         if video is not None:
             if sequence is None and len(Pipeline().sequence_names(video)) > 1:
                 sequence = result.sequence          # a FIFA directory: the result names its clip

@@ -1,4 +1,5 @@
-"""Loading what a plot shows from files: a result ``.npz`` and/or the clip it came from."""
+"""What a plot shows, from files: a result ``.npz`` (read by :func:`fieldsdk.io.outputs.read_result`)
+and the clip it came from."""
 
 from __future__ import annotations
 
@@ -8,33 +9,6 @@ import numpy as np
 
 from ..errors import InputError
 from ..result import Result
-
-_META_KEYS = ("sequence", "fps", "player_ids", "summary")
-
-
-def load_result(path: str | Path) -> Result:
-    """A :class:`~fieldsdk.Result` from a result ``.npz`` written by ``fieldsdk run`` (no pickles).
-
-    The ``.npz`` carries no ground truth; attach it with :func:`attach_ground_truth`.
-    """
-    from ..io.outputs import read_result_npz
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("no such result file", file=str(path))
-    try:
-        z = read_result_npz(path)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"not a readable result .npz ({exc})", file=str(path)) from None
-    missing = [k for k in ("joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason") if k not in z]
-    if missing:
-        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))
-    meta = z["metadata"]
-    return Result(sequence=meta.get("sequence", path.stem), fps=float(meta.get("fps", 50.0)),
-                  joints_world=z["joints_world"], root_cam=z["root_cam"], root_init_cam=z["root_init_cam"],
-                  valid=z["valid"].astype(bool), invalid_reason=z["invalid_reason"].astype(np.uint8),
-                  metadata={k: v for k, v in meta.items() if k not in _META_KEYS},
-                  player_ids=meta.get("player_ids"))
 
 
 def attach_ground_truth(result: Result, sequence) -> Result:

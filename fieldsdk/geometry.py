@@ -30,7 +30,7 @@ def _finite_points(x: Tensor) -> tuple[Tensor, Tensor]:
     """``(mask (*, N), x with non-finite rows zeroed)``: NaN rows must not reach shared parameters,
     where ``NaN * 0`` in a backward pass would poison the gradient of every other point."""
     finite = torch.isfinite(x).all(-1)
-    return finite, torch.where(finite[..., None], x, torch.zeros_like(x))
+    return finite, torch.where(finite[..., None], x, 0.0)
 
 
 def _intrinsics(K: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -106,68 +106,109 @@ def distortion_fold_radius(dist: Tensor) -> Tensor:
     return torch.sqrt(torch.minimum(s1, s2))
 
 
+def _bracketed_radius(rd: Tensor, k1: Tensor, k2: Tensor, fold: Tensor, iters: int, tol: float) -> Tensor:
+    """Root of ``r (1 + k1 r^2 + k2 r^4) = rd`` on ``[0, fold)`` by Newton safeguarded with bisection.
+
+    All arguments have one shape; ``rd`` must not exceed the model's maximum ``rd`` on
+    ``[0, fold)`` (checked by the caller). Converges for any ``k1, k2``.
+    """
+    def f_df(r):
+        r2 = r * r
+        return r * (1 + k1 * r2 + k2 * r2 * r2) - rd, 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
+
+    # without a fold, g(r) >= m r with m = min_s (1 + k1 s + k2 s^2) > 0, so r <= rd / m
+    m = torch.where((k1 < 0) & (k2 > 0), 1 - k1 * k1 / (4 * k2.clamp(min=torch.finfo(rd.dtype).tiny)),
+                    torch.ones_like(rd)).clamp(min=1e-12)
+    lo = torch.zeros_like(rd)
+    hi = torch.where(torch.isfinite(fold), fold, rd / m * (1 + 1e-12) + torch.finfo(rd.dtype).tiny)
+    r = torch.where(rd <= hi, rd, 0.5 * hi)
+    for _ in range(iters):
+        f, df = f_df(r)
+        lo = torch.where(f < 0, r, lo)
+        hi = torch.where(f > 0, r, hi)
+        newton = r - f / torch.where(df > 0, df, torch.ones_like(df))
+        take = (df > 0) & (newton >= lo) & (newton <= hi)
+        r_new = torch.where(take, newton, 0.5 * (lo + hi))
+        step = (r_new - r).abs()
+        r = r_new
+        if bool(((step <= tol * (1 + r)) | ((hi - lo) <= tol * (1 + r))).all()):
+            break
+    return r
+
+
 def undistort_normalized(
     xy_d: Tensor, dist: Tensor, iters: int = 60, tol: float = 1e-13
 ) -> tuple[Tensor, Tensor]:
     """Invert radial distortion exactly: ``(*, N, 2)`` distorted -> undistorted, and a bool ok ``(*, N)``.
 
     Solves ``r (1 + k1 r^2 + k2 r^4) = r_d`` for the undistorted radius on the monotonic
-    branch ``[0, fold)`` (:func:`distortion_fold_radius`) with a bracketed Newton method
-    (bisection where a Newton step would leave the bracket, so it converges for any
-    ``k1, k2``, including ``k2 < 0`` and ``k1`` near 1), without gradient; then it takes one
-    differentiable Newton step from the converged root, which carries the exact implicit
+    branch ``[0, fold)`` (:func:`distortion_fold_radius`), without gradient: Newton's method
+    from one fixed-point step on every point, and where that does not land on the branch
+    (possible for ``k2 < 0`` or ``k1`` near 1 far from the centre) a Newton method bracketed
+    by bisection, which converges for any ``k1, k2``. Then, when a gradient is wanted, one
+    differentiable Newton step from the converged root carries the exact implicit
     derivative, so ``gradcheck`` holds through it. ``ok`` is False where the input is not
     finite or the pixel lies beyond the model's fold (no undistorted preimage); the output
     there is ``NaN`` and passes no gradient (so one bad point does not poison the gradient
     of a distortion shared with others).
     """
+    finite, xy_d = _finite_points(xy_d)
+    return _undistort_finite(xy_d, finite, dist, iters, tol)
+
+
+def _undistort_finite(xy_d: Tensor, finite: Tensor, dist: Tensor, iters: int = 60,
+                      tol: float = 1e-13) -> tuple[Tensor, Tensor]:
+    """:func:`undistort_normalized` on points whose non-finite rows are already zeroed (``finite``)."""
     k1, k2 = dist[..., 0, None], dist[..., 1, None]
     shape = torch.broadcast_shapes(xy_d.shape[:-1], k1.shape)
-    finite, xy_d = _finite_points(xy_d.expand(*shape, 2))
+    xy_d, finite = xy_d.expand(*shape, 2), finite.expand(shape)
     rd = torch.linalg.vector_norm(xy_d, dim=-1)
     eps = torch.finfo(rd.dtype).eps
     tol = max(tol, 4 * eps)
-
-    def f_df(r):
-        r2 = r * r
-        return r * (1 + k1 * r2 + k2 * r2 * r2) - rd, 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
+    a1, a2 = 3 * k1, 5 * k2
 
     with torch.no_grad():
-        fold = distortion_fold_radius(dist)[..., None].expand(shape)
-        s_fold = fold * fold
-        rd_max = torch.where(torch.isfinite(fold), fold * (1 + k1 * s_fold + k2 * s_fold * s_fold),
-                             torch.full_like(rd, float("inf")))
-        # without a fold, g(r) >= m r with m = min_s (1 + k1 s + k2 s^2) > 0, so r <= rd / m
-        k1b, k2b = k1.expand_as(rd), k2.expand_as(rd)
-        m = torch.where((k1b < 0) & (k2b > 0), 1 - k1b * k1b / (4 * k2b.clamp(min=1e-300)),
-                        torch.ones_like(rd)).clamp(min=1e-12)
-        inside = finite & (rd <= rd_max)
-        lo = torch.zeros_like(rd)
-        hi = torch.where(torch.isfinite(fold), fold, rd / m * (1 + 1e-12) + 1e-300)
-        hi = torch.where(inside, hi, torch.zeros_like(rd))
-        r = torch.where(inside & (rd <= hi), rd, 0.5 * hi)
-        for _ in range(iters):
-            f, df = f_df(r)
-            lo = torch.where(f < 0, r, lo)
-            hi = torch.where(f > 0, r, hi)
-            newton = r - f / torch.where(df > 0, df, torch.ones_like(df))
-            take = (df > 0) & (newton >= lo) & (newton <= hi)
-            r_new = torch.where(take, newton, 0.5 * (lo + hi))
-            step = (r_new - r).abs()
-            r = r_new
-            done = (step <= tol * (1 + r)) | ((hi - lo) <= tol * (1 + r)) | ~inside
-            if bool(done.all()):
+        fold = distortion_fold_radius(dist)[..., None]
+        # Newton from one fixed-point step; NaN steps count as done (caught by the check below)
+        r = rd / (1 + rd * rd * (k1 + k2 * rd * rd))
+        for i in range(iters):
+            r2 = r * r
+            step = (r * (1 + r2 * (k1 + k2 * r2)) - rd) / (1 + r2 * (a1 + a2 * r2))
+            r = r - step
+            if i >= 1 and not bool((step.abs() > tol * (1 + r.abs())).any()):
                 break
-        f, df = f_df(r)
-        ok = inside & torch.isfinite(r) & (df > 0) & (f.abs() <= 64 * eps * (1 + rd))
-        r0 = torch.where(ok, r, torch.zeros_like(rd))
-    f, df = f_df(r0)
-    r = r0 - f / torch.where(ok, df, torch.ones_like(df))
+        r2 = r * r
+        f = r * (1 + r2 * (k1 + k2 * r2)) - rd
+        df = 1 + r2 * (a1 + a2 * r2)
+        ftol = 64 * eps * (1 + rd)
+        ok = finite & (r >= 0) & (r < fold) & (df > 0) & (f.abs() <= ftol)
+        retry = finite & ~ok
+        if bool(retry.any()):
+            idx = retry.nonzero(as_tuple=True)
+            rd_b, fold_b = rd[idx], fold.expand(shape)[idx]
+            k1_b, k2_b = k1.expand(shape)[idx], k2.expand(shape)[idx]
+            s_fold = fold_b * fold_b
+            rd_max = torch.where(torch.isfinite(fold_b), fold_b * (1 + k1_b * s_fold + k2_b * s_fold * s_fold),
+                                 torch.full_like(rd_b, float("inf")))
+            inside = rd_b <= rd_max
+            r_b = _bracketed_radius(torch.where(inside, rd_b, torch.zeros_like(rd_b)), k1_b, k2_b, fold_b,
+                                    iters, tol)
+            r2_b = r_b * r_b
+            f_b = r_b * (1 + k1_b * r2_b + k2_b * r2_b * r2_b) - rd_b
+            df_b = 1 + 3 * k1_b * r2_b + 5 * k2_b * r2_b * r2_b
+            ok_b = inside & torch.isfinite(r_b) & (df_b > 0) & (f_b.abs() <= ftol[idx])
+            r = r.index_put(idx, r_b)
+            ok = ok.index_put(idx, ok_b)
+        r = torch.where(ok, r, 0.0)
+    if torch.is_grad_enabled() and (xy_d.requires_grad or dist.requires_grad):
+        r2 = r * r
+        f = r * (1 + r2 * (k1 + k2 * r2)) - rd
+        df = 1 + r2 * (a1 + a2 * r2)
+        r = r - f / torch.where(ok, df, 1.0)
     # scale = r / rd, with its limit 1 at the centre
     small = rd <= torch.finfo(rd.dtype).tiny
-    scale = torch.where(small, torch.ones_like(rd), r / torch.where(small, torch.ones_like(rd), rd))
-    xy = xy_d * scale[..., None]
-    return torch.where(ok[..., None], xy, torch.full_like(xy, float("nan"))), ok
+    scale = torch.where(small, 1.0, r / torch.where(small, 1.0, rd))
+    return torch.where(ok[..., None], xy_d * scale[..., None], float("nan")), ok
 
 
 def undistort_pixels(uv: Tensor, K: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
@@ -177,9 +218,7 @@ def undistort_pixels(uv: Tensor, K: Tensor, dist: Tensor) -> tuple[Tensor, Tenso
     the distortion model; see :func:`undistort_normalized`.
     """
     finite, uv_safe = _finite_points(uv)
-    xy, ok = undistort_normalized(pixels_to_normalized(uv_safe, K), dist)
-    ok = ok & finite
-    return torch.where(ok[..., None], xy, torch.full_like(xy, float("nan"))), ok
+    return _undistort_finite(pixels_to_normalized(uv_safe, K), finite, dist)
 
 
 def pixel_rays(uv: Tensor, K: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:

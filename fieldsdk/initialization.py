@@ -70,11 +70,14 @@ def lowest_foot_joint(keypoints_2d: torch.Tensor, joint_valid: torch.Tensor) -> 
         ``joint`` ``(*,)`` long (BODY_25 index) and ``found`` ``(*,)`` bool.
     """
     foot = _FOOT.to(keypoints_2d.device)
-    uv = keypoints_2d[..., foot, :]
-    ok = joint_valid[..., foot] & torch.isfinite(uv).all(-1)
-    v = torch.where(ok, uv[..., 1], torch.full_like(uv[..., 1], -float("inf")))
-    best = v.argmax(dim=-1)
-    return foot[best], ok.any(dim=-1)
+    return _lowest_of(keypoints_2d[..., foot, :], joint_valid[..., foot], foot)
+
+
+def _lowest_of(uv: torch.Tensor, valid: torch.Tensor, joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Max-``v`` valid candidate among ``uv`` ``(*, J, 2)`` -> (``joints[best]``, found)."""
+    ok = valid & torch.isfinite(uv).all(-1)
+    best = torch.where(ok, uv[..., 1], -float("inf")).argmax(dim=-1)
+    return joints[best], ok.any(dim=-1)
 
 
 def ray_ground(
@@ -102,15 +105,18 @@ def ray_ground(
         flagged valid but hold NaN/inf; ``NO_FOOT``; ``UNDISTORT_FAILED``; ``RAY_PARALLEL``;
         ``BEHIND_CAMERA``). Invalid player-frames are NaN.
     """
-    usable = joint_valid & torch.isfinite(pose_3d).all(-1)
-    joint, found = lowest_foot_joint(keypoints_2d, usable)
-    flagged = joint_valid[..., _FOOT.to(joint_valid.device)].any(-1)
-    uv = torch.gather(keypoints_2d, -2, joint[..., None, None].expand(*joint.shape, 1, 2))[..., 0, :]
-    uv = torch.where(found[..., None], uv, torch.zeros_like(uv))
+    foot = _FOOT.to(keypoints_2d.device)
+    uv_feet, pose_feet, valid_feet = keypoints_2d[..., foot, :], pose_3d[..., foot, :], joint_valid[..., foot]
+    best, found = _lowest_of(uv_feet, valid_feet & torch.isfinite(pose_feet).all(-1),
+                             torch.arange(len(FOOT_JOINTS), device=foot.device))
+    joint = foot[best]
+    flagged = valid_feet.any(-1)
+    uv = torch.gather(uv_feet, -2, best[..., None, None].expand(*best.shape, 1, 2))[..., 0, :]
+    uv = torch.where(found[..., None], uv, 0.0)
     rays, ok = geo.pixel_rays(uv, K, dist)                       # (T, N, 3)
     _, q_cam, hit_code = geo.intersect_ground(rays, R, t)
-    offset = torch.gather(pose_3d, -2, joint[..., None, None].expand(*joint.shape, 1, 3))[..., 0, :]
-    offset = torch.where(found[..., None], offset, torch.zeros_like(offset))
+    offset = torch.gather(pose_feet, -2, best[..., None, None].expand(*best.shape, 1, 3))[..., 0, :]
+    offset = torch.where(found[..., None], offset, 0.0)
     root = q_cam - offset
     absent = torch.zeros_like(found) if present is None else ~present.to(torch.bool)
     code = _combine(
@@ -143,13 +149,14 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
     return RootEstimate(root, code, {"ground_cam": ground, "foot_joint": joint})
 
 
-def _spread(xy: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """RMS distance of the masked points ``(*, J, 2)`` to their masked centroid -> ``(*,)``."""
-    w = mask.to(xy.dtype)[..., None]
-    n = w.sum(-2).clamp(min=1)
-    xy0 = torch.where(mask[..., None], xy, torch.zeros_like(xy))
-    c = (xy0 * w).sum(-2) / n
-    return (((xy0 - c[..., None, :]) ** 2 * w).sum((-2, -1)) / n[..., 0]).sqrt()
+def _spread(u: torch.Tensor, v: torch.Tensor, w: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """RMS distance of the points ``(u, v)`` ``(*, J)`` weighted by ``w`` (0/1) to their centroid -> ``(*,)``.
+
+    ``n = w.sum(-1)`` (clamped >= 1); ``u, v`` must be finite where ``w`` is 0.
+    """
+    du = u - (u * w).sum(-1, keepdim=True) / n[..., None]
+    dv = v - (v * w).sum(-1, keepdim=True) / n[..., None]
+    return (((du * du + dv * dv) * w).sum(-1) / n).sqrt()
 
 
 def _extent(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -167,18 +174,18 @@ def box_height(
 
     The root is placed on the ray through the observed 2D root (the hips' keypoints; the
     box centre when hips are missing) at the depth ``Z`` where the relative skeleton
-    placed there has the observed 2D size:
+    placed there, projected with the camera's distortion, has the observed size in pixels:
 
-    * ``reference="keypoints"``: the RMS spread of the valid keypoints, undistorted, against
-      the spread of the same joints of the skeleton through the pinhole;
-    * ``reference="box"``: the box height in pixels divided by ``box_margin`` (box height /
-      joint extent), against the vertical pixel extent of the skeleton projected with the
-      camera's distortion (so strong distortion does not bias it).
+    * ``reference="keypoints"``: the RMS spread of the valid keypoints about their centroid;
+    * ``reference="box"``: the box height divided by ``box_margin`` (box height / joint
+      extent), against the skeleton's vertical pixel extent.
 
-    ``Z`` is found by the fixed-point iteration ``Z <- Z * s(Z) / s_obs`` (``s`` ∝ 1/Z), and
-    with hips visible the ray is re-aimed at each step so that the placed skeleton's hip
-    midpoint projects onto the observed one (the 2D midpoint of two hips is not the image
-    of their 3D midpoint). Needs no ground contact, so it answers for airborne players.
+    ``Z`` is found by the fixed-point iteration ``Z <- Z * s(Z) / s_obs`` (``s`` ∝ 1/Z, at
+    most ``iters`` steps, stopping once converged), and with hips visible the ray is
+    re-aimed at each step so that the placed skeleton's hips project onto the observed
+    ones (the 2D midpoint of two hips is not the image of their 3D midpoint). Sizes are
+    compared in distorted pixels, so only the 3 anchor points per player-frame are
+    undistorted. Needs no ground contact, so it answers for airborne players.
 
     Args:
         keypoints_2d ``(T, N, 25, 2)``, joint_valid ``(T, N, 25)``, pose_3d ``(T, N, 25, 3)``,
@@ -191,57 +198,63 @@ def box_height(
     """
     if reference not in ("keypoints", "box"):
         raise ValueError(f"reference must be 'keypoints' or 'box', got {reference!r}")
-    xy, ok_und = geo.undistort_pixels(keypoints_2d, K, dist)         # (T, N, 25, 2)
     pose_ok = torch.isfinite(pose_3d).all(-1)
-    # the same joints on both sides of the size comparison: valid 2D that undistorts, and 3D
-    mask = joint_valid & ok_und & pose_ok
-    rel = torch.where(pose_ok[..., None], pose_3d, torch.zeros_like(pose_3d))
-    # the 2D anchor the root ray passes through
+    mask = joint_valid & torch.isfinite(keypoints_2d).all(-1) & pose_ok   # same joints on both sides
+    rel = torch.where(pose_ok[..., None], pose_3d, 0.0)
+    rel_x, rel_y, rel_z = rel[..., 0], rel[..., 1], rel[..., 2]
+    # the anchors of the root ray, undistorted: both hips and the box centre
     box_c = torch.stack(((boxes[..., 0] + boxes[..., 2]) / 2, (boxes[..., 1] + boxes[..., 3]) / 2), -1)
-    box_xy, ok_box = geo.undistort_pixels(box_c[..., None, :], K, dist)
-    hips = mask[..., R_HIP] & mask[..., L_HIP]
-    zero2 = torch.zeros_like(box_xy[..., 0, :])
-    hip_mid = torch.where(hips[..., None], 0.5 * (xy[..., R_HIP, :] + xy[..., L_HIP, :]), zero2)
-    root_xy = torch.where(hips[..., None], hip_mid, torch.where(ok_box, box_xy[..., 0, :], zero2))
+    anchors = torch.stack((keypoints_2d[..., R_HIP, :], keypoints_2d[..., L_HIP, :], box_c), -2)
+    a_xy, a_ok = geo.undistort_pixels(anchors, K, dist)                  # (T, N, 3, 2)
+    hips = mask[..., R_HIP] & mask[..., L_HIP] & a_ok[..., 0] & a_ok[..., 1]
+    ok_box = a_ok[..., 2]
+    hip_mid = torch.where(hips[..., None], 0.5 * (a_xy[..., 0, :] + a_xy[..., 1, :]), 0.0)
+    root_xy = torch.where(hips[..., None], hip_mid, torch.where(ok_box[..., None], a_xy[..., 2, :], 0.0))
+    fx, fy = K[..., 0, 0, None], K[..., 1, 1, None]                        # (T, 1, 1)
+    k1, k2 = dist[..., 0, None], dist[..., 1, None]
     if reference == "keypoints":
-        s_obs = _spread(torch.where(mask[..., None], xy, torch.zeros_like(xy)), mask)
+        w = mask.to(rel.dtype)
+        n = w.sum(-1).clamp(min=1)
+        obs = torch.where(mask[..., None], keypoints_2d, 0.0)
+        s_obs = _spread(obs[..., 0], obs[..., 1], w, n)                      # pixels
         enough = mask.sum(-1) >= min_joints
-        size_mask = mask
-        fy = torch.ones_like(s_obs)
     else:
         s_obs = (boxes[..., 3] - boxes[..., 1]) / box_margin                 # pixels
         enough = torch.isfinite(s_obs)
-        size_mask = pose_ok
-        fy = K[..., 1, 1].expand_as(s_obs)
-    s_safe = torch.where(torch.isfinite(s_obs) & (s_obs > 0), s_obs, torch.ones_like(s_obs))
+    good_obs = enough & (s_obs > 0) & torch.isfinite(s_obs)
+    s_safe = torch.where(good_obs, s_obs, 1.0)
     # initial guess from the skeleton's vertical extent and the pinhole scale
-    Z = (fy * _extent(rel[..., 1], pose_ok).clamp(min=0.1) / s_safe).clamp(1.0, 1e4)
+    Z = (fy[..., 0] * _extent(rel_y, pose_ok).clamp(min=0.1) / s_safe).clamp(1.0, 1e4)
     if reference == "keypoints":
         Z = Z * 0.35  # spread is ~1/3 of the height; only the start of the iteration
+    live = good_obs & (hips | ok_box)
     for _ in range(iters):
-        ray = torch.cat((root_xy, torch.ones_like(root_xy[..., :1])), -1)  # (T, N, 3)
-        P = Z[..., None, None] * ray[..., None, :] + rel                    # (T, N, 25, 3)
-        P = torch.cat((P[..., :2], P[..., 2:3].clamp(min=1e-6)), -1)
-        proj = P[..., :2] / P[..., 2:3]
+        den = (Z[..., None] + rel_z).clamp(min=1e-6)                        # (T, N, 25)
+        x = (Z[..., None] * root_xy[..., 0, None] + rel_x) / den
+        y = (Z[..., None] * root_xy[..., 1, None] + rel_y) / den
+        r2 = x * x + y * y
+        rad = 1 + r2 * (k1 + k2 * r2)
         if reference == "keypoints":
-            s = _spread(proj, size_mask)
+            s = _spread(fx * x * rad, fy * y * rad, w, n)
         else:
-            s = _extent(geo.project_camera(P, K, dist)[..., 1], size_mask)
-        Z = (Z * s / s_safe).clamp(0.5, 1e4)
+            s = _extent(fy * y * rad, pose_ok)
+        Z_new = (Z * s / s_safe).clamp(0.5, 1e4)
         # re-aim the ray: the placed hips' projected midpoint onto the observed one
-        proj_mid = 0.5 * (proj[..., R_HIP, :] + proj[..., L_HIP, :])
-        root_xy = torch.where(hips[..., None], root_xy + (hip_mid - proj_mid), root_xy)
+        mid = 0.5 * torch.stack((x[..., R_HIP] + x[..., L_HIP], y[..., R_HIP] + y[..., L_HIP]), -1)
+        shift = torch.where(hips[..., None], hip_mid - mid, 0.0)
+        change = torch.maximum((Z_new - Z).abs() / Z, shift.abs().amax(-1))
+        Z, root_xy = Z_new, root_xy + shift
+        if not bool((change[live] > 1e-14).any()):
+            break
     root = Z[..., None] * torch.cat((root_xy, torch.ones_like(root_xy[..., :1])), -1)
     absent = torch.zeros_like(hips) if present is None else ~present.to(torch.bool)
-    good_obs = enough & (s_obs > 0) & torch.isfinite(s_obs)
     code = _combine(
         _mark(absent, Invalid.ABSENT),
-        _mark(~(hips | ok_box[..., 0]), Invalid.UNDISTORT_FAILED),
+        _mark(~(hips | ok_box), Invalid.UNDISTORT_FAILED),
         _mark(~good_obs, Invalid.NO_SCALE),
         _mark(~torch.isfinite(root).all(-1), Invalid.NON_FINITE),
     )
-    bad = (code != 0)[..., None]
-    return torch.where(bad, torch.full_like(root, float("nan")), root), code
+    return torch.where((code != 0)[..., None], float("nan"), root), code
 
 
 def box_height_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,

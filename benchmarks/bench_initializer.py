@@ -1,0 +1,166 @@
+"""Throughput of the geometric initializers on ~1M player-frames, beside a per-player-frame loop.
+
+    .venv/bin/python benchmarks/bench_initializer.py                 # 50,000 frames x 20 players
+    .venv/bin/python benchmarks/bench_initializer.py --frames 5000   # quicker
+
+Observations are synthetic (our own generator, noise-free template skeletons) seen by
+"real-like" broadcast cameras drawn from the ranges measured on the FIFA Skeletal Tracking
+Light 2026 cameras (focal 2,418-7,083 px, k1 0.08-0.99, k2 -1.06-3.33, centres y -88..-67 m,
+z 11.8-19 m); 10 % of player-frames absent and 10 % with some foot keypoints missing.
+Data are generated chunk by chunk (``--chunk-frames``) so peak memory stays bounded; only
+the initializer calls are timed. The per-player-frame loop (``ray_ground_loop``: the same
+maths in plain Python) is timed on a subset (``--loop-player-frames``) and checked against the
+vectorised result on that subset. One table, ratio measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import resource
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from fieldsdk.data import Cameras, Observations, Sequence
+from fieldsdk.initialization import box_height_sequence, ray_ground_loop, ray_ground_sequence
+from fieldsdk.joints import FOOT_JOINTS
+from fieldsdk.toy import template_skeleton
+
+W, H = 1920, 1080
+BODY = template_skeleton(np.zeros(2), 0.0)          # (25, 3) at the origin, heading 0, 1.75 m
+
+
+def _look_at(C: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised :func:`fieldsdk.toy.look_at`: ``R`` ``(F, 3, 3)``, ``t`` ``(F, 3)``."""
+    f = target - C
+    f /= np.linalg.norm(f, axis=-1, keepdims=True)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r, axis=-1, keepdims=True)
+    d = np.cross(f, r)
+    R = np.stack((r, d, f), axis=1)
+    return R, -np.einsum("fij,fj->fi", R, C)
+
+
+def synthetic_chunk(frames: int, players: int, rng: np.random.Generator, name: str = "bench") -> Sequence:
+    """``frames`` x ``players`` player-frames of template skeletons seen by real-like cameras."""
+    F, N = frames, players
+    C = np.stack((rng.uniform(-30, 30, F), rng.uniform(-88, -67, F), rng.uniform(11.8, 19.0, F)), -1)
+    target = np.stack((rng.uniform(-40, 40, F), rng.uniform(-25, 25, F), np.zeros(F)), -1)
+    R, t = _look_at(C, target)
+    focal = rng.uniform(2418, 7083, F)
+    K = np.zeros((F, 3, 3))
+    K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = focal, focal, W / 2, H / 2, 1.0
+    dist = np.stack((rng.uniform(0.08, 0.99, F), rng.uniform(-1.06, 3.33, F)), -1)
+    # players around the look-at point, in view at these focal lengths
+    spread = 1500.0 / focal[:, None] * np.linalg.norm(target - C, axis=-1)[:, None] / 2
+    pos = target[:, None, :2] + rng.uniform(-1, 1, (F, N, 2)) * spread[..., None] * np.array([1.0, 0.4])
+    head = rng.uniform(-np.pi, np.pi, (F, N))
+    scale = rng.uniform(1.65, 1.95, (F, N)) / 1.75
+    c, s = np.cos(head)[..., None], np.sin(head)[..., None]
+    bx, by, bz = (BODY[None, None, :, i] * scale[..., None] for i in range(3))
+    X = np.stack((pos[..., 0:1] + c * bx - s * by, pos[..., 1:2] + s * bx + c * by, bz), -1)
+    X_cam = np.einsum("fij,fnkj->fnki", R, X) + t[:, None, None, :]
+    xy = X_cam[..., :2] / X_cam[..., 2:3]
+    r2 = (xy**2).sum(-1, keepdims=True)
+    k1, k2 = dist[:, None, None, 0:1], dist[:, None, None, 1:2]
+    uv = xy * (1 + k1 * r2 + k2 * r2**2) * focal[:, None, None, None] + np.array([W / 2, H / 2])
+    boxes = np.concatenate((uv.min(2), uv.max(2)), -1)
+    absent = rng.uniform(size=(F, N)) < 0.1
+    boxes[absent], uv[absent] = np.nan, np.nan
+    some_feet = rng.uniform(size=(F, N)) < 0.1
+    drop = some_feet[..., None] & (rng.uniform(size=(F, N, len(FOOT_JOINTS))) < 0.5)
+    feet = uv[:, :, list(FOOT_JOINTS)]
+    feet[drop] = np.nan
+    uv[:, :, list(FOOT_JOINTS)] = feet
+    return Sequence(name=name, cameras=Cameras(K=K, R=R, t=t, dist=dist),
+                    observations=Observations(boxes=boxes, keypoints_2d=uv, pose_3d=X_cam),
+                    joints_world_gt=X, source="synthetic (fieldsdk benchmark generator)")
+
+
+def _timed(fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=50_000, help="frames T (default 50,000)")
+    ap.add_argument("--players", type=int, default=20, help="players N per frame (default 20)")
+    ap.add_argument("--chunk-frames", type=int, default=5_000, help="frames generated and timed per call")
+    ap.add_argument("--loop-player-frames", type=int, default=20_000,
+                    help="player-frames the per-player-frame Python loop is timed on")
+    ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    ap.add_argument("--no-box-height", action="store_true", help="skip the box-height initializer")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    T, N = args.frames, args.players
+    total = T * N
+
+    # warm-up (first-call overheads of torch/kornia are not throughput)
+    warm = synthetic_chunk(20, N, rng)
+    ray_ground_sequence(warm)
+    if not args.no_box_height:
+        box_height_sequence(warm)
+
+    times = {"ray-ground": 0.0, "box-height": 0.0}
+    valid = {"ray-ground": 0, "box-height": 0}
+    loop_frames = max(1, min(T, args.loop_player_frames // N))
+    loop_seq = None
+    done = 0
+    with tqdm(total=total, unit="pf", unit_scale=True, desc="player-frames") as bar:
+        while done < T:
+            F = min(args.chunk_frames, T - done)
+            seq = synthetic_chunk(F, N, rng, name=f"chunk{done}")
+            if loop_seq is None:
+                loop_seq = seq.slice(slice(0, min(loop_frames, F)))
+            est, dt = _timed(ray_ground_sequence, seq)
+            times["ray-ground"] += dt
+            valid["ray-ground"] += int(est.valid.sum())
+            if not args.no_box_height:
+                est, dt = _timed(box_height_sequence, seq)
+                times["box-height"] += dt
+                valid["box-height"] += int(est.valid.sum())
+            done += F
+            bar.update(F * N)
+            del seq, est
+
+    loop_est, loop_dt = _timed(ray_ground_loop, loop_seq)
+    loop_pf = loop_seq.num_frames * N
+    vec_est = ray_ground_sequence(loop_seq)
+    same_codes = bool((vec_est.code == loop_est.code).all())
+    max_diff = float(np.nanmax(np.abs(vec_est.root_cam - loop_est.root_cam)))
+
+    loop_rate = loop_pf / loop_dt
+    rows = [("ray-ground, vectorised (torch)", total, times["ray-ground"], valid["ray-ground"])]
+    if not args.no_box_height:
+        rows.append(("box-height, vectorised (torch)", total, times["box-height"], valid["box-height"]))
+    rows.append(("ray-ground, per-player-frame Python loop", loop_pf, loop_dt, int(loop_est.valid.sum())))
+
+    print()
+    print(f"data: synthetic (ours), {T:,} frames x {N} players = {total:,} player-frames, real-like cameras; "
+          f"loop timed on the first {loop_pf:,} player-frames")
+    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} intra-op thread(s), float64")
+    print()
+    head = f"| {'initializer':<42} | {'player-frames':>13} | {'valid':>9} | {'seconds':>8} | {'player-frames/s':>15} | {'vs loop':>8} |"
+    print(head)
+    print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
+    for name, pf, dt, nv in rows:
+        rate = pf / dt
+        print(f"| {name:<42} | {pf:>13,} | {nv:>9,} | {dt:>8.2f} | {rate:>15,.0f} | {rate / loop_rate:>7.1f}x |")
+    print()
+    print(f"vectorised vs loop on the loop's {loop_pf:,} player-frames: codes identical: {same_codes}, "
+          f"max |root difference| {max_diff:.2e} m")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak resident memory: {peak:,.0f} MiB (data generated {args.chunk_frames:,} frames at a time)")
+
+
+if __name__ == "__main__":
+    main()

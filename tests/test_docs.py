@@ -141,8 +141,9 @@ def test_undocumented_command_is_caught(hook):
     group = click.Group("fieldsdk", help="Root.",
                         commands={"ok": documented, "sub": click.Group("sub", help="Sub.", commands={"x": nodoc})})
     assert undocumented_commands(hook, group) == ["fieldsdk sub x: no help text (its docstring)"]
-    text = hook.command_help(("fieldsdk", "sub"), group.commands["sub"])
+    text = hook.command_help(("fieldsdk", "sub"), group)
     assert text.startswith("Usage: fieldsdk sub")
+    assert "-h, --help" in hook.command_help(("fieldsdk", "run"))      # the root's -h carries down
 
 
 # -- architecture -----------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import click
 
+WIDTH = 76   # characters of help text: what fits a code block of the material theme
 MARKER = re.compile(r"^<!-- fieldsdk:(\w+) -->$", re.M)
 OPTIONAL_API = re.compile(r"^::: \?([\w.]+)\s*$", re.M)
 SOFT_LINK = re.compile(r"\[\[([\w./-]+\.md)(?:#([\w-]+))?\|([^\]]+)\]\]")
@@ -36,13 +37,21 @@ def walk_commands(group: click.Command | None = None, path: tuple[str, ...] = ("
             yield from walk_commands(group.commands[name], path + (name,))
 
 
-def command_help(path: tuple[str, ...], command: click.Command) -> str:
-    """The ``--help`` text of ``command`` as the terminal prints it."""
-    ctx = None
-    for name in path[:-1]:
-        ctx = click.Context(click.Group(name), info_name=name, parent=ctx)
-    ctx = click.Context(command, info_name=path[-1], parent=ctx, terminal_width=100, max_content_width=100)
-    return command.get_help(ctx)
+def command_help(path: tuple[str, ...], root: click.Command | None = None) -> str:
+    """The ``--help`` text of the command at ``path`` (from the root group) as a terminal prints it.
+
+    Contexts are chained through the real groups, so settings such as ``-h`` for help
+    carry down as they do on the command line.
+    """
+    if root is None:
+        from fieldsdk.cli import cli as root
+    ctx = click.Context(root, info_name=path[0], terminal_width=WIDTH, max_content_width=WIDTH,
+                        **root.context_settings)
+    cmd = root
+    for name in path[1:]:
+        cmd = cmd.commands[name]
+        ctx = click.Context(cmd, info_name=name, parent=ctx, **cmd.context_settings)
+    return cmd.get_help(ctx)
 
 
 def cli_reference() -> str:
@@ -52,9 +61,8 @@ def cli_reference() -> str:
             continue
         name = " ".join(path)
         summary = (cmd.get_short_help_str(limit=200) or "").strip()
-        parts.append(f"## `{name}`\n\n{summary}\n\n```text\n{command_help(path, cmd)}\n```\n")
-    root = next(walk_commands())[1]
-    return f"```text\n{command_help(('fieldsdk',), root)}\n```\n\n" + "\n".join(parts)
+        parts.append(f"## `{name}`\n\n{summary}\n\n```text\n{command_help(path)}\n```\n")
+    return f"```text\n{command_help(('fieldsdk',))}\n```\n\n" + "\n".join(parts)
 
 
 def plugin_table() -> str:

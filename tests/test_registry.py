@@ -222,3 +222,41 @@ def test_builtins_always_load(monkeypatch, value):
             assert any("provide no fieldsdk plugin" in str(w.message) for w in caught)
     finally:
         reset_registry()
+
+
+# -- entry points of an installed (fake) distribution ------------------------------------------
+@pytest.fixture()
+def fake_dist(tmp_path, monkeypatch):
+    """A distribution 'Broken_Plugin' on sys.path whose module misspells its hook."""
+    import importlib
+    import sys
+
+    (tmp_path / "broken_plugin_mod.py").write_text(
+        "from fieldsdk import hookimpl\n\n@hookimpl\ndef register_initialisers(register):\n    pass\n")
+    info = tmp_path / "Broken_Plugin-0.3.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: Broken_Plugin\nVersion: 0.3\n")
+    (info / "entry_points.txt").write_text("[fieldsdk]\nbroken = broken_plugin_mod\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    reset_registry()
+    yield
+    reset_registry()
+    sys.modules.pop("broken_plugin_mod", None)
+
+
+def test_installed_plugin_with_misspelt_hook_fails_at_load(fake_dist, monkeypatch):
+    monkeypatch.delenv("FIELDSDK_LOAD_PLUGINS", raising=False)
+    with pytest.raises(PluginError) as info:
+        get_registry()
+    msg = str(info.value)
+    assert "Broken_Plugin" in msg and "register_initialisers" in msg and "did you mean register_initializers" in msg
+
+
+def test_fieldsdk_load_plugins_can_leave_a_broken_plugin_out(fake_dist, monkeypatch):
+    monkeypatch.setenv("FIELDSDK_LOAD_PLUGINS", "")
+    assert "ray-ground" in get_registry().names("initializer")
+    reset_registry()
+    monkeypatch.setenv("FIELDSDK_LOAD_PLUGINS", "broken-plugin")        # normalised name selects it
+    with pytest.raises(PluginError, match="Broken_Plugin"):
+        get_registry()

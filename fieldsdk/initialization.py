@@ -87,9 +87,10 @@ def ray_ground(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The paper's ray–ground root initialisation, batched.
 
-    Per player-frame: the lowest valid foot keypoint ``j`` (max image ``v`` among ankles,
-    heels and toes whose 2D and 3D are valid) is undistorted, its ray meets the pitch plane
-    z = 0 at ``q_cam`` (camera axes), and ``root_cam = q_cam - pose_3d[j]``.
+    Per player-frame: the lowest valid foot keypoint ``j`` (max image ``v`` among the ankles,
+    heels and toes flagged in ``joint_valid`` with finite 2D) is undistorted, its ray meets
+    the pitch plane z = 0 at ``q_cam`` (camera axes), and ``root_cam = q_cam - pose_3d[j]``.
+    (:class:`~fieldsdk.data.Observations` flags only joints with finite 2D and 3D.)
 
     Args:
         keypoints_2d: ``(T, N, 25, 2)``; joint_valid ``(T, N, 25)``; pose_3d ``(T, N, 25, 3)``
@@ -102,20 +103,20 @@ def ray_ground(
         ``root_cam`` ``(T, N, 3)``, ``ground_cam`` ``(T, N, 3)`` (the pitch hit of the ray),
         ``joint`` ``(T, N)`` (the foot joint used) and ``code`` ``(T, N)`` uint8
         (:class:`~fieldsdk.validity.Invalid`: ``ABSENT``; ``NON_FINITE`` where feet are
-        flagged valid but hold NaN/inf; ``NO_FOOT``; ``UNDISTORT_FAILED``; ``RAY_PARALLEL``;
-        ``BEHIND_CAMERA``). Invalid player-frames are NaN.
+        flagged valid but hold NaN/inf (2D, or 3D of the chosen joint); ``NO_FOOT``;
+        ``UNDISTORT_FAILED``; ``RAY_PARALLEL``; ``BEHIND_CAMERA``). Invalid player-frames
+        are NaN.
     """
     foot = _FOOT.to(keypoints_2d.device)
-    uv_feet, pose_feet, valid_feet = keypoints_2d[..., foot, :], pose_3d[..., foot, :], joint_valid[..., foot]
-    best, found = _lowest_of(uv_feet, valid_feet & torch.isfinite(pose_feet).all(-1),
-                             torch.arange(len(FOOT_JOINTS), device=foot.device))
+    uv_feet, valid_feet = keypoints_2d[..., foot, :], joint_valid[..., foot]
+    best, found = _lowest_of(uv_feet, valid_feet, torch.arange(len(FOOT_JOINTS), device=foot.device))
     joint = foot[best]
     flagged = valid_feet.any(-1)
     uv = torch.gather(uv_feet, -2, best[..., None, None].expand(*best.shape, 1, 2))[..., 0, :]
     uv = torch.where(found[..., None], uv, 0.0)
     rays, ok = geo.pixel_rays(uv, K, dist)                       # (T, N, 3)
     _, q_cam, hit_code = geo.intersect_ground(rays, R, t)
-    offset = torch.gather(pose_feet, -2, best[..., None, None].expand(*best.shape, 1, 3))[..., 0, :]
+    offset = torch.gather(pose_3d, -2, joint[..., None, None].expand(*joint.shape, 1, 3))[..., 0, :]
     offset = torch.where(found[..., None], offset, 0.0)
     root = q_cam - offset
     absent = torch.zeros_like(found) if present is None else ~present.to(torch.bool)
@@ -333,8 +334,7 @@ def ray_ground_loop(seq: Sequence) -> RootEstimate:
             best, v_best = -1, -math.inf
             for j in FOOT_JOINTS:
                 u, v = kp[t, n, j].tolist()
-                if (jv[t, n, j] and math.isfinite(u) and math.isfinite(v)
-                        and all(math.isfinite(x) for x in pose[t, n, j].tolist()) and v > v_best):
+                if jv[t, n, j] and math.isfinite(u) and math.isfinite(v) and v > v_best:
                     best, v_best = j, v
             if best < 0:
                 code[t, n] = Invalid.NO_FOOT
@@ -357,5 +357,8 @@ def ray_ground_loop(seq: Sequence) -> RootEstimate:
                 code[t, n] = Invalid.BEHIND_CAMERA
                 continue
             off = pose[t, n, best].tolist()
+            if not all(math.isfinite(x) for x in off):
+                code[t, n] = Invalid.NON_FINITE
+                continue
             root[t, n] = (lam * ray[0] - off[0], lam * ray[1] - off[1], lam * ray[2] - off[2])
     return RootEstimate(root, code)

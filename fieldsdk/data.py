@@ -34,9 +34,13 @@ def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
 
 
 def _as_array(value: Any, field: str, dtype=np.float64) -> np.ndarray:
+    """``value`` as a real float array; anything else (text, complex, ragged) is an InputError."""
+    kind = getattr(value, "dtype", None)
+    if kind is not None and np.dtype(kind).kind == "c":
+        raise InputError(f"expected real numbers, got dtype {kind}", field=field)
     try:
         return np.asarray(value, dtype=dtype)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InputError(f"expected a numeric array ({exc})", field=field) from None
 
 
@@ -174,6 +178,16 @@ class Observations(_ArrayModel):
     def _to_float(cls, v: Any, info) -> np.ndarray:
         return _as_array(v, f"observations.{info.field_name}")
 
+    @field_validator("joint_valid", mode="before")
+    @classmethod
+    def _to_array(cls, v: Any) -> np.ndarray | None:
+        if v is None or isinstance(v, np.ndarray):
+            return v
+        try:
+            return np.asarray(v)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"expected an array of booleans ({exc})", field="observations.joint_valid") from None
+
     @model_validator(mode="after")
     def _check(self) -> "Observations":
         b = self.boxes
@@ -251,6 +265,11 @@ class Sequence(_ArrayModel):
     player_ids: list[str] | None = None
     source: str | None = None
 
+    @field_validator("joints_world_gt", "pitch_points", mode="before")
+    @classmethod
+    def _to_float(cls, v: Any, info) -> np.ndarray | None:
+        return None if v is None else _as_array(v, info.field_name)
+
     @model_validator(mode="after")
     def _check(self) -> "Sequence":
         if not self.name or any(ch in self.name for ch in '/\\\0') or self.name in (".", ".."):
@@ -271,6 +290,9 @@ class Sequence(_ArrayModel):
         if self.pitch_points is not None:
             pp = _as_array(self.pitch_points, "pitch_points")
             _check_shape(pp, "pitch_points", (None, 3), "(P, 3)")
+            if not np.isfinite(pp).all():
+                raise InputError(f"expected finite points, got NaN/inf in row {_first_bad(~np.isfinite(pp))[0]}",
+                                 field="pitch_points")
             self.pitch_points = pp
         if self.player_ids is not None and len(self.player_ids) != N:
             raise InputError(f"{len(self.player_ids)} ids for {N} player tracks", field="player_ids")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from fieldsdk.data import CENTRED_TOL, Cameras, Observations, Sequence, pose_root, recentre_pose
 from fieldsdk.errors import InputError
@@ -247,3 +248,40 @@ def test_error_survives_pickling():
     err = pickle.loads(pickle.dumps(InputError("bad", file="f.npy", field="boxes", frame=1, player=0)))
     assert (err.detail, err.file, err.field, err.frame, err.player) == ("bad", "f.npy", "boxes", 1, 0)
     assert str(err) == "f.npy, field 'boxes', frame 1, player 0: bad"
+
+
+any_arrays = st.one_of(
+    hnp.arrays(st.sampled_from([np.float64, np.float32, np.int16, np.bool_, np.complex64]),
+               hnp.array_shapes(min_dims=0, max_dims=4, max_side=4),
+               elements=None),
+    st.lists(st.one_of(st.floats(), st.none(), st.text(max_size=2)), max_size=4),
+    st.none(), st.text(max_size=3), st.integers())
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_property_constructors_raise_only_input_errors(seq, data):
+    """Any value for any array field either validates or is an InputError naming a field."""
+    which = data.draw(st.sampled_from(["K", "R", "t", "dist", "boxes", "keypoints_2d", "pose_3d", "joint_valid"]))
+    value = data.draw(any_arrays)
+    try:
+        if which in ("K", "R", "t", "dist"):
+            Cameras(**{**cams_kw(seq), which: value})
+        else:
+            Observations(**{**obs_kw(seq), which: value})
+    except InputError as exc:
+        assert exc.field and exc.field.endswith(which) and "\n" not in str(exc)
+
+
+def test_sequence_accepts_lists_and_checks_pitch_points(seq):
+    s = Sequence(name="x", cameras=seq.cameras, observations=seq.observations,
+                 joints_world_gt=seq.joints_world_gt.tolist(), pitch_points=[[0, 0, 0], [1, 2, 0]])
+    assert s.joints_world_gt.dtype == np.float64 and s.pitch_points.shape == (2, 3)
+    expect("finite points", lambda: Sequence(name="x", cameras=seq.cameras, observations=seq.observations,
+                                            pitch_points=[[0, 0, 0], [np.nan, 2, 0]]), field="pitch_points")
+
+
+def test_complex_values_are_refused(seq):
+    kw = cams_kw(seq)
+    kw["t"] = kw["t"].astype(np.complex128)
+    expect("real numbers", lambda: Cameras(**kw), field="cameras.t")

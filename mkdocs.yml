@@ -64,7 +64,7 @@ nav:
   - Concepts: concepts.md
   - Data formats: formats.md
   - Guides:
-      - Tactical analysis: examples.md
+      - Examples: examples.md
       - Pictures: pictures.md
       - Calibration: calibration.md
       - Exports: exports.md

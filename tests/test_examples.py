@@ -152,3 +152,24 @@ def test_write_a_plugin_config_is_validated(fresh_registry):
         Pipeline(initializer="box-bottom", initializer_config={"contact": 2.0})
     with pytest.raises(PluginError, match="contakt"):
         Pipeline(initializer="box-bottom", initializer_config={"contakt": 1.0})
+
+
+def test_train_on_your_data_runs_on_simulated_data(tmp_path, capsys):
+    pytest.importorskip("fieldsdk.training")
+    mod = _load("train_on_your_data")
+    report = mod.main(["--out", str(tmp_path / "run"), "--arch", "mlp", "--epochs", "1", "--steps-per-epoch", "3"])
+    out = capsys.readouterr().out
+    assert "generated, not real" in out and "-R weights=" in out
+    assert (tmp_path / "run" / "model.safetensors").is_file() and (tmp_path / "run" / "history.json").is_file()
+    g, t = report["geometry_only"], report["trained"]
+    assert g["player_frames"] == t["player_frames"] > 500
+    assert 1.0 < g["root_error_cm"] < 200.0 and np.isfinite(t["root_error_cm"])
+    assert report["summary"]["epochs_run"] == 1
+
+
+def test_train_on_your_data_checks_the_layout(tmp_path):
+    from fieldsdk import InputError
+
+    mod = _load("train_on_your_data")
+    with pytest.raises(InputError, match="train/"):
+        mod.check_layout(tmp_path)

@@ -16,6 +16,7 @@ vectorised result on that subset. One table, ratio measured in the same run.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import resource
 import time
@@ -94,6 +95,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--loop-player-frames", type=int, default=20_000,
                     help="player-frames the per-player-frame Python loop is timed on")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved repeats of the subset timings")
     ap.add_argument("--no-box-height", action="store_true", help="skip the box-height initializer")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -111,7 +113,7 @@ def main(argv: list[str] | None = None) -> None:
 
     times = {"ray-ground": 0.0, "box-height": 0.0}
     valid = {"ray-ground": 0, "box-height": 0}
-    loop_frames = max(1, min(T, args.loop_player_frames // N))
+    loop_frames = max(1, min(T, args.chunk_frames, args.loop_player_frames // N))
     loop_seq = None
     done = 0
     with tqdm(total=total, unit="pf", unit_scale=True, desc="player-frames") as bar:
@@ -131,33 +133,45 @@ def main(argv: list[str] | None = None) -> None:
             bar.update(F * N)
             del seq, est
 
-    loop_est, loop_dt = _timed(ray_ground_loop, loop_seq)
+    # the ratio: the loop and the vectorised code on the same subset, interleaved, best of
+    # --repeats each (the machines these run on are shared: load moves during a run)
     loop_pf = loop_seq.num_frames * N
-    vec_est = ray_ground_sequence(loop_seq)
+    vec_times, loop_times = [], []
+    for _ in range(args.repeats):
+        vec_est, dt = _timed(ray_ground_sequence, loop_seq)
+        vec_times.append(dt)
+        loop_est, dt = _timed(ray_ground_loop, loop_seq)
+        loop_times.append(dt)
     same_codes = bool((vec_est.code == loop_est.code).all())
     max_diff = float(np.nanmax(np.abs(vec_est.root_cam - loop_est.root_cam)))
+    loop_rate = loop_pf / min(loop_times)
 
-    loop_rate = loop_pf / loop_dt
-    rows = [("ray-ground, vectorised (torch)", total, times["ray-ground"], valid["ray-ground"])]
+    rows = [("ray-ground, vectorised (torch)", total, times["ray-ground"], valid["ray-ground"], True)]
     if not args.no_box_height:
-        rows.append(("box-height, vectorised (torch)", total, times["box-height"], valid["box-height"]))
-    rows.append(("ray-ground, per-player-frame Python loop", loop_pf, loop_dt, int(loop_est.valid.sum())))
+        rows.append(("box-height, vectorised (torch)", total, times["box-height"], valid["box-height"], False))
+    rows.append((f"ray-ground, vectorised, subset, best of {args.repeats}", loop_pf, min(vec_times),
+                 int(vec_est.valid.sum()), True))
+    rows.append((f"ray-ground, per-player-frame loop, best of {args.repeats}", loop_pf, min(loop_times),
+                 int(loop_est.valid.sum()), True))
 
     print()
     print(f"data: synthetic (ours), {T:,} frames x {N} players = {total:,} player-frames, real-like cameras; "
-          f"loop timed on the first {loop_pf:,} player-frames")
-    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
+          f"the Python loop is timed on the first {loop_pf:,} player-frames (subset)")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"machine: {os.cpu_count()} CPUs ({platform.machine()}), load average {load}; torch {torch.__version__}, "
           f"{torch.get_num_threads()} intra-op thread(s), float64")
     print()
-    head = f"| {'initializer':<42} | {'player-frames':>13} | {'valid':>9} | {'seconds':>8} | {'player-frames/s':>15} | {'vs loop':>8} |"
-    print(head)
-    print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
-    for name, pf, dt, nv in rows:
+    cols = ("initializer", "player-frames", "valid", "seconds", "player-frames/s", "vs loop")
+    widths = (46, 13, 9, 8, 15, 8)
+    print("| " + " | ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cols, widths))) + " |")
+    print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    for name, pf, dt, nv, comparable in rows:
         rate = pf / dt
-        print(f"| {name:<42} | {pf:>13,} | {nv:>9,} | {dt:>8.2f} | {rate:>15,.0f} | {rate / loop_rate:>7.1f}x |")
+        ratio = f"{rate / loop_rate:.1f}x" if comparable else "-"
+        print(f"| {name:<46} | {pf:>13,} | {nv:>9,} | {dt:>8.2f} | {rate:>15,.0f} | {ratio:>8} |")
     print()
-    print(f"vectorised vs loop on the loop's {loop_pf:,} player-frames: codes identical: {same_codes}, "
-          f"max |root difference| {max_diff:.2e} m")
+    print(f"vs loop: player-frames/s over the loop's best; box-height has no loop twin. On the subset the "
+          f"vectorised and loop results agree: codes identical {same_codes}, max |root difference| {max_diff:.2e} m")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory: {peak:,.0f} MiB (data generated {args.chunk_frames:,} frames at a time)")
 

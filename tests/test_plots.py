@@ -117,8 +117,9 @@ def test_overlay_on_a_given_image_and_wrong_sizes(seq, result, tmp_path):
     cv2.imwrite(str(tmp_path / "frame.png"), img)
     fig = plots.plot_overlay(seq, 0, image=tmp_path / "frame.png")
     assert fig.axes[0].images
-    with pytest.raises(InputError, match="image size is 1920x1080"):
-        plots.plot_overlay(seq, 0, image=np.zeros((10, 10, 3)))
+    with pytest.raises(InputError, match="image is 20x10, the camera's image size is 1920x1080"):
+        plots.plot_overlay(seq, 0, image=np.zeros((10, 20, 3)))
+    assert plots.plot_overlay(seq, 0, image=np.zeros((1080, 1920))).axes[0].images      # grey frames too
     other = Pipeline().run(toy_sequence(frames=5, players=4))
     with pytest.raises(InputError, match="not a result of this sequence"):
         plots.plot_overlay(seq, 0, result=other)

@@ -57,8 +57,8 @@ def _load_image(image, size: tuple[int, int]) -> np.ndarray:
         image = img[..., ::-1]
     img = np.asarray(image)
     if img.ndim not in (2, 3) or img.shape[1] != size[0] or img.shape[0] != size[1]:
-        raise InputError(f"image is {img.shape[1::-1] if img.ndim >= 2 else img.shape}, the camera's "
-                         f"image size is {size[0]}x{size[1]}", field="image")
+        got = f"{img.shape[1]}x{img.shape[0]}" if img.ndim >= 2 else f"shape {img.shape}"
+        raise InputError(f"image is {got}, the camera's image size is {size[0]}x{size[1]}", field="image")
     return img
 
 
@@ -110,7 +110,8 @@ def plot_overlay(sequence: "Sequence", frame: int = 0, *, result: "Result | None
         fig = new_figure((12, 12 * H / W + 0.5))
         ax = fig.add_subplot()
     if image is not None:
-        ax.imshow(_load_image(image, (W, H)), extent=(0, W, H, 0))
+        img = _load_image(image, (W, H))
+        ax.imshow(img, extent=(0, W, H, 0), cmap="gray" if img.ndim == 2 else None)
     else:
         from matplotlib.patches import Rectangle
 

@@ -78,6 +78,18 @@ def test_run_whole_fifa_dir_and_one_sequence(runner, fifa_dir, tmp_path):
     assert doc["sequence"] == "s2" and doc["initializer"]["config"]["reference"] == "box"
 
 
+def test_default_and_mismatched_output_names(runner, fifa_dir, video, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ok(runner.invoke(cli, ["run", str(video), "--format", "json"]))
+    assert json.loads((tmp_path / "poses.json").read_text())["sequence"] == "clip"
+    ok(runner.invoke(cli, ["run", str(fifa_dir), "-q"]))
+    assert sorted(p.name for p in (tmp_path / "poses").iterdir()) == ["s1.npz", "s2.npz", "s3.npz"]
+    ok(runner.invoke(cli, ["run", str(fifa_dir), "-q", "--format", "fifa-submission"]))
+    assert (tmp_path / "submission.npz").is_file()
+    one_line_error(runner.invoke(cli, ["run", str(video), "-o", "x.npz", "--format", "json"]),
+                   "x.npz", "ends in .npz but --format is json")
+
+
 def test_fifa_submission(runner, fifa_dir, tmp_path):
     res = runner.invoke(cli, ["run", str(fifa_dir), "--format", "fifa-submission", "-o", str(tmp_path / "sub")])
     ok(res)
@@ -105,7 +117,7 @@ def test_errors_are_one_line(runner, fifa_dir, video, tmp_path):
     one_line_error(runner.invoke(cli, ["run", str(fifa_dir), "-s", "s9", "-o", out]),
                    "sequence 's9' not found", "available: s1, s2, s3")
     one_line_error(runner.invoke(cli, ["run", str(video), "-i", "ray-grund"]),
-                   "unknown initializer 'ray-grund'", "box-height, ray-ground")
+                   "unknown initializer 'ray-grund'", "available:", "box-height", "ray-ground")
     one_line_error(runner.invoke(cli, ["run", str(video), "-i", "box-height", "-I", "refrence=box"]),
                    "config field 'refrence'", "its fields are")
     one_line_error(runner.invoke(cli, ["run", str(fifa_dir), "-o", str(tmp_path / "x.npz")]),

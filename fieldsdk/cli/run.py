@@ -40,16 +40,23 @@ def format_summary(s: dict) -> str:
     return line
 
 
-def output_targets(names: list[str], out: Path, fmt: str) -> list[Path]:
+def output_targets(names: list[str], out: Path | None, fmt: str) -> list[Path]:
     """Where ``fieldsdk run`` writes: checked before any work is done.
 
     One sequence: ``out`` itself (``.npz``/``.json`` added when it has no suffix). Several:
     ``out/{sequence}.npz`` (or ``.json``). ``fifa-submission``: one ``submission.npz``
-    (``out`` when it ends in ``.npz``, else ``out/submission.npz``).
+    (``out`` when it ends in ``.npz``, else ``out/submission.npz``). Without ``out``:
+    ``poses.npz`` / ``poses.json``, ``poses/`` for several sequences, ``submission.npz``.
     """
+    if out is None:
+        out = Path("submission.npz" if fmt == "fifa-submission" else
+                   "poses" if len(names) > 1 else f"poses{outputs.SUFFIX[fmt]}")
     if fmt == "fifa-submission":
         return [out if out.suffix == ".npz" else out / "submission.npz"]
     suffix = outputs.SUFFIX[fmt]
+    if out.suffix.lower() in (".npz", ".json") and out.suffix.lower() != suffix:
+        raise InputError(f"the name ends in {out.suffix} but --format is {fmt}; name it *{suffix}",
+                         file=str(out))
     if len(names) == 1:
         if out.is_dir():
             return [out / f"{names[0]}{suffix}"]
@@ -121,8 +128,9 @@ def _one_line_warnings(seen: set[str]):
 @click.option("--pose-source", default="auto", show_default=True, help="pose-source plugin")
 @click.option("--calibration-source", default=None, help="calibration-source plugin overriding cameras")
 @click.option("--calibration", type=click.Path(path_type=Path), help="path the calibration source reads")
-@click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("poses.npz"), show_default=True,
-              help="output file (one sequence) or directory (several)")
+@click.option("--out", "-o", type=click.Path(path_type=Path), default=None,
+              help="output file (one sequence) or directory (several)  [default: poses.npz, poses.json, "
+                   "poses/ for several sequences, submission.npz]")
 @click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default="npz", show_default=True,
               help="npz / json per sequence, or the challenge's submission.npz")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar, warnings or summary")

@@ -27,6 +27,8 @@ plugins:
         python:
           paths: [".", "plugins"]
           options:
+            extensions:
+              - docs/hooks/griffe_sphinx_roles.py:SphinxRoles
             docstring_style: google
             # Docstrings list grouped parameters ("K, R, t:") and shapes in the
             # project's own way, which griffe's Google parser warns about; the strict

@@ -201,6 +201,16 @@ def test_plugins_lists_kind_name_version_package(runner):
     assert all(r["package"] and r["version"] for r in rows)
 
 
+def test_plugins_shows_typed_configs(runner):
+    res = runner.invoke(cli, ["plugins", "--config", "--kind", "initializer"])
+    ok(res)
+    assert "    min_joints: int = 6  fewest valid keypoints" in res.stdout
+    assert "ray-ground" in res.stdout and "(no config)" in res.stdout
+    rows = {r["name"]: r for r in json.loads(runner.invoke(cli, ["plugins", "--json"]).stdout)}
+    schema = rows["box-height"]["config_schema"]
+    assert schema["additionalProperties"] is False and "reference" in schema["properties"]
+
+
 def test_schema_video(runner):
     res = runner.invoke(cli, ["schema", "video"])
     ok(res)

@@ -68,14 +68,15 @@ def config_error(kind: str, name: str, config_cls: type[BaseModel], exc: Validat
     """One-line :class:`PluginError` for a config that failed validation, listing the fields."""
     e = exc.errors()[0]
     field = ".".join(str(p) for p in e["loc"]) or "(config)"
-    fields = ", ".join(f"{n}: {_type_name(f.annotation)} = {f.default!r}" if not f.is_required()
-                       else f"{n}: {_type_name(f.annotation)} (required)"
+    fields = ", ".join(f"{n}: {type_name(f.annotation)} = {f.default!r}" if not f.is_required()
+                       else f"{n}: {type_name(f.annotation)} (required)"
                        for n, f in config_cls.model_fields.items()) or "(none)"
     got = "" if e["type"] in ("missing", "extra_forbidden") else f", got {e.get('input')!r}"
     return PluginError(f"{kind} '{name}' config field '{field}': {e['msg']}{got}; its fields are: {fields}")
 
 
-def _type_name(annotation: Any) -> str:
+def type_name(annotation: Any) -> str:
+    """Readable name of a config field's type annotation (``float``, ``Literal['a', 'b']``)."""
     if isinstance(annotation, type):
         return annotation.__name__
     return str(annotation).replace("typing.", "")

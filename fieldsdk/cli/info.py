@@ -40,13 +40,13 @@ def plugins(kind: str | None, as_json: bool, show_config: bool) -> None:
 
 def config_lines(config_cls) -> list[str]:
     """One line per config field: ``name: type = default  description``."""
-    from ..stages import _type_name
+    from ..stages import type_name
 
     lines = []
     for name, f in config_cls.model_fields.items():
         default = "(required)" if f.is_required() else f"= {f.get_default(call_default_factory=True)!r}"
         desc = f"  {f.description}" if f.description else ""
-        lines.append(f"{name}: {_type_name(f.annotation)} {default}{desc}")
+        lines.append(f"{name}: {type_name(f.annotation)} {default}{desc}")
     return lines or ["(no config)"]
 
 

@@ -165,6 +165,9 @@ def _undistort_finite(xy_d: Tensor, finite: Tensor, dist: Tensor, iters: int = 6
     rd = torch.linalg.vector_norm(xy_d, dim=-1)
     eps = torch.finfo(rd.dtype).eps
     tol = max(tol, 4 * eps)
+    if k1.shape != shape:
+        # materialised once: torch's CPU kernels are many times slower on small broadcast dims
+        k1, k2 = k1.expand(shape).contiguous(), k2.expand(shape).contiguous()
     a1, a2 = 3 * k1, 5 * k2
 
     with torch.no_grad():

@@ -224,3 +224,28 @@ def test_markers_soft_links_and_nav(hook, tmp_path):
                                               {"Group": [{"Also gone": "x.md"}]}]}
     nav = hook.on_config(cfg)["nav"]
     assert nav == [{"Home": "here.md"}, {"More": [{"A stray page": "stray.md"}]}]
+
+
+def test_griffe_sphinx_roles():
+    spec = importlib.util.spec_from_file_location("griffe_roles", DOCS / "hooks" / "griffe_sphinx_roles.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.convert("A :class:`~fieldsdk.data.Sequence` and :func:`fieldsdk.plots.plot_overlay`.") == \
+        "A `Sequence` and `fieldsdk.plots.plot_overlay`."
+    assert mod.convert("Example::\n\n    x = 1\n") == "Example:\n\n    x = 1\n"
+    assert mod.convert("a ::: b") == "a ::: b"
+
+
+def test_make_figures_draws_from_the_code():
+    pytest.importorskip("mplsoccer")
+    spec = importlib.util.spec_from_file_location("make_figures", DOCS / "make_figures.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    from fieldsdk.joints import BODY25_NAMES, FIFA15_INDICES
+
+    fig = mod.body25()
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    for j, name in enumerate(BODY25_NAMES):
+        assert f"{j} {name}" in texts
+    table = next(t for t in texts if t.startswith("FIFA-15"))
+    assert all(f"<- {j:>2} {BODY25_NAMES[j]}" in table for j in FIFA15_INDICES)

@@ -22,8 +22,8 @@ Definitions (common in football physical reports):
   height for at least 0.1 s; the height is the apex of that clearance. Note the
   ``ray-ground`` initializer puts a foot on the pitch by construction, so it sees no
   jumps: use a learned refiner (or ``box-height``) for airborne players;
-* team shape, per frame: convex hull area of the outfield positions, centroid, width
-  (extent across, y) and depth (extent along, x).
+* team shape, per frame: convex hull area of the outfield positions (ids ending in ``GK``
+  are keepers), centroid, width (extent across, y) and depth (extent along, x).
 
 Teams come from ``--teams`` (labels per track, comma-separated) or from player ids that
 start with a team code (``A07``, ``B01GK``, ``RED-7``; the simulator's referee ``REF`` is
@@ -228,8 +228,9 @@ def analyse(result: Result, teams: list[str] | None = None, smooth_s: float = 1.
             "max_jump_m": max((j["height_m"] for j in jp if j["player"] == p), default=0.0),
         })
     shapes = {}
+    outfield = np.array([not str(i).upper().endswith("GK") for i in ids])     # simulator ids mark keepers
     for team in dict.fromkeys(labels):
-        s = team_shape(xy, np.array([t == team for t in labels]))
+        s = team_shape(xy, np.array([t == team for t in labels]) & outfield)
         seen = s["players"] >= 3
         shapes[team] = {
             "frames_with_3_plus": int(seen.sum()),
@@ -242,14 +243,17 @@ def analyse(result: Result, teams: list[str] | None = None, smooth_s: float = 1.
             "jumps": [{**j, "player": ids[j["player"]]} for j in jp]}
 
 
-def ground_truth_check(result: Result, teams: list[str] | None = None) -> dict | None:
-    """The same metrics from the ground truth on the same player-frames, and how far the estimate is off."""
+def ground_truth_check(result: Result, teams: list[str] | None = None, est: dict | None = None) -> dict | None:
+    """The same metrics from the ground truth on the same player-frames, and how far the estimate is off.
+
+    ``est`` is :func:`analyse` of ``result`` when already computed.
+    """
     if result.joints_world_gt is None:
         return None
     gt = np.where(result.valid[..., None, None], result.joints_world_gt, np.nan).astype(np.float32)
     labels = teams or team_labels(result)
     truth = analyse(result.model_copy(update={"joints_world": gt}), labels)
-    est = analyse(result, labels)
+    est = est or analyse(result, labels)
     raw = analyse(result, labels, smooth_s=0.0)            # central differences of per-frame estimates
     d = np.array([(e["distance_m"], t["distance_m"], e["top_speed"], t["top_speed"], r["top_speed"])
                   for e, t, r in zip(est["players"], truth["players"], raw["players"]) if t["seen_s"] > 1.0])
@@ -259,7 +263,8 @@ def ground_truth_check(result: Result, teams: list[str] | None = None) -> dict |
             "distance_error_median_pct": float(np.median(np.abs(d[:, 0] - d[:, 1]) / np.maximum(d[:, 1], 1e-9)) * 100),
             "top_speed_error_median": float(np.median(np.abs(d[:, 2] - d[:, 3]))),
             "top_speed_error_median_raw": float(np.median(np.abs(d[:, 4] - d[:, 3]))),
-            "sprints": (len(est["sprints"]), len(truth["sprints"]))}
+            "sprints": (len(est["sprints"]), len(truth["sprints"])),
+            "jumps": (len(est["jumps"]), len(truth["jumps"]))}
 
 
 def format_report(report: dict) -> str:
@@ -309,13 +314,14 @@ def main(argv: list[str] | None = None) -> dict:
     teams = args.teams.split(",") if args.teams else None
     report = analyse(result, teams)
     print(format_report(report))
-    check = ground_truth_check(result, teams)
+    check = ground_truth_check(result, teams, est=report)
     if check is not None:
         report["ground_truth_check"] = check
         print(f"against the clip's ground truth ({check['players']} players seen > 1 s): distance off by "
               f"{check['distance_error_median_pct']:.1f} % (median), top speed by "
               f"{check['top_speed_error_median']:.2f} m/s (median; {check['top_speed_error_median_raw']:.1f} m/s "
-              f"from raw frame differences); sprints {check['sprints'][0]} estimated, {check['sprints'][1]} true")
+              f"from raw frame differences); sprints {check['sprints'][0]} estimated, {check['sprints'][1]} true; "
+              f"jumps {check['jumps'][0]} estimated, {check['jumps'][1]} true")
     if args.out is not None:
         from fieldsdk import plots
         from fieldsdk.io.atomic import atomic_path

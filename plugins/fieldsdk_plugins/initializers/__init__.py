@@ -1,4 +1,5 @@
-"""Built-in geometric initializers: ``ray-ground`` (the paper's) and ``box-height``."""
+"""Built-in geometric initializers: ``ray-ground`` (the paper's), ``box-height`` and
+``contact-aware`` (ray-ground that detects airborne players and lifts them off the pitch)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Literal
 from pydantic import Field
 
 from fieldsdk import Initializer, RootEstimate, Sequence, StageConfig, hookimpl
+from fieldsdk.contact import contact_aware
 from fieldsdk.initialization import box_height_sequence, ray_ground_sequence
 
 
@@ -38,7 +40,31 @@ class BoxHeight(Initializer):
                                    min_joints=c.min_joints)
 
 
+class ContactAwareConfig(StageConfig):
+    baseline_half_window: int = Field(30, ge=3, description="half width (frames) of the robust local-line "
+                                      "baseline of the ground distance; longer than a jump")
+    smooth_half_window: int = Field(6, ge=0, description="half width (frames) of the excess's running mean")
+    k_sigma: float = Field(3.0, gt=0, description="airborne threshold in robust noise units of the track")
+    min_excess_m: float = Field(0.35, ge=0, description="airborne threshold floor in metres")
+    min_frames: int = Field(5, ge=1, description="shortest airborne episode in frames")
+
+
+class ContactAware(Initializer):
+    """Ray-ground that detects airborne players (jumps, headers) and lifts them off the pitch.
+
+    Frames whose ground distance bumps away from the camera get their foot moved back along
+    its own ray onto the track's robust local-line baseline (see :mod:`fieldsdk.contact`).
+    """
+
+    name = "contact-aware"
+    Config = ContactAwareConfig
+
+    def initialize(self, sequence: Sequence) -> RootEstimate:
+        return contact_aware(sequence, **self.config.model_dump())
+
+
 @hookimpl
 def register_initializers(register):
     register(RayGround)
     register(BoxHeight)
+    register(ContactAware)

@@ -186,11 +186,10 @@ def test_import_rules():
 
 # -- pictures and generated content ------------------------------------------------------------------
 def test_pictures_exist_and_are_small():
-    pages = list(DOCS.glob("*.md"))
-    refs = {m for p in pages for m in re.findall(r"\]\((img/[\w.-]+\.png)\)", p.read_text())}
+    refs = {(m, p.name) for p in DOCS.glob("*.md") for m in re.findall(r"\]\((img/[\w.-]+\.png)\)", p.read_text())}
     assert refs, "no pictures referenced"
-    for ref in refs:
-        assert (DOCS / ref).is_file(), f"{ref} is referenced but missing (run docs/make_figures.py)"
+    for ref, page in sorted(refs):
+        assert (DOCS / ref).is_file(), f"docs/{page} shows {ref}, which is not in docs/img/"
     src = (DOCS / "make_figures.py").read_text()
     names = re.search(r"FIGURES = \{f.__name__: f for f in \(([^)]*)\)\}", src).group(1)
     for name in (n.strip() for n in names.split(",") if n.strip()):

@@ -248,3 +248,19 @@ def test_make_figures_draws_from_the_code():
         assert f"{j} {name}" in texts
     table = next(t for t in texts if t.startswith("FIFA-15"))
     assert all(f"<- {j:>2} {BODY25_NAMES[j]}" in table for j in FIFA15_INDICES)
+
+
+@pytest.mark.parametrize("page", ["index.md", "getting-started.md", "pictures.md"])
+def test_python_snippets_of_the_pages_run(page, tmp_path, monkeypatch):
+    """The Python blocks a reader copies first run as written, on a generated clip.video.json."""
+    pytest.importorskip("mplsoccer")
+    from fieldsdk.io.videojson import write_video_json
+    from fieldsdk.toy import toy_sequence
+
+    blocks = re.findall(r"^```python\n(.*?)^```", (DOCS / page).read_text(), re.M | re.S)
+    assert blocks, f"docs/{page} has no Python block"
+    write_video_json(toy_sequence(frames=130, players=4, seed=5, name="clip"), tmp_path / "clip.video.json")
+    monkeypatch.chdir(tmp_path)
+    for code in blocks:
+        exec(compile(code, f"docs/{page}", "exec"), {})
+    assert any(p.suffix in (".png", ".npz") for p in tmp_path.iterdir()), "the snippets wrote nothing"

@@ -20,12 +20,14 @@ from fieldsdk.synth.report import ray_ground_errors
 
 
 def _time(fn, repeats):
-    out, ts = None, []
+    """Median wall-clock and CPU seconds of ``fn`` (CPU time is robust to a busy shared machine)."""
+    out, ts, cs = None, [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), out
+        cs.append(time.process_time() - c0)
+    return (float(np.median(ts)), float(np.median(cs))), out
 
 
 def main() -> None:
@@ -47,11 +49,13 @@ def main() -> None:
             t_write, _ = _time(lambda: write_fifa_dir(Path(d), [seq]), args.repeats)
         t_rg, _ = _time(lambda: ray_ground_errors(clip), args.repeats)
         rows.append((label, seq.num_frames, seq.num_players, t_sim, t_write, t_rg))
-    head = f"{'motion':<20} {'frames':>6} {'tracks':>6} {'simulate s':>10} {'write s':>8} {'ray-ground s':>12}"
+    head = (f"{'motion':<20} {'frames':>6} {'tracks':>6} {'simulate s (cpu)':>17} {'write s (cpu)':>14} "
+            f"{'ray-ground s (cpu)':>19}")
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r[0]:<20} {r[1]:>6} {r[2]:>6} {r[3]:>10.2f} {r[4]:>8.2f} {r[5]:>12.2f}")
+        cells = [f"{w:.2f} ({c:.2f})" for w, c in r[3:]]
+        print(f"{r[0]:<20} {r[1]:>6} {r[2]:>6} {cells[0]:>17} {cells[1]:>14} {cells[2]:>19}")
     print("(22 players + referee simulated; tracks never in view are dropped; median of "
           f"{args.repeats} runs; simulated data)")
 

@@ -168,8 +168,9 @@ def test_cli_synth_then_run(tmp_path):
     runner = CliRunner()
     out = tmp_path / "s"
     r = runner.invoke(cli, ["synth", "--out", str(out), "--sequences", "1", "--frames", "30", "--seed", "0",
-                            "-q", "--set", "players.players=10"])
+                            "-q", "--set", "players.players=10", "--report"])
     assert r.exit_code == 0, r.output
+    assert "Local MPJPE" in r.output and (out / "report" / "synth_report.txt").is_file()
     r = runner.invoke(cli, ["run", str(out), "--out", str(tmp_path / "p.npz"), "-q"])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "p.npz").is_file()

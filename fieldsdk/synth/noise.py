@@ -24,6 +24,14 @@ def _joint_factor(foot: float, wrist: float) -> np.ndarray:
     return f
 
 
+#: Body parts whose 2D keypoints err together (a detector misplaces a whole foot, not each toe).
+PARTS = ((0, 15, 16, 17, 18), (1, 2, 5, 8, 9, 12), (3, 4), (6, 7), (10,), (13,),
+         (11, 22, 23, 24), (14, 19, 20, 21))
+_PART_OF = np.zeros(NUM_JOINTS, dtype=int)
+for _k, _joints in enumerate(PARTS):
+    _PART_OF[list(_joints)] = _k
+
+
 def keypoint_noise(kp: np.ndarray, box_h: np.ndarray, cfg: NoiseConfig, fps: float,
                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Noisy 2D keypoints ``(T, N, 25, 2)`` and a missing mask ``(T, N, 25)`` from exact ones.
@@ -34,8 +42,11 @@ def keypoint_noise(kp: np.ndarray, box_h: np.ndarray, cfg: NoiseConfig, fps: flo
     h = np.nan_to_num(box_h, nan=100.0)[..., None, None]
     sd = (cfg.kp_sigma_px + cfg.kp_sigma_rel * h) * _joint_factor(cfg.kp_foot_factor, cfg.kp_wrist_factor)[:, None]
     a = np.sqrt(1.0 - cfg.kp_white_share)
-    corr = ar1(rng, (T, N, J, 2), cfg.kp_tau_s * fps)
-    white = rng.standard_normal((T, N, J, 2))
+    # a share of each joint's variance (slow and white alike) is common to its body part
+    b, c = np.sqrt(cfg.kp_part_share), np.sqrt(1.0 - cfg.kp_part_share)
+    P = len(PARTS)
+    corr = b * ar1(rng, (T, N, P, 2), cfg.kp_tau_s * fps)[:, :, _PART_OF] + c * ar1(rng, (T, N, J, 2), cfg.kp_tau_s * fps)
+    white = b * rng.standard_normal((T, N, P, 2))[:, :, _PART_OF] + c * rng.standard_normal((T, N, J, 2))
     out = kp + sd * (a * corr + np.sqrt(cfg.kp_white_share) * white)
     p_out = np.full(J, cfg.outlier_prob)
     p_out[list(FOOT_JOINTS)] = cfg.foot_outlier_prob

@@ -42,6 +42,8 @@ ROWS = (
     ("rg_valid", "ray-ground valid player-frames", "-"),
 )
 
+#: Foot-clearance bins (m) of the airborne analysis: stance, running flight (2-4.5 cm) and
+#: the lowest part of jumps, jumps, high jumps and headers.
 CLEARANCE_BINS = (0.0, 0.02, 0.10, 0.25, np.inf)
 
 

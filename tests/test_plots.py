@@ -213,3 +213,26 @@ def test_cli_plot_clip_and_errors(files):
     r = run(cli, ["plot", str(poses), "-k", "heatmap", "--frames", "a:b", "-o", str(d / "x.png")])
     assert r.exit_code == 2 and "START:STOP" in r.output
     assert not (d / "x.png").exists()
+
+
+def test_cli_plot_teams(files, seq):
+    video, poses, d = files
+    run = CliRunner().invoke
+    (d / "teams.json").write_text('{"p0": "home", "p1": "home", "p2": "away"}')
+    r = run(cli, ["plot", str(poses), "-k", "top", "--teams", str(d / "teams.json"), "-o", str(d / "t.png")])
+    assert r.exit_code == 0, r.output
+    (d / "bad.json").write_text('{"nobody": "home"}')
+    r = run(cli, ["plot", str(poses), "--teams", str(d / "bad.json"), "-o", str(d / "t2.png")])
+    assert r.exit_code == 1 and "ids not in the result: nobody" in r.output
+    (d / "list.json").write_text('["home"]')
+    r = run(cli, ["plot", str(poses), "--teams", str(d / "list.json"), "-o", str(d / "t2.png")])
+    assert r.exit_code == 1 and "expected a JSON object" in r.output
+
+
+def test_team_colours(result):
+    from fieldsdk.plots._common import TEAM_COLOURS, player_colours
+
+    assert player_colours(4, ["home", "away", "home", "other"]) == \
+        [TEAM_COLOURS[0], TEAM_COLOURS[1], TEAM_COLOURS[0], TEAM_COLOURS[2]]
+    with pytest.raises(InputError, match="3 team labels for 4 players"):
+        plots.plot_positions(result, teams=["a", "b", "c"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
@@ -38,10 +39,12 @@ def _frame_range(text: str | None):
 @click.option("--sequence", "-s", help="sequence name when the clip holds several")
 @click.option("--image", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="broadcast image to draw the overlay on (default a blank frame)")
+@click.option("--teams", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="JSON object mapping player ids to team labels: colours by team (others grey)")
 @click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("fig.png"), show_default=True,
               help="figure file: .png, .pdf, .svg or .jpg (written atomically)")
 @click.option("--dpi", type=int, default=120, show_default=True, help="resolution of raster figures")
-def plot(data, kind, frame, frames, players, video, sequence, image, out, dpi) -> None:
+def plot(data, kind, frame, frames, players, video, sequence, image, teams, out, dpi) -> None:
     """Draw DATA (a result .npz of `fieldsdk run`, or a clip with ground truth) as a figure."""
     from .. import plots
     from ..io.outputs import read_result
@@ -60,19 +63,35 @@ def plot(data, kind, frame, frames, players, video, sequence, image, out, dpi) -
             raise click.UsageError("--video goes with a result .npz; DATA is already a clip")
         seq = Pipeline().load(data, sequence)
     subject = result if result is not None else seq
+    n = result.valid.shape[1] if result is not None else seq.num_players
+    labels = None if teams is None else _team_labels(teams, subject.player_ids or [str(i) for i in range(n)])
     if kind == "overlay":
         if seq is None:
             raise InputError("the overlay needs the clip's cameras: pass --video CLIP with the result",
                              file=str(data))
-        fig = plots.plot_overlay(seq, frame, result=result, image=image)
+        fig = plots.plot_overlay(seq, frame, result=result, image=image, teams=labels)
     elif kind == "top":
-        fig = plots.plot_positions(subject, frame)
+        fig = plots.plot_positions(subject, frame, teams=labels)
     elif kind == "skeleton3d":
-        fig = plots.plot_skeleton_3d(subject, frame, players=list(players) or None)
+        fig = plots.plot_skeleton_3d(subject, frame, players=list(players) or None, teams=labels)
     elif kind == "trajectories":
-        fig = plots.plot_trajectories(subject, frames=_frame_range(frames))
+        fig = plots.plot_trajectories(subject, frames=_frame_range(frames), teams=labels)
     else:
         fig = plots.plot_heatmap(subject, frames=_frame_range(frames), players=list(players) or None)
     path = plots.save_figure(fig, out, dpi=dpi)
     click.echo(f"wrote {path}")
 
+
+def _team_labels(path: Path, ids: list[str]) -> list[str]:
+    """Team label per track from a JSON object {player id: team}; unlisted tracks are 'other'."""
+    try:
+        mapping = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON: {exc.msg}", file=str(path)) from None
+    if not isinstance(mapping, dict):
+        raise InputError("expected a JSON object {player id: team label}", file=str(path))
+    unknown = sorted(set(mapping) - set(ids))
+    if unknown:
+        raise InputError(f"ids not in the result: {', '.join(unknown[:5])}; its ids: {', '.join(ids[:8])}"
+                         f"{', ...' if len(ids) > 8 else ''}", file=str(path))
+    return [str(mapping.get(i, "other")) for i in ids]

@@ -40,7 +40,7 @@ def _frame_range(text: str | None):
 @click.option("--image", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="broadcast image to draw the overlay on (default a blank frame)")
 @click.option("--teams", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="JSON object mapping player ids to team labels: colours by team (others grey)")
+              help="JSON object mapping player ids to team labels: colours by team (unlisted ids: 'other')")
 @click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("fig.png"), show_default=True,
               help="figure file: .png, .pdf, .svg or .jpg (written atomically)")
 @click.option("--dpi", type=int, default=120, show_default=True, help="resolution of raster figures")

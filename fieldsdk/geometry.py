@@ -29,8 +29,21 @@ PARALLEL_EPS = 1e-9
 def _finite_points(x: Tensor) -> tuple[Tensor, Tensor]:
     """``(mask (*, N), x with non-finite rows zeroed)``: NaN rows must not reach shared parameters,
     where ``NaN * 0`` in a backward pass would poison the gradient of every other point."""
-    finite = torch.isfinite(x).all(-1)
+    finite = finite_rows(x)
     return finite, torch.where(finite[..., None], x, 0.0)
+
+
+def finite_rows(x: Tensor) -> Tensor:
+    """``(*, D)`` -> ``(*,)`` bool, ``isfinite(x).all(-1)`` for a short last dim ``D``.
+
+    Computed as the finiteness of the sum of the columns (NaN and inf propagate; only sums
+    beyond 1e308 could overflow): torch's reductions over a dim of 2 or 3 are many times
+    slower on CPU.
+    """
+    total = x[..., 0]
+    for i in range(1, x.shape[-1]):
+        total = total + x[..., i]
+    return torch.isfinite(total)
 
 
 def _intrinsics(K: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -274,15 +287,16 @@ def intersect_ground(
         poison the gradient of the camera shared with the others).
     """
     C = camera_center(R, t)[..., None, :]                      # (*, 1, 3)
-    finite = torch.isfinite(rays_cam).all(-1)
+    finite = finite_rows(rays_cam)
     # NaN rays are zeroed before they meet R: NaN * 0 in the matmul's backward would poison R's grad
-    r_safe = torch.where(finite[..., None], rays_cam, torch.zeros_like(rays_cam))
+    r_safe = torch.where(finite[..., None], rays_cam, 0.0)
     d_world = r_safe @ R                                       # R^T d, (*, N, 3)
-    finite = finite & torch.isfinite(d_world).all(-1)
+    finite = finite & finite_rows(d_world)
     dz = d_world[..., 2]
-    parallel = finite & (dz.abs() < PARALLEL_EPS * torch.linalg.vector_norm(d_world, dim=-1))
-    one = torch.ones_like(dz)
-    lam = (height - C[..., 2]) / torch.where(parallel | ~finite, one, dz)
+    with torch.no_grad():
+        dx, dy = d_world[..., 0], d_world[..., 1]
+        parallel = finite & (dz * dz < PARALLEL_EPS**2 * (dx * dx + dy * dy + dz * dz))
+    lam = (height - C[..., 2]) / torch.where(parallel | ~finite, 1.0, dz)
     lam = lam.expand(dz.shape) if lam.shape != dz.shape else lam
     behind = finite & ~parallel & ~(lam > 0)
     code = torch.zeros(dz.shape, dtype=torch.uint8, device=dz.device)
@@ -290,9 +304,8 @@ def intersect_ground(
     code = code.masked_fill(parallel, int(Invalid.RAY_PARALLEL))
     code = code.masked_fill(behind, int(Invalid.BEHIND_CAMERA))
     good = code == 0
-    lam_safe = torch.where(good, lam, torch.zeros_like(lam))
-    d_safe = torch.where(finite[..., None], d_world, torch.zeros_like(d_world))
-    nan = torch.tensor(float("nan"), dtype=dz.dtype, device=dz.device)
-    q_world = torch.where(good[..., None], C + lam_safe[..., None] * d_safe, nan)
-    q_cam = torch.where(good[..., None], lam_safe[..., None] * r_safe, nan)
+    lam_safe = torch.where(good, lam, 0.0)
+    d_safe = torch.where(finite[..., None], d_world, 0.0)
+    q_world = torch.where(good[..., None], C + lam_safe[..., None] * d_safe, float("nan"))
+    q_cam = torch.where(good[..., None], lam_safe[..., None] * r_safe, float("nan"))
     return q_world, q_cam, code

@@ -27,8 +27,11 @@ from .validity import Invalid
 
 _FOOT = torch.tensor(FOOT_JOINTS)
 
-#: default chunk of the ``*_sequence`` drivers, in player-frames (bounds peak memory).
-CHUNK_PLAYER_FRAMES = 1 << 17
+#: default chunk of :func:`ray_ground_sequence`, in player-frames: bounds peak memory, and
+#: temporaries that stay in cache run faster (measured: 2**14 to 2**15 best on CPU).
+CHUNK_PLAYER_FRAMES = 1 << 14
+#: the same for :func:`box_height_sequence`, whose temporaries are per joint (x 25).
+CHUNK_PLAYER_FRAMES_BOX = 1 << 12
 
 
 def _cams(seq: Sequence, dtype=torch.float64):
@@ -75,7 +78,7 @@ def lowest_foot_joint(keypoints_2d: torch.Tensor, joint_valid: torch.Tensor) -> 
 
 def _lowest_of(uv: torch.Tensor, valid: torch.Tensor, joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Max-``v`` valid candidate among ``uv`` ``(*, J, 2)`` -> (``joints[best]``, found)."""
-    ok = valid & torch.isfinite(uv).all(-1)
+    ok = valid & geo.finite_rows(uv)
     best = torch.where(ok, uv[..., 1], -float("inf")).argmax(dim=-1)
     return joints[best], ok.any(dim=-1)
 
@@ -126,7 +129,7 @@ def ray_ground(
         _mark(~found, Invalid.NO_FOOT),
         _mark(~ok, Invalid.UNDISTORT_FAILED),
         hit_code,
-        _mark(~torch.isfinite(root).all(-1), Invalid.NON_FINITE),
+        _mark(~geo.finite_rows(root), Invalid.NON_FINITE),
     )
     bad = (code != 0)[..., None]
     nan = torch.full_like(root, float("nan"))
@@ -150,14 +153,17 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
     return RootEstimate(root, code, {"ground_cam": ground, "foot_joint": joint})
 
 
-def _spread(u: torch.Tensor, v: torch.Tensor, w: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
-    """RMS distance of the points ``(u, v)`` ``(*, J)`` weighted by ``w`` (0/1) to their centroid -> ``(*,)``.
-
-    ``n = w.sum(-1)`` (clamped >= 1); ``u, v`` must be finite where ``w`` is 0.
-    """
+def _variance(u: torch.Tensor, w: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """Variance of ``u`` ``(*, J)`` over the joints weighted by ``w`` (0/1), ``n = w.sum(-1)`` -> ``(*,)``."""
     du = u - (u * w).sum(-1, keepdim=True) / n[..., None]
-    dv = v - (v * w).sum(-1, keepdim=True) / n[..., None]
-    return (((du * du + dv * dv) * w).sum(-1) / n).sqrt()
+    return (du * du * w).sum(-1) / n
+
+
+def _spread(u: torch.Tensor, v: torch.Tensor, w: torch.Tensor, n: torch.Tensor,
+            fu: torch.Tensor | float = 1.0, fv: torch.Tensor | float = 1.0) -> torch.Tensor:
+    """RMS distance of the points ``(fu u, fv v)`` (``u, v`` ``(*, J)``, weights ``w`` (0/1),
+    ``n = w.sum(-1)`` clamped >= 1, finite where ``w`` is 0) to their centroid -> ``(*,)``."""
+    return (fu * fu * _variance(u, w, n) + fv * fv * _variance(v, w, n)).sqrt()
 
 
 def _extent(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -199,8 +205,8 @@ def box_height(
     """
     if reference not in ("keypoints", "box"):
         raise ValueError(f"reference must be 'keypoints' or 'box', got {reference!r}")
-    pose_ok = torch.isfinite(pose_3d).all(-1)
-    mask = joint_valid & torch.isfinite(keypoints_2d).all(-1) & pose_ok   # same joints on both sides
+    pose_ok = geo.finite_rows(pose_3d)
+    mask = joint_valid & geo.finite_rows(keypoints_2d) & pose_ok   # same joints on both sides
     rel = torch.where(pose_ok[..., None], pose_3d, 0.0)
     rel_x, rel_y, rel_z = rel[..., 0], rel[..., 1], rel[..., 2]
     # the anchors of the root ray, undistorted: both hips and the box centre
@@ -211,8 +217,11 @@ def box_height(
     ok_box = a_ok[..., 2]
     hip_mid = torch.where(hips[..., None], 0.5 * (a_xy[..., 0, :] + a_xy[..., 1, :]), 0.0)
     root_xy = torch.where(hips[..., None], hip_mid, torch.where(ok_box[..., None], a_xy[..., 2, :], 0.0))
-    fx, fy = K[..., 0, 0, None], K[..., 1, 1, None]                        # (T, 1, 1)
-    k1, k2 = dist[..., 0, None], dist[..., 1, None]
+    fx, fy = K[..., 0, 0], K[..., 1, 1]                                    # (T, 1)
+    # per-camera coefficients materialised to the joints' shape: torch's CPU kernels are
+    # many times slower on small broadcast dims
+    k1 = dist[..., 0, None].expand(rel_z.shape).contiguous()
+    k2 = dist[..., 1, None].expand(rel_z.shape).contiguous()
     if reference == "keypoints":
         w = mask.to(rel.dtype)
         n = w.sum(-1).clamp(min=1)
@@ -225,7 +234,7 @@ def box_height(
     good_obs = enough & (s_obs > 0) & torch.isfinite(s_obs)
     s_safe = torch.where(good_obs, s_obs, 1.0)
     # initial guess from the skeleton's vertical extent and the pinhole scale
-    Z = (fy[..., 0] * _extent(rel_y, pose_ok).clamp(min=0.1) / s_safe).clamp(1.0, 1e4)
+    Z = (fy * _extent(rel_y, pose_ok).clamp(min=0.1) / s_safe).clamp(1.0, 1e4)
     if reference == "keypoints":
         Z = Z * 0.35  # spread is ~1/3 of the height; only the start of the iteration
     live = good_obs & (hips | ok_box)
@@ -236,14 +245,14 @@ def box_height(
         r2 = x * x + y * y
         rad = 1 + r2 * (k1 + k2 * r2)
         if reference == "keypoints":
-            s = _spread(fx * x * rad, fy * y * rad, w, n)
+            s = _spread(x * rad, y * rad, w, n, fx, fy)
         else:
-            s = _extent(fy * y * rad, pose_ok)
+            s = fy * _extent(y * rad, pose_ok)
         Z_new = (Z * s / s_safe).clamp(0.5, 1e4)
         # re-aim the ray: the placed hips' projected midpoint onto the observed one
         mid = 0.5 * torch.stack((x[..., R_HIP] + x[..., L_HIP], y[..., R_HIP] + y[..., L_HIP]), -1)
         shift = torch.where(hips[..., None], hip_mid - mid, 0.0)
-        change = torch.maximum((Z_new - Z).abs() / Z, shift.abs().amax(-1))
+        change = torch.maximum((Z_new - Z).abs() / Z, torch.maximum(shift[..., 0].abs(), shift[..., 1].abs()))
         Z, root_xy = Z_new, root_xy + shift
         if not bool((change[live] > 1e-14).any()):
             break
@@ -253,12 +262,12 @@ def box_height(
         _mark(absent, Invalid.ABSENT),
         _mark(~(hips | ok_box), Invalid.UNDISTORT_FAILED),
         _mark(~good_obs, Invalid.NO_SCALE),
-        _mark(~torch.isfinite(root).all(-1), Invalid.NON_FINITE),
+        _mark(~geo.finite_rows(root), Invalid.NON_FINITE),
     )
     return torch.where((code != 0)[..., None], float("nan"), root), code
 
 
-def box_height_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,
+def box_height_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES_BOX,
                         **kw) -> RootEstimate:
     """:func:`box_height` on a :class:`~fieldsdk.data.Sequence`, ``chunk`` player-frames at a time."""
     o = seq.observations

@@ -230,3 +230,21 @@ def test_demo_sequence_is_a_simulated_clip():
 
     seq = demo_sequence(frames=40)
     assert seq.num_frames == 40 and seq.num_players >= 5 and "synth" in seq.source
+
+
+def test_cli_bad_inputs_give_one_clear_line(tmp_path):
+    runner = CliRunner()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for args, words in ((["--set", "players.players=2"], "players.players"),
+                        (["--cameras", str(empty)], "no camera files"),
+                        (["--motions", str(empty)], "humanoid3d_walk.txt"),
+                        (["--set", "noise.nope=1"], "noise.nope")):
+        r = runner.invoke(cli, ["synth", "--out", str(tmp_path / "o"), "-n", "1", "-f", "20", "-q", *args])
+        assert r.exit_code == 1, (args, r.output)
+        assert words in r.output and "Traceback" not in r.output
+
+
+def test_short_clips_keep_their_tracks():
+    seq = generate_sequence(SynthConfig(frames=12), seed=0)
+    assert seq.num_players > 5

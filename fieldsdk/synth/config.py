@@ -45,7 +45,7 @@ class CameraConfig(_Cfg):
 class PlayersConfig(_Cfg):
     """Who is on the pitch and how the match moves them (procedural match play)."""
 
-    players: int = Field(22, ge=1, le=30, description="players on the pitch (two teams; 1 goalkeeper each)")
+    players: int = Field(22, ge=4, le=30, description="players on the pitch (two teams; 1 goalkeeper each)")
     referee: bool = Field(True, description="add the referee as a track")
     height_m: tuple[float, float] = Field((1.65, 1.95), description="stature limits (normal, mean 1.80, sd 0.065, clipped)")
     max_speed: tuple[float, float] = Field((7.6, 9.2), description="per-player top speed, m/s")
@@ -74,7 +74,7 @@ class VisibilityConfig(_Cfg):
     """When a player counts as in view, and which joints are occluded."""
 
     min_inside: float = Field(0.6, ge=0, le=1, description="share of the box that must lie inside the image")
-    min_track_frames: int = Field(25, ge=1, description="tracks seen in fewer frames are dropped")
+    min_track_frames: int = Field(25, ge=1, description="tracks seen in fewer frames (or a quarter of a shorter clip) are dropped")
     occlusion_drop: float = Field(0.7, ge=0, le=1, description="probability that a joint inside a nearer player's box is lost")
     box_top_margin: float = Field(0.065, description="box top above the highest joint (fraction of the joint extent)")
     box_side_margin: float = Field(0.06, description="box sides beyond the joints (fraction of the joint extent)")

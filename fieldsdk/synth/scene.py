@@ -163,7 +163,7 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     uv, z = uv.reshape(T, N0, NUM_JOINTS, 2), z.reshape(T, N0, NUM_JOINTS)
     boxes = _boxes_from_joints(uv, cfg.visibility)
     present = (_inside_fraction(boxes, W, H) >= cfg.visibility.min_inside) & (z > 0.5).all(-1)
-    keep = present.sum(0) >= cfg.visibility.min_track_frames
+    keep = present.sum(0) >= min(cfg.visibility.min_track_frames, max(T // 4, 1))
     idx = np.nonzero(keep)[0]
     joints, uv, z, boxes, present = joints[:, idx], uv[:, idx], z[:, idx], boxes[:, idx], present[:, idx]
     heights = heights[idx]

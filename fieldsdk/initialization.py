@@ -27,6 +27,28 @@ from .validity import Invalid
 
 _FOOT = torch.tensor(FOOT_JOINTS)
 
+
+def _runs(indices) -> list[tuple[int, int]]:
+    """Contiguous ``[start, stop)`` runs of sorted ``indices``."""
+    runs: list[list[int]] = []
+    for i in indices:
+        if runs and runs[-1][1] == i:
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1])
+    return [tuple(r) for r in runs]
+
+
+_FOOT_RUNS = _runs(FOOT_JOINTS) if list(FOOT_JOINTS) == sorted(FOOT_JOINTS) else None
+
+
+def _take_feet(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``x`` at the foot joints along ``dim`` (a concatenation of slices: faster than fancy indexing)."""
+    if _FOOT_RUNS is None:
+        return x.index_select(dim, _FOOT.to(x.device))
+    d = dim % x.dim()
+    return torch.cat([x[(slice(None),) * d + (slice(a, b),)] for a, b in _FOOT_RUNS], dim=dim)
+
 #: default chunk of :func:`ray_ground_sequence`, in player-frames: bounds peak memory, and
 #: temporaries that stay in cache run faster (measured: 2**14 to 2**15 best on CPU).
 CHUNK_PLAYER_FRAMES = 1 << 14
@@ -73,7 +95,7 @@ def lowest_foot_joint(keypoints_2d: torch.Tensor, joint_valid: torch.Tensor) -> 
         ``joint`` ``(*,)`` long (BODY_25 index) and ``found`` ``(*,)`` bool.
     """
     foot = _FOOT.to(keypoints_2d.device)
-    return _lowest_of(keypoints_2d[..., foot, :], joint_valid[..., foot], foot)
+    return _lowest_of(_take_feet(keypoints_2d, -2), _take_feet(joint_valid, -1), foot)
 
 
 def _lowest_of(uv: torch.Tensor, valid: torch.Tensor, joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -111,7 +133,7 @@ def ray_ground(
         are NaN.
     """
     foot = _FOOT.to(keypoints_2d.device)
-    uv_feet, valid_feet = keypoints_2d[..., foot, :], joint_valid[..., foot]
+    uv_feet, valid_feet = _take_feet(keypoints_2d, -2), _take_feet(joint_valid, -1)
     best, found = _lowest_of(uv_feet, valid_feet, torch.arange(len(FOOT_JOINTS), device=foot.device))
     joint = foot[best]
     flagged = valid_feet.any(-1)

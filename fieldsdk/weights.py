@@ -132,3 +132,11 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
 def default_weights_path(arch: str) -> Path:
     """The shipped weights of ``arch`` (``fieldsdk/weights/{arch}.safetensors``)."""
     return WEIGHTS_DIR / f"{arch}.safetensors"
+
+
+def convert_weights(src: str | Path, dst: str | Path, dtype: str = "float16") -> Path:
+    """Copy a weights file with its tensors stored as ``dtype`` (metadata kept, digest renewed)."""
+    model = load_model(src)
+    training = dict(model.metadata.get("training", {}))
+    training["stored_dtype"] = dtype
+    return save_model(dst, model, dtype=dtype, training=training, metrics=model.metadata.get("metrics", {}))

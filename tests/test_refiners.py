@@ -69,6 +69,8 @@ def test_train_and_bench_commands(tmp_path):
                                    "--install", str(tmp_path / "mlp.safetensors")])
     assert run.exit_code == 0, run.output
     assert (tmp_path / "mlp.safetensors").is_file()
+    half = CliRunner().invoke(cli, ["install-weights", str(tmp_path / "mlp.safetensors"), str(tmp_path / "h.safetensors")])
+    assert half.exit_code == 0 and "float16" in half.output, half.output
     js = tmp_path / "bench.json"
     out = CliRunner().invoke(cli, ["bench-refiners", str(root), "--model", f"mine=mlp:{tmp_path / 'mlp.safetensors'}",
                                    "--json", str(js)])

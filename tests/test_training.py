@@ -106,3 +106,13 @@ def test_direct_mode_and_transformer_train(tmp_path, data_root):
         s = train(cfg, data_root, tmp_path / name, progress=False, log=lambda m: None)
         m = load_model(s["model"])
         assert m.spec.mode == cfg.mode and m.spec.features.size == cfg.features.size
+
+
+def test_bf16_autocast_and_time_limit(tmp_path, data_root, prepared):
+    _, data = prepared
+    msgs = []
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 5, "optim.steps_per_epoch": 2, "optim.bf16": True,
+                              "optim.time_limit_min": 1e-6})
+    s = train(cfg, data_root, tmp_path / "bf", progress=False, log=msgs.append, data=data)
+    assert s["epochs_run"] == 1 and np.isfinite(s["best_val_root_error_cm"])
+    assert any("time limit" in m for m in msgs)

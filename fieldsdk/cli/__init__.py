@@ -43,6 +43,7 @@ def _register_commands() -> None:
     cli.add_command(train_cli.train)
     cli.add_command(train_cli.refiners)
     cli.add_command(train_cli.bench_refiners)
+    cli.add_command(train_cli.install_weights)
 
     from . import plot as plot_command
 

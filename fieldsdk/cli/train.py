@@ -70,6 +70,20 @@ def refiners() -> None:
         click.echo(f"{arch:12} {n:>10,} {inputs:>6}  {info}")
 
 
+@click.command("install-weights")
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("dest", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--dtype", type=click.Choice(["float32", "float16"]), default="float16", show_default=True,
+              help="how the tensors are stored (they are cast to float32 on load)")
+def install_weights(model: Path, dest: Path, dtype: str) -> None:
+    """Copy trained weights MODEL to DEST (e.g. fieldsdk/weights/tcn.safetensors), checked and re-stored."""
+    from ..weights import convert_weights, load_model
+
+    out = convert_weights(model, dest, dtype)
+    m = load_model(out)
+    click.echo(f"{model} -> {out} ({m.spec.arch}, {dtype}, {out.stat().st_size / 1e6:.2f} MB)")
+
+
 @click.command("bench-refiners")
 @click.argument("data", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--split", default="test", show_default=True, help="sub-directory of DATA to evaluate ('' for DATA)")
@@ -78,9 +92,14 @@ def refiners() -> None:
 @click.option("--initializer", default="ray-ground", show_default=True)
 @click.option("--max-sequences", type=int, default=None)
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), help="also write rows as JSON")
+@click.option("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
 def bench_refiners(data: Path, split: str, models: tuple[str, ...], initializer: str, max_sequences: int | None,
-                   json_out: Path | None) -> None:
+                   json_out: Path | None, threads: int | None) -> None:
     """Geometry-only vs learned refiners on DATA/SPLIT: root error, World MPJPE, reprojection error."""
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
     from ..io.atomic import atomic_path
     from ..study import DEFAULT_ROWS, ModelRow, format_table, run_study
 

@@ -39,6 +39,12 @@ class OptimConfig(_Strict):
     steps_per_epoch: int | None = Field(None, ge=1, description="cap on steps per epoch (None: a full pass)")
     grad_clip: float = 1.0
     patience: int = Field(10, ge=1, description="early stopping: epochs without a better val root error")
+    bf16: bool = Field(False, description=(
+        "run the network's forward/backward under CPU bfloat16 autocast (weights and loss stay float32; "
+        "about 1.5x faster on CPUs with AMX/AVX512-BF16); evaluation and inference are float32"))
+    time_limit_min: float | None = Field(None, gt=0, description=(
+        "stop after the first epoch that ends past this many minutes of this process (None: no limit); "
+        "the run stays reproducible with optim.epochs set to the epochs it completed"))
 
 
 class DataConfig(_Strict):
@@ -62,7 +68,9 @@ class TrainConfig(_Strict):
     optim: OptimConfig = OptimConfig()
     data: DataConfig = DataConfig()
     seed: int = 0
-    threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
+    threads: int | None = Field(1, ge=1, description=(
+        "torch CPU threads; 1 by default: on a shared machine several multi-threaded processes "
+        "oversubscribe the cores and OpenMP spin-waits make a step >10x slower (None: torch's default)"))
     save_dtype: Literal["float32", "float16"] = "float32"
 
 

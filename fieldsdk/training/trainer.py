@@ -95,12 +95,12 @@ def _load_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer)
 
 
 def _resumable(cfg: dict | None) -> dict | None:
-    """A config with the fields a resumed run may change (the epoch budget) removed."""
+    """A config with the fields a resumed run may change (the epoch/time budget) removed."""
     if cfg is None:
         return None
     c = json.loads(json.dumps(cfg))
-    c.get("optim", {}).pop("epochs", None)
-    c.get("optim", {}).pop("patience", None)
+    for k in ("epochs", "patience", "time_limit_min"):
+        c.get("optim", {}).pop(k, None)
     return c
 
 
@@ -159,6 +159,7 @@ def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: b
                      "val_data": val_data.description}
     for epoch in range(state["epoch"] + 1, o.epochs):
         if state["bad_epochs"] >= o.patience:
+            log(f"early stopping: no better val root error for {o.patience} epochs")
             break
         rng = np.random.default_rng([cfg.seed, epoch])
         order = rng.permutation(n_win)
@@ -171,7 +172,9 @@ def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: b
         for s in bar:
             idx = order[(s * o.batch_size) % n_win:][:o.batch_size]
             batch = train_data.batch(idx)
-            pred = model.net(batch["x"], batch["in_mask"])
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=o.bf16):
+                pred = model.net(batch["x"], batch["in_mask"])
+            pred = pred.float()
             loss, terms = refiner_loss(pred, batch, mean, std, cfg.loss, residual)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -202,6 +205,9 @@ def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: b
         log(f"epoch {epoch + 1}: loss {rec['train_loss']:.4f}  val root {val['root_error_cm']:.2f} cm "
             f"(init {val['init_root_error_cm']:.2f})  mpjpe {val['mpjpe_cm']:.2f} cm  "
             f"{rec['player_frames_per_s']:.0f} player-frames/s{'  *' if improved else ''}")
+        if o.time_limit_min is not None and time.perf_counter() - t0 > 60 * o.time_limit_min:
+            log(f"time limit of {o.time_limit_min} min reached after epoch {epoch + 1}")
+            break
     with atomic_path(out / "history.json") as tmp:
         Path(tmp).write_text(json.dumps(state["history"], indent=1))
     best = load_model(out / "model.safetensors") if (out / "model.safetensors").is_file() else None

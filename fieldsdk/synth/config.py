@@ -26,7 +26,7 @@ class CameraConfig(_Cfg):
     x_sd_m: float = Field(0.3, ge=0, description="sd of the centre's x (the halfway line is x = 0)")
     focal_px: tuple[float, float] = Field((2400.0, 7100.0), description="hard limits of the zoom")
     focal_per_metre: tuple[float, float] = Field(
-        (47.0, 64.0), description="per-clip median focal / camera distance to the long axis, px per m (real: 40-63)")
+        (49.0, 67.0), description="per-clip median focal / camera distance to the long axis, px per m (real: 40-63)")
     zoom_sd_log: float = Field(0.13, ge=0, description="sd of log focal within a clip")
     zoom_tau_s: float = Field(6.0, gt=0, description="time constant of the zoom process")
     zoom_distance_gain: float = Field(0.85, description="d log f / d log(distance to the play): the operator zooms in on far play")

@@ -20,6 +20,7 @@ import numpy as np
 
 from .config import MotionConfig
 from .play import ROLE_REFEREE, PlayState
+from . import skeleton as sk
 from .skeleton import Pose, body_joints
 
 G = 9.81
@@ -33,6 +34,7 @@ KNEE_STANCE = np.array([0.05, 0.08, 0.2, 0.45, 0.5, 0.5])     # stance knee flex
 LEAN = np.array([0.02, 0.03, 0.05, 0.10, 0.15, 0.24])
 ARM_AMP = np.array([0.0, 0.05, 0.3, 0.5, 0.7, 0.9])
 ELBOW = np.array([0.15, 0.2, 0.35, 1.3, 1.5, 1.6])
+DUTY = np.array([0.65, 0.65, 0.62, 0.40, 0.30, 0.22])         # stance share of a cycle per foot
 #: activity labels by speed
 ACTIVITY_NAMES = ("stand", "walk", "jog", "run", "sprint")
 ACTIVITY_EDGES = np.array([0.5, 2.0, 4.0, 6.5])
@@ -88,18 +90,80 @@ def headings(play: PlayState, fps: float, max_rate: float = 7.0) -> np.ndarray:
     return yaw
 
 
-def running_flight(speed: np.ndarray, phase: np.ndarray, cfg: MotionConfig) -> np.ndarray:
-    """Clearance ``(T, N)`` of the running flight phase: both feet leave the ground after each toe-off.
+def duty_factor(speed: np.ndarray) -> np.ndarray:
+    """Share of a gait cycle each foot is on the ground: ~0.62 walking (double support), 0.22 sprinting."""
+    return np.interp(speed, V_KNOTS, DUTY)
 
-    From 2.6 m/s on, a share ``q`` of every step (0.3 at 4 m/s, 0.45 at 9 m/s) is in the air,
-    with a peak clearance of ``cfg.run_flight_m`` at 3.5 / 6 / 9 m/s.
+
+def _foot_pitch(us: np.ndarray, sw: np.ndarray, stance: np.ndarray, push: np.ndarray) -> np.ndarray:
+    """Foot pitch (up positive): heel strike, flat foot, heel rise to toe-off, toes up in the swing."""
+    st = 0.2 * np.clip(1 - us / 0.15, 0, 1) - 0.6 * push * np.clip((us - 0.6) / 0.4, 0, 1) ** 2
+    swing = -0.6 * push * (1 - sw) ** 2 + 0.2 * sw ** 2
+    return np.where(stance, st, swing)
+
+
+def _pivot_offset(phi: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """Ankle reach minus contact reach that keeps the heel (phi > 0) or the toe (phi < 0) still."""
+    heel = H * (sk.HEEL_BACK * (np.cos(phi) - 1) - sk.ANKLE_HEIGHT * np.sin(phi))
+    toe = H * (sk.TOE_FORWARD * (1 - np.cos(phi)) - sk.ANKLE_HEIGHT * np.sin(phi))
+    return np.where(phi > 0, heel, toe)
+
+
+def gait(speed: np.ndarray, hz: np.ndarray, phase: np.ndarray, heights: np.ndarray,
+         interp: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Leg angles ``(T, N, 2)`` (right, left) of a no-slip gait.
+
+    Each leg's cycle starts at foot strike: during stance (a ``duty_factor`` share of the
+    cycle) the contact point (heel at strike, the flat foot, the toe in the heel rise) moves
+    back relative to the hip at exactly the running speed, so it stays put on the pitch;
+    the swing brings the ankle forward along a C1 cubic (Hermite) path. The hip angle
+    solves the two-segment leg (thigh, shank with the knee bent) for the ankle's reach;
+    knees bend in stance (loading) and, more, in the swing; the foot pitches from heel
+    strike to toe-off. Returns hip, knee, ankle angles, the reach in [-1, 1] ("reach").
     """
+    u = np.mod(phase[..., None] / (2 * np.pi) + np.array([0.0, 0.5]), 1.0)     # (T, N, 2)
+    beta = duty_factor(speed)[..., None]
+    f = np.maximum(hz, 1e-3)[..., None]
+    v = speed[..., None]
+    H = heights[None, :, None] * np.ones_like(u)
+    X = np.minimum(v * beta / (2 * f), 0.35 * H)              # half the distance covered in stance
+    stance = u < beta
+    us = np.clip(u / beta, 0, 1)                              # stance progress
+    sw = np.clip((u - beta) / (1 - beta), 0, 1)               # swing progress
+    push = np.clip(speed / 3.0, 0, 1)[..., None] * np.ones_like(u)
+    phi = _foot_pitch(us, sw, stance, push)
+    # ankle reach: the contact point moves back at the speed; the swing joins the ends smoothly
+    p_end = -X + _pivot_offset(_foot_pitch(np.ones_like(us), sw, np.ones_like(stance), push), H)
+    p_start = X + _pivot_offset(_foot_pitch(np.zeros_like(us), sw, np.ones_like(stance), push), H)
+    m = -v * (1 - beta) / f                                   # swing tangents: the stance velocity
+    h00, h10 = 2 * sw**3 - 3 * sw**2 + 1, sw**3 - 2 * sw**2 + sw
+    h01, h11 = -2 * sw**3 + 3 * sw**2, sw**3 - sw**2
+    x = np.where(stance, X * (1 - 2 * us) + _pivot_offset(phi, H),
+                 h00 * p_end + h10 * m + h01 * p_start + h11 * m)
+    bump_st, bump_sw = np.sin(np.pi * us) * stance, np.sin(np.pi * sw) * ~stance
+    knee = 0.05 + interp["kstance"][..., None] * bump_st + interp["kswing"][..., None] * bump_sw
+    # two-segment leg: THIGH sin(t) + SHANK sin(t - knee) = x  ->  t = d + asin(x / R)
+    a, b = sk.THIGH * H, sk.SHANK * H
+    ck, sk_ = a + b * np.cos(knee), b * np.sin(knee)
+    R = np.hypot(ck, sk_)
+    hip = np.arctan2(sk_, ck) + np.arcsin(np.clip(x / R, -0.95, 0.95))
+    hip = hip + 2 * interp["bias"][..., None] * bump_sw * (1 - np.cos(np.pi * sw)) / 2
+    ankle = phi - (hip - knee)                                # foot pitch = shank angle + ankle
+    reach = np.clip(x / np.maximum(X, 1e-6), -1.2, 1.2) * (X > 1e-4)
+    return {"hip": hip, "knee": knee, "ankle": ankle, "reach": reach, "stance": stance}
+
+
+def running_flight(speed: np.ndarray, phase: np.ndarray, cfg: MotionConfig) -> np.ndarray:
+    """Clearance ``(T, N)`` of the running flight: both feet off the ground between one foot's
+    toe-off and the other's strike (when the duty factor is below 0.5), peaking at
+    ``cfg.run_flight_m`` at 3.5 / 6 / 9 m/s."""
     knots = np.array([0.0, 2.6, 3.5, 6.0, 9.0])
     h_flight = np.interp(speed, knots, np.concatenate(([0.0, 0.0], cfg.run_flight_m)))
-    q = np.interp(speed, [2.6, 4.0, 9.0], [0.0, 0.3, 0.45])       # flight share of a step
-    cth = np.cos(np.pi * np.maximum(q, 1e-3))
-    x = (np.cos(2 * phase - np.pi) - cth) / np.maximum(1 - cth, 1e-6)
-    return h_flight * np.clip(x, 0, 1) ** 0.7 * (q > 0)
+    beta = duty_factor(speed)
+    q = np.maximum(0.5 - beta, 0.0)                            # flight share of each half cycle
+    u = np.mod(phase / (2 * np.pi), 0.5)
+    x = np.clip((u - beta) / np.maximum(q, 1e-6), 0, 1) * (q > 1e-3)
+    return h_flight * 4 * x * (1 - x)
 
 
 def _episode_weight(u: np.ndarray, ramp: float = 0.15) -> np.ndarray:
@@ -146,16 +210,14 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
         ("lean", LEAN), ("arm", ARM_AMP), ("elbow", ELBOW))}
     pose = Pose.zeros((T, N))
     pose.yaw = yaw
+    g = gait(speed, hz, phase, heights, interp)
+    pose.hip_flex, pose.knee, pose.ankle = g["hip"], g["knee"], g["ankle"]
     legs = phase[..., None] + np.array([0.0, np.pi])               # right, left
-    pose.hip_flex = interp["bias"][..., None] + interp["amp"][..., None] * np.sin(legs)
-    swing = np.maximum(0.0, np.cos(legs + 0.3)) ** 2
-    stance = np.maximum(0.0, -np.cos(legs)) ** 2
-    pose.knee = 0.05 + interp["kswing"][..., None] * swing + interp["kstance"][..., None] * stance
-    pose.ankle = 0.15 * swing - 0.45 * np.maximum(0.0, -np.sin(legs)) * np.clip(speed / 3.0, 0, 1)[..., None]
     pose.hip_abd = 0.04 + 0.02 * np.sin(legs + 1.0)
-    pose.sh_flex = -interp["arm"][..., None] * np.sin(legs) + 0.05
+    # arms swing against the legs: right arm back while the right foot is ahead
+    pose.sh_flex = -interp["arm"][..., None] * g["reach"] + 0.05
+    pose.elbow = interp["elbow"][..., None] + 0.2 * interp["arm"][..., None] * g["reach"]
     pose.sh_abd = np.full((T, N, 2), 0.12)
-    pose.elbow = interp["elbow"][..., None] + 0.2 * interp["arm"][..., None] * np.cos(legs)
     accel = np.gradient(speed, dt, axis=0)
     pose.lean = interp["lean"] + np.clip(0.03 * accel, -0.1, 0.15)
     yaw_rate = np.gradient(np.unwrap(yaw, axis=0), dt, axis=0)

@@ -1,10 +1,12 @@
 """Procedural body motion: gait, turning, kicks and jumps as joint angles (no data files).
 
-The gait is a phase oscillator per player whose stride frequency and joint amplitudes
-follow the running speed (tables below, from sports-biomechanics norms: cadence ~110
-steps/min walking to ~4.5 steps/s sprinting; hip range ~40 deg walking to ~100 deg
-sprinting; swing knee flexion ~60 deg to ~120 deg). Running has a flight phase whose
-foot clearance grows with speed. Kicks (backswing, strike, follow-through) and jumps
+The gait is a phase oscillator per player whose stride frequency, duty factor and joint
+amplitudes follow the running speed (tables below, from sports-biomechanics norms:
+cadence ~110 steps/min walking to ~4.5 steps/s sprinting; each foot on the ground ~62 % of
+the cycle walking, 22 % sprinting; swing knee flexion ~60 deg to ~115 deg). The hip angles
+are solved so that the stance foot does not slide (:func:`gait`), which also sets the hip
+range. Running has a flight phase between one
+foot's toe-off and the other's strike. Kicks (backswing, strike, follow-through) and jumps
 (crouch, ballistic flight with both feet off the ground, landing) are episodes blended
 over the gait; blending joint *angles* keeps every bone length constant.
 
@@ -27,7 +29,6 @@ G = 9.81
 #: speed knots (m/s) of the gait tables
 V_KNOTS = np.array([0.0, 0.4, 1.5, 3.5, 6.0, 9.0])
 STRIDE_HZ = np.array([0.0, 0.6, 0.92, 1.38, 1.55, 2.2])      # leg cycles per second
-HIP_AMP = np.array([0.0, 0.10, 0.36, 0.52, 0.68, 0.82])       # half range of hip flexion
 HIP_BIAS = np.array([0.0, 0.0, 0.04, 0.12, 0.20, 0.28])       # forward bias of the thigh
 KNEE_SWING = np.array([0.05, 0.25, 1.0, 1.45, 1.8, 2.0])      # peak swing knee flexion
 KNEE_STANCE = np.array([0.05, 0.08, 0.2, 0.45, 0.5, 0.5])     # stance knee flexion (loading)
@@ -150,7 +151,8 @@ def gait(speed: np.ndarray, hz: np.ndarray, phase: np.ndarray, heights: np.ndarr
     hip = hip + 2 * interp["bias"][..., None] * bump_sw * (1 - np.cos(np.pi * sw)) / 2
     ankle = phi - (hip - knee)                                # foot pitch = shank angle + ankle
     reach = np.clip(x / np.maximum(X, 1e-6), -1.2, 1.2) * (X > 1e-4)
-    return {"hip": hip, "knee": knee, "ankle": ankle, "reach": reach, "stance": stance}
+    return {"hip": hip, "knee": knee, "ankle": ankle, "reach": reach, "stance": stance,
+            "swing_bump": bump_sw}
 
 
 def running_flight(speed: np.ndarray, phase: np.ndarray, cfg: MotionConfig) -> np.ndarray:
@@ -206,14 +208,13 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
     hz = np.interp(speed, V_KNOTS, STRIDE_HZ) * (1.80 / heights)[None, :] ** 0.5
     phase = 2 * np.pi * np.cumsum(hz * dt, axis=0) + rng.uniform(0, 2 * np.pi, N)
     interp = {name: np.interp(speed, V_KNOTS, tab) for name, tab in (
-        ("amp", HIP_AMP), ("bias", HIP_BIAS), ("kswing", KNEE_SWING), ("kstance", KNEE_STANCE),
+        ("bias", HIP_BIAS), ("kswing", KNEE_SWING), ("kstance", KNEE_STANCE),
         ("lean", LEAN), ("arm", ARM_AMP), ("elbow", ELBOW))}
     pose = Pose.zeros((T, N))
     pose.yaw = yaw
     g = gait(speed, hz, phase, heights, interp)
     pose.hip_flex, pose.knee, pose.ankle = g["hip"], g["knee"], g["ankle"]
-    legs = phase[..., None] + np.array([0.0, np.pi])               # right, left
-    pose.hip_abd = 0.04 + 0.02 * np.sin(legs + 1.0)
+    pose.hip_abd = 0.04 + 0.03 * g["swing_bump"]              # constant in stance: no sideways slip
     # arms swing against the legs: right arm back while the right foot is ahead
     pose.sh_flex = -interp["arm"][..., None] * g["reach"] + 0.05
     pose.elbow = interp["elbow"][..., None] + 0.2 * interp["arm"][..., None] * g["reach"]

@@ -150,7 +150,14 @@ def distortion():
     return fig
 
 
+def broadcast():
+    """The overlay as a user gets it from ``fieldsdk plot --kind overlay``."""
+    seq, res = _scene()
+    return plots.plot_overlay(seq, FRAME, result=res)
+
+
 def overlay():
+    """The overlay with the image axes and the principal point marked (concepts page)."""
     seq, res = _scene()
     fig = plots.plot_overlay(seq, FRAME, result=res)
     ax = fig.axes[0]
@@ -189,7 +196,7 @@ def skeleton3d():
     return plots.plot_skeleton_3d(res, FRAME, players=near, elev=16, azim=-75, margin=1.5)
 
 
-FIGURES = {f.__name__: f for f in (frames, body25, distortion, overlay, top, trajectories, heatmap, skeleton3d)}
+FIGURES = {f.__name__: f for f in (frames, body25, distortion, overlay, broadcast, top, trajectories, heatmap, skeleton3d)}
 
 
 def main(names: list[str]) -> None:

@@ -55,9 +55,11 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
 @click.command()
 @click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("data/synth"), show_default=True,
               help="output directory (FIFA layout; train/val/test below it with --split)")
-@click.option("--sequences", "-n", type=click.IntRange(min=1), default=36, show_default=True)
-@click.option("--frames", "-f", type=click.IntRange(min=2), default=750, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--sequences", "-n", type=click.IntRange(min=1), default=36, show_default=True,
+              help="clips to simulate (over all splits)")
+@click.option("--frames", "-f", type=click.IntRange(min=2), default=750, show_default=True,
+              help="frames per clip (50 fps)")
+@click.option("--seed", type=int, default=0, show_default=True, help="the data set's seed (deterministic)")
 @click.option("--split/--no-split", default=False, show_default=True,
               help="match-disjoint train/val/test directories (no camera rig in two splits)")
 @click.option("--cameras", "cameras_dir", type=click.Path(path_type=Path, exists=True, file_okay=False),
@@ -73,7 +75,7 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
 @click.option("--no-noise", is_flag=True, help="exact observations (noise.enabled = false)")
 @click.option("--clips-per-rig", type=click.IntRange(min=1), default=2, show_default=True,
               help="simulated clips per stadium camera rig")
-@click.option("--quiet", "-q", is_flag=True)
+@click.option("--quiet", "-q", is_flag=True, help="no progress bar or summary")
 def synth(out, sequences, frames, seed, split, cameras_dir, motions_dir, report, video_json, config_file,
           overrides, no_noise, clips_per_rig, quiet) -> None:
     """Simulate calibrated broadcast clips with exact ground truth (simulated data, not real)."""

@@ -277,3 +277,19 @@ def test_stance_foot_does_not_slide(speed):
     slip = np.linalg.norm(nxt - contact, axis=-1) * 50
     assert same.sum() > 40 and np.median(slip[same]) < 0.05
     assert ((m.clearance[:, 0] > 0).mean() > 0.1) == (speed > 3.0)
+
+
+def test_cli_config_file(tmp_path):
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text(json.dumps({"players": {"players": 8, "referee": False}, "noise": {"enabled": False}}))
+    out = tmp_path / "c"
+    r = CliRunner().invoke(cli, ["synth", "--out", str(out), "-n", "1", "-f", "30", "-q", "--config", str(cfg)])
+    assert r.exit_code == 0, r.output
+    seq = read_sequence(out, sequence_names(out)[0])
+    assert seq.num_players <= 8 and "REF" not in (seq.player_ids or [])
+    man = json.loads((out / "synth_manifest.json").read_text())
+    assert man["config"]["noise"]["enabled"] is False and man["frames"] == 30
+    bad = tmp_path / "bad.json"
+    bad.write_text("{nope")
+    r = CliRunner().invoke(cli, ["synth", "--out", str(out), "-q", "--config", str(bad)])
+    assert r.exit_code == 1 and "bad.json" in r.output

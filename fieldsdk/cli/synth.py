@@ -69,12 +69,12 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
 @click.option("--report", is_flag=True, help="print the statistics table and draw pictures into OUT/report")
 @click.option("--video-json", is_flag=True, help="also write each clip as OUT[/split]/video/{seq}.video.json")
 @click.option("--config", "config_file", type=click.Path(path_type=Path, dir_okay=False),
-              help="SynthConfig as JSON (see docs/simulator.md)")
+              help="SynthConfig as JSON, any subset of its fields (frames come from --frames)")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="override one config field, e.g. --set noise.kp_sigma_rel=0.03 (repeatable)")
 @click.option("--no-noise", is_flag=True, help="exact observations (noise.enabled = false)")
 @click.option("--clips-per-rig", type=click.IntRange(min=1), default=2, show_default=True,
-              help="simulated clips per stadium camera rig")
+              help="simulated clips per stadium camera rig (with --cameras the rigs are the real matches)")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar or summary")
 def synth(out, sequences, frames, seed, split, cameras_dir, motions_dir, report, video_json, config_file,
           overrides, no_noise, clips_per_rig, quiet) -> None:

@@ -111,18 +111,20 @@ def _pivot_offset(phi: np.ndarray, H: np.ndarray) -> np.ndarray:
 
 
 def gait(speed: np.ndarray, hz: np.ndarray, phase: np.ndarray, heights: np.ndarray,
-         interp: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+         interp: dict[str, np.ndarray], dt: float) -> dict[str, np.ndarray]:
     """Leg angles ``(T, N, 2)`` (right, left) of a no-slip gait.
 
     Each leg's cycle starts at foot strike: during stance (a ``duty_factor`` share of the
     cycle) the contact point (heel at strike, the flat foot, the toe in the heel rise) moves
-    back relative to the hip at exactly the running speed, so it stays put on the pitch;
+    back relative to the hip by exactly the distance travelled since foot strike, so it
+    stays put on the pitch even while the player speeds up or brakes;
     the swing brings the ankle forward along a C1 cubic (Hermite) path. The hip angle
     solves the two-segment leg (thigh, shank with the knee bent) for the ankle's reach;
     knees bend in stance (loading) and, more, in the swing; the foot pitches from heel
     strike to toe-off. Returns hip, knee, ankle angles, the reach in [-1, 1] ("reach").
     """
-    u = np.mod(phase[..., None] / (2 * np.pi) + np.array([0.0, 0.5]), 1.0)     # (T, N, 2)
+    cyc = phase[..., None] / (2 * np.pi) + np.array([0.0, 0.5])                 # (T, N, 2)
+    u = np.mod(cyc, 1.0)
     beta = duty_factor(speed)[..., None]
     f = np.maximum(hz, 1e-3)[..., None]
     v = speed[..., None]
@@ -134,12 +136,26 @@ def gait(speed: np.ndarray, hz: np.ndarray, phase: np.ndarray, heights: np.ndarr
     push = np.clip(speed / 3.0, 0, 1)[..., None] * np.ones_like(u)
     phi = _foot_pitch(us, sw, stance, push)
     # ankle reach: the contact point moves back at the speed; the swing joins the ends smoothly
-    p_end = -X + _pivot_offset(_foot_pitch(np.ones_like(us), sw, np.ones_like(stance), push), H)
+    # in stance the contact point moves back by exactly the distance the body has travelled
+    # since foot strike (so it stays put even while the player speeds up or brakes)
+    T = len(u)
+    t_idx = np.arange(T)[:, None, None] * np.ones(u.shape, dtype=int)
+    strike = np.ones(u.shape, dtype=bool)
+    strike[1:] = np.floor(cyc[1:]) > np.floor(cyc[:-1])
+    toe_off = np.zeros(u.shape, dtype=bool)
+    toe_off[1:] = (u[1:] >= beta[1:]) & ((u[:-1] < beta[:-1]) | strike[1:])
+    last_strike = np.maximum.accumulate(np.where(strike, t_idx, 0), axis=0)
+    last_toe = np.maximum.accumulate(np.where(toe_off, t_idx, 0), axis=0)
+    D = np.cumsum(speed * dt, axis=0)[..., None] * np.ones(u.shape)          # distance travelled
+    x_contact = (np.take_along_axis(X, last_strike, axis=0)
+                 - (D - np.take_along_axis(D, last_strike, axis=0)))
+    p_end = np.take_along_axis(x_contact, np.maximum(last_toe - 1, 0), axis=0) + _pivot_offset(
+        _foot_pitch(np.ones_like(us), sw, np.ones_like(stance), push), H)
     p_start = X + _pivot_offset(_foot_pitch(np.zeros_like(us), sw, np.ones_like(stance), push), H)
     m = -v * (1 - beta) / f                                   # swing tangents: the stance velocity
     h00, h10 = 2 * sw**3 - 3 * sw**2 + 1, sw**3 - 2 * sw**2 + sw
     h01, h11 = -2 * sw**3 + 3 * sw**2, sw**3 - sw**2
-    x = np.where(stance, X * (1 - 2 * us) + _pivot_offset(phi, H),
+    x = np.where(stance, x_contact + _pivot_offset(phi, H),
                  h00 * p_end + h10 * m + h01 * p_start + h11 * m)
     bump_st, bump_sw = np.sin(np.pi * us) * stance, np.sin(np.pi * sw) * ~stance
     knee = 0.05 + interp["kstance"][..., None] * bump_st + interp["kswing"][..., None] * bump_sw
@@ -212,7 +228,7 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
         ("lean", LEAN), ("arm", ARM_AMP), ("elbow", ELBOW))}
     pose = Pose.zeros((T, N))
     pose.yaw = yaw
-    g = gait(speed, hz, phase, heights, interp)
+    g = gait(speed, hz, phase, heights, interp, dt)
     pose.hip_flex, pose.knee, pose.ankle = g["hip"], g["knee"], g["ankle"]
     pose.hip_abd = 0.04 + 0.03 * g["swing_bump"]              # constant in stance: no sideways slip
     # arms swing against the legs: right arm back while the right foot is ahead

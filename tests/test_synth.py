@@ -17,7 +17,7 @@ from fieldsdk.joints import BONES, FOOT_JOINTS
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.pitch import pitch_points
 from fieldsdk.synth import SynthConfig, generate_dataset, generate_sequence, simulate
-from fieldsdk.synth.processes import ar1_filter, episodes
+from fieldsdk.synth.processes import ar1_filter, episodes, norm_ppf
 
 
 @pytest.fixture(scope="module")
@@ -196,6 +196,9 @@ def test_processes():
     np.testing.assert_allclose(ar1_filter(w, 0.9), ref, atol=1e-12)
     e = episodes(rng, (20000, 2), np.array([0.05, 0.2]), 6.0)
     assert np.allclose(e.mean(0), [0.05, 0.2], atol=0.04)
+    q = np.array([0.001, 0.025, 0.5, 0.8413447460685429, 0.975, 0.999])
+    np.testing.assert_allclose(norm_ppf(q), [-3.090232306, -1.959963985, 0.0, 1.0, 1.959963985, 3.090232306],
+                               atol=1e-8)
 
 
 def test_calibration_noise_perturbs_only_the_published_cameras():

@@ -62,7 +62,7 @@ def episodes(rng: np.random.Generator, shape: tuple[int, ...], prob: np.ndarray 
     return np.cumsum(diff[:-1], axis=0) > 0
 
 
-def _norm_ppf(q: np.ndarray) -> np.ndarray:
+def norm_ppf(q: np.ndarray) -> np.ndarray:
     """Inverse of the standard normal CDF (Acklam's rational approximation, |err| < 1.2e-9)."""
     q = np.asarray(q, dtype=np.float64)
     a = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02,

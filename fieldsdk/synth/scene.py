@@ -26,7 +26,7 @@ from .config import SynthConfig
 from .motion import BodyMotion, procedural_motion
 from .noise import box_noise, calibration_noise, keypoint_noise, pose_noise
 from .play import ROLE_GOALKEEPER, ROLE_REFEREE, PlayState, simulate_play
-from .processes import ar1
+from .processes import ar1, norm_ppf
 from .skeleton import HEAD_TOP, place_in_world
 
 STREAMS = ("rig", "play", "body", "camera", "visibility", "noise")
@@ -118,8 +118,7 @@ def occlusions(uv: np.ndarray, boxes: np.ndarray, depth: np.ndarray, present: np
         covered[sl] = (inside & nearer[..., None]).any(axis=2)
     # a unit-normal AR(1) per player-joint thresholded at quantile `prob`: persistent drops
     z = ar1(rng, (T, N, NUM_JOINTS), 0.3 * fps)
-    from .processes import _norm_ppf
-    lost = z < _norm_ppf(np.clip(np.array(prob), 1e-9, 1 - 1e-9))
+    lost = z < norm_ppf(np.clip(np.array(prob), 1e-9, 1 - 1e-9))
     return covered & lost
 
 

@@ -107,6 +107,13 @@ def look_at(center: np.ndarray, target: np.ndarray, roll: np.ndarray | float = 0
     return Rz @ R
 
 
+def first_view_aim(cam: RealCamera) -> np.ndarray:
+    """Ground point ``(2,)`` where a real camera's frame-0 optical axis meets the pitch."""
+    C, fwd = cam.center, cam.R0[2]
+    lam = -C[2] / fwd[2] if fwd[2] < -1e-6 else 60.0
+    return (C + lam * fwd)[:2]
+
+
 def operator_aim(ball: np.ndarray, players: np.ndarray, fps: float, cfg: CameraConfig,
                  start: np.ndarray | None = None) -> np.ndarray:
     """Ground aim point ``(T, 2)`` of the operator following the play.
@@ -177,12 +184,7 @@ def broadcast_cameras(rig: CameraRig, ball: np.ndarray, players: np.ndarray, fps
     """``K`` ``(T, 3, 3)``, ``R`` ``(T, 3, 3)``, ``t`` ``(T, 3)``, ``dist`` ``(T, 2)`` following the play."""
     T = len(ball)
     C = rig.center
-    start = None
-    if rig.real is not None:
-        # the real first view: where its optical axis meets the pitch
-        fwd = rig.real.R0[2]
-        lam = -C[2] / fwd[2] if fwd[2] < -1e-6 else 60.0
-        start = (C + lam * fwd)[:2]
+    start = None if rig.real is None else first_view_aim(rig.real)
     aim = operator_aim(ball, players, fps, cfg, start=start)
     jitter = smooth_noise(rng, (T, 2), 0.15 * fps, 1.0) * np.deg2rad(cfg.jitter_deg)
     target = np.concatenate((aim, np.zeros((T, 1))), 1)

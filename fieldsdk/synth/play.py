@@ -66,8 +66,13 @@ def _team_layout(n_players: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return team, role, slots
 
 
-def simulate_play(cfg: PlayersConfig, frames: int, fps: float, rng: np.random.Generator) -> PlayState:
-    """Run the possession model for ``frames`` frames. Deterministic given ``rng``."""
+def simulate_play(cfg: PlayersConfig, frames: int, fps: float, rng: np.random.Generator,
+                  ball_start: np.ndarray | None = None) -> PlayState:
+    """Run the possession model for ``frames`` frames. Deterministic given ``rng``.
+
+    ``ball_start`` ``(2,)`` puts the play there at frame 0 (e.g. where a real camera's first
+    view looks); by default it starts somewhere in the middle third.
+    """
     dt = 1.0 / fps
     team, role, slots = _team_layout(cfg.players)
     if cfg.referee:
@@ -83,6 +88,8 @@ def simulate_play(cfg: PlayersConfig, frames: int, fps: float, rng: np.random.Ge
     wander = smooth_noise(rng, (frames, N, 2), tau_frames=5.0 * fps, sd=3.5)
     # start in shape around a ball somewhere in the middle third
     ball = np.array([rng.uniform(-20, 20), rng.uniform(-20, 20)])
+    if ball_start is not None:
+        ball = np.clip(np.asarray(ball_start, dtype=float), [-45.0, -28.0], [45.0, 28.0])
     pos = slots * np.array([0.55, 0.85]) * side[:, None] * np.array([1.0, 1.0])
     pos[:, 0] = side * slots[:, 0] * 0.55 + 0.5 * ball[0]
     pos[:, 1] = slots[:, 1] * 0.85 + 0.3 * ball[1]

@@ -20,8 +20,8 @@ from ..data import Cameras, Observations, Sequence
 from ..errors import InputError
 from ..joints import FOOT_JOINTS, NUM_JOINTS, root_of
 from ..pitch import pitch_points
-from .cameras import (CameraRig, broadcast_cameras, extend_real_camera, load_real_camera, project_points,
-                      real_rig, sample_rig)
+from .cameras import (CameraRig, broadcast_cameras, extend_real_camera, first_view_aim, load_real_camera,
+                      project_points, real_rig, sample_rig)
 from .config import SynthConfig
 from .motion import BodyMotion, procedural_motion
 from .noise import box_noise, calibration_noise, keypoint_noise, pose_noise
@@ -150,7 +150,9 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     if rig.real is not None:
         cam, T = extend_real_camera(rig.real, T, cfg.camera_extend)
         rig = CameraRig(rig.name, rig.center, rig.principal, rig.kappa1, rig.kappa2, rig.roll, real=cam)
-    play = simulate_play(cfg.players, T, fps, rngs["play"])
+    # with a real camera the play starts where its first view looks
+    start = None if rig.real is None else first_view_aim(rig.real)
+    play = simulate_play(cfg.players, T, fps, rngs["play"], ball_start=start)
     N0 = len(play.team)
     heights = _statures(N0, *cfg.players.height_m, rngs["body"])
     motion = _motion(cfg, play, heights, rngs["body"])

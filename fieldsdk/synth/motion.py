@@ -77,7 +77,7 @@ def headings(play: PlayState, fps: float, max_rate: float = 7.0) -> np.ndarray:
     to_ball = ball[:, None, :] - pos
     want_move = np.arctan2(vel[..., 1], vel[..., 0])
     want_ball = np.arctan2(to_ball[..., 1], to_ball[..., 0])
-    w = np.clip((speed - 0.5) / 1.0, 0, 1)
+    w = np.clip((speed - 0.3) / 0.5, 0, 1)
     # blend on the circle
     want = np.arctan2(w * np.sin(want_move) + (1 - w) * np.sin(want_ball),
                       w * np.cos(want_move) + (1 - w) * np.cos(want_ball))

@@ -225,6 +225,9 @@ def test_report_table_and_pictures(tmp_path, clip):
     table = acc.table()
     assert "66/83/95/111/136" in table and "ray-ground" in table
     pics = acc.pictures(tmp_path)
+    from fieldsdk.synth.pictures import draw_gait
+
+    pics.append(draw_gait(tmp_path / "gait.png", speeds=(3.0,)))
     assert all(p.is_file() and p.stat().st_size > 10_000 for p in pics)
 
 

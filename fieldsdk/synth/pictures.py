@@ -31,11 +31,11 @@ def _colour(pid: str) -> str:
     return TEAM_COLOURS.get(pid[:1], "grey")
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, dpi: int = 110) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=dpi, format="png")
     return path
 
 
@@ -110,5 +110,44 @@ def draw_frame(clip: SynthClip, path: Path, frame: int | None = None) -> Path:
                  "skeletons, dots: noisy keypoints, yellow: boxes - simulated")
     fig.tight_layout()
     out = _save(fig, path)
+    plt.close(fig)
+    return out
+
+
+def draw_gait(path: Path, speeds: tuple[float, ...] = (1.5, 4.0, 8.0), height: float = 1.8,
+              fps: float = 50.0) -> Path:
+    """Side view of the procedural gait accelerating to each speed (every 4th frame): footprints stay put."""
+    from .config import MotionConfig
+    from .motion import procedural_motion
+    from .play import PlayState
+    from .skeleton import place_in_world
+
+    plt = _plt()
+    fig, axs = plt.subplots(len(speeds), 1, figsize=(12, 2.6 * len(speeds)))
+    right = {2, 3, 4, 9, 10, 11, 22, 23, 24}
+    for ax, speed in zip(np.atleast_1d(axs), speeds):
+        T = 120
+        v = np.full(T, speed)
+        v[:60] = np.linspace(0.5, speed, 60)
+        pos = np.zeros((T, 1, 2))
+        pos[:, 0, 0] = np.cumsum(v) / fps
+        vel = np.zeros((T, 1, 2))
+        vel[..., 0] = v[:, None]
+        play = PlayState(pos=pos, vel=vel, ball=np.tile([[100.0, 0.0]], (T, 1)), team=np.array([0]),
+                         role=np.array([0]))
+        h = np.array([height])
+        m = procedural_motion(play, h, fps, MotionConfig(), np.random.default_rng(0))
+        J, _ = place_in_world(m.body_joints(h), m.headings(), pos, m.clearance)
+        for t in range(0, T, 4):
+            for a, b in BONES:
+                ax.plot(J[t, 0, [a, b], 0], J[t, 0, [a, b], 2], lw=0.6,
+                        color="tab:red" if a in right else "tab:blue")
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_aspect("equal")
+        ax.set_ylabel("z (m)")
+        ax.set_title(f"accelerating from 0.5 to {speed:g} m/s (right side red) - simulated", fontsize=9)
+    np.atleast_1d(axs)[-1].set_xlabel("x (m)")
+    fig.tight_layout()
+    out = _save(fig, path, dpi=72)
     plt.close(fig)
     return out

@@ -62,6 +62,15 @@ def test_registered_with_parameter_counts():
     assert out.exit_code == 0 and "1,278,275" in out.output and "194,051" in out.output
 
 
+@pytest.mark.parametrize("arch", ["mlp", "tcn", "transformer"])
+def test_shipped_weights_load_and_run(arch):
+    path = default_weights_path(arch)
+    assert path.is_file(), f"shipped weights missing: {path}"
+    res = Pipeline(refiner=arch).process(noisy_toy(5, frames=45, players=2))
+    assert res.valid.any() and np.isfinite(res.joints_world[res.valid]).all()
+    assert res.metadata["refiner"]["mode"] == "residual"
+
+
 def test_train_and_bench_commands(tmp_path):
     root = write_data_root(tmp_path / "data", sizes=(("train", 2), ("val", 1), ("test", 1)))
     run = CliRunner().invoke(cli, ["train", str(root), "--config", "mlp", "--out", str(tmp_path / "run"), "--quiet",

@@ -87,6 +87,10 @@ def test_resume_continues_the_same_run(tmp_path, data_root, prepared):
                      progress=False, log=lambda m: None, data=data)
     train(load_config("tcn", {**over, "optim.epochs": 2}), data_root, tmp_path / "b", progress=False,
           log=lambda m: None, data=data)
+    # a checkpoint written before a config field existed resumes with that field's default
+    st = json.loads((tmp_path / "b" / "last.json").read_text())
+    del st["config"]["optim"]["bf16"]
+    (tmp_path / "b" / "last.json").write_text(json.dumps(st))
     resumed = train(load_config("tcn", {**over, "optim.epochs": 3}), data_root, tmp_path / "b", resume=True,
                     progress=False, log=lambda m: None, data=data)
     ta, _ = load_tensors(tmp_path / "a" / "last.safetensors")

@@ -98,7 +98,10 @@ def _resumable(cfg: dict | None) -> dict | None:
     """A config with the fields a resumed run may change (the epoch/time budget) removed."""
     if cfg is None:
         return None
-    c = json.loads(json.dumps(cfg))
+    try:   # fields added since the checkpoint was written take their defaults
+        c = TrainConfig.model_validate(cfg).model_dump(mode="json")
+    except ValueError:
+        return cfg
     for k in ("epochs", "patience", "time_limit_min"):
         c.get("optim", {}).pop(k, None)
     return c

@@ -25,7 +25,7 @@ from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.joints import FOOT_JOINTS, root_of
 
 BINS = (0.0, 0.05, 0.15, 0.30, 0.60)
-DEFAULT_ROWS = ("ray-ground+none", "contact-aware+none", "box-height+none",
+DEFAULT_ROWS = ("ray-ground+none", "contact-aware+none",
                 "ray-ground+tcn", "contact-aware+tcn")
 
 

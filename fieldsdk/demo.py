@@ -25,7 +25,7 @@ def run_demo(out: Path, echo: Callable[[str], None] = print) -> dict:
     video = write_video_json(seq, out / "demo.video.json")
     echo(f"example clip: {video} ({seq.num_frames} frames, {seq.num_players} tracks; generated, not real data)")
     summaries = {}
-    for init, ref in (("ray-ground", "none"), ("box-height", "none"), ("ray-ground", "tcn")):
+    for init, ref in (("ray-ground", "none"), ("contact-aware", "none"), ("ray-ground", "tcn")):
         pipe = Pipeline(initializer=init, refiner=ref)
         result = pipe.run(video)
         path = result.save(out / f"poses_{init}_{ref}.npz")

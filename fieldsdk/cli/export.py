@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
 from ..errors import InputError
+from .common import read_json_object
 
 
 @click.command()
@@ -48,12 +48,7 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
         loaded = with_gt
     team_map = None
     if teams is not None:
-        try:
-            team_map = json.loads(teams.read_text())
-        except json.JSONDecodeError as exc:
-            raise InputError(f"invalid JSON: {exc.msg}", file=str(teams)) from None
-        if not isinstance(team_map, dict):
-            raise InputError("expected a JSON object {player id: \"home\" | \"away\"}", file=str(teams))
+        team_map = read_json_object(teams, '{player id: "home" | "away"}')
     for name, value in (("--include-absent", include_absent or None), ("--coordinates", coordinates),
                         ("--teams", team_map)):
         if value is not None and fmt not in {"--include-absent": ("parquet", "csv"),

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
 from ..errors import InputError
+from .common import read_json_object
 
 KINDS = ("top", "trajectories", "heatmap", "skeleton3d", "overlay")
 
@@ -84,12 +84,7 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
 
 def _team_labels(path: Path, ids: list[str]) -> list[str]:
     """Team label per track from a JSON object {player id: team}; unlisted tracks are 'other'."""
-    try:
-        mapping = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg}", file=str(path)) from None
-    if not isinstance(mapping, dict):
-        raise InputError("expected a JSON object {player id: team label}", file=str(path))
+    mapping = read_json_object(path, "{player id: team label}")
     unknown = sorted(set(mapping) - set(ids))
     if unknown:
         raise InputError(f"ids not in the result: {', '.join(unknown[:5])}; its ids: {', '.join(ids[:8])}"

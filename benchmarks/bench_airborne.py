@@ -22,16 +22,11 @@ from tqdm import tqdm
 from fieldsdk import Pipeline
 from fieldsdk.errors import FieldsdkError
 from fieldsdk.io.fifa import read_sequence, sequence_names
-from fieldsdk.joints import FOOT_JOINTS, root_of
+from fieldsdk.joints import foot_clearance, root_of
 
 BINS = (0.0, 0.05, 0.15, 0.30, 0.60)
 DEFAULT_ROWS = ("ray-ground+none", "contact-aware+none",
                 "ray-ground+tcn", "contact-aware+tcn")
-
-
-def clearance_of(joints_world_gt: np.ndarray) -> np.ndarray:
-    """``(T, N)`` height of the lowest foot joint above the pitch (NaN where absent)."""
-    return np.min(joints_world_gt[..., list(FOOT_JOINTS), 2], axis=-1)
 
 
 def binned_errors(pred_root: np.ndarray, gt_root: np.ndarray, clearance: np.ndarray,
@@ -59,7 +54,7 @@ def main(argv=None) -> int:
     names = sequence_names(args.data)[: args.max_sequences]
     seqs = [read_sequence(args.data, n) for n in tqdm(names, desc="loading", leave=False)]
     gt_root = np.concatenate([root_of(s.joints_world_gt).reshape(-1, 3) for s in seqs])
-    clearance = np.concatenate([clearance_of(s.joints_world_gt).ravel() for s in seqs])
+    clearance = np.concatenate([foot_clearance(s.joints_world_gt).ravel() for s in seqs])
     table = {}
     for row in args.rows:
         init, _, ref = row.partition("+")

@@ -28,8 +28,10 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
+from . import geometry as geo
 from .data import Sequence
 from .initialization import ray_ground_sequence
 from .stages import RootEstimate
@@ -142,7 +144,8 @@ def contact_aware(seq: Sequence, **detect_kw) -> RootEstimate:
     c = seq.cameras
     C = c.centers                                                  # (T, 3)
     q_cam = rg.extras["ground_cam"]                                # (T, N, 3)
-    q_world = np.einsum("tji,tnj->tni", c.R, q_cam - c.t[:, None, :])
+    q_world = geo.camera_to_world(torch.from_numpy(q_cam), torch.from_numpy(c.R),
+                                  torch.from_numpy(c.t)).numpy()
     s = np.linalg.norm(q_world[..., :2] - C[:, None, :2], axis=-1)  # (T, N)
     airborne, baseline, _ = detect_airborne(s, **detect_kw)
     frac = np.where(airborne, np.clip(baseline / s, 0.0, 1.0), 1.0)     # b/s along the foot ray

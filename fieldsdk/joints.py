@@ -40,6 +40,11 @@ def root_of(joints: np.ndarray) -> np.ndarray:
     return 0.5 * (joints[..., R_HIP, :] + joints[..., L_HIP, :])
 
 
+def foot_clearance(joints_world: np.ndarray) -> np.ndarray:
+    """Height above the pitch of the lowest foot joint of world joints ``(*, 25, 3)`` -> ``(*)``."""
+    return joints_world[..., list(FOOT_JOINTS), 2].min(-1)
+
+
 def recentre_on_root(joints: np.ndarray) -> np.ndarray:
     """Return ``joints`` ``(*, 25, 3)`` translated so the hip midpoint is the origin."""
     return joints - root_of(joints)[..., None, :]

@@ -13,7 +13,7 @@ from fieldsdk import geometry as geo
 from fieldsdk.cli import cli
 from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.io.videojson import read_video_json
-from fieldsdk.joints import BONES, FOOT_JOINTS
+from fieldsdk.joints import BONES, FOOT_JOINTS, foot_clearance
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.pitch import pitch_points
 from fieldsdk.synth import SynthConfig, generate_dataset, generate_sequence, simulate
@@ -52,7 +52,7 @@ def test_bone_lengths_constant_per_player(clip):
 def test_no_ground_penetration_and_stance_contact(clip):
     gt, p = _present_gt(clip)
     assert gt[p][..., 2].min() > -1e-9                     # nothing below the pitch
-    foot_low = gt[..., list(FOOT_JOINTS), 2].min(-1)
+    foot_low = foot_clearance(gt)
     stance = p & ~clip.airborne
     assert stance.sum() > 1000
     assert np.abs(foot_low[stance]).max() < 1e-9          # the stance foot touches the ground

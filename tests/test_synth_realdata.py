@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fieldsdk.joints import BONES, FOOT_JOINTS
+from fieldsdk.joints import BONES, foot_clearance
 from fieldsdk.synth import SynthConfig, generate_dataset, simulate
 
 pytestmark = pytest.mark.realdata
@@ -82,7 +82,7 @@ def test_mocap_motion_physics(motions_dir):
         L = np.where(p, np.linalg.norm(gt[:, :, a] - gt[:, :, b], axis=-1), np.nan)
         assert np.nanmax(np.nanmax(L, 0) - np.nanmin(L, 0)) < 1e-9, (a, b)
     assert gt[p][..., 2].min() > -1e-9
-    low = gt[..., list(FOOT_JOINTS), 2].min(-1)
+    low = foot_clearance(gt)
     stance = p & ~clip.airborne
     assert np.abs(low[stance]).max() < 1e-9
     assert (clip.clearance[p] > 0.1).any()                     # jumps from the DeepMimic jump clip

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..data import Cameras, Observations, Sequence
 from ..errors import InputError
-from ..joints import FOOT_JOINTS, NUM_JOINTS, root_of
+from ..joints import NUM_JOINTS, foot_clearance, root_of
 from ..pitch import pitch_points
 from .cameras import (CameraRig, broadcast_cameras, extend_real_camera, first_view_aim, load_real_camera,
                       project_points, real_rig, sample_rig)
@@ -207,7 +207,7 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     return SynthClip(
         sequence=seq, keypoints_clean=uv, pose_clean=pose_clean, boxes_clean=boxes,
         true_cameras=Cameras(K=K, R=R, t=t, dist=dist, image_size=(W, H)),
-        clearance=joints[..., list(FOOT_JOINTS), 2].min(-1), airborne=motion.airborne[sel],
+        clearance=foot_clearance(joints), airborne=motion.airborne[sel],
         activity=motion.activity[sel], kicking=motion.kicking[sel], jumping=motion.jumping[sel],
         heights=heights, occluded=occluded, rig=rig, ball=play.ball)
 

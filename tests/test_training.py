@@ -120,3 +120,28 @@ def test_bf16_autocast_and_time_limit(tmp_path, data_root, prepared):
     s = train(cfg, data_root, tmp_path / "bf", progress=False, log=msgs.append, data=data)
     assert s["epochs_run"] == 1 and np.isfinite(s["best_val_root_error_cm"])
     assert any("time limit" in m for m in msgs)
+
+
+def test_cosine_schedule_warms_up_decays_and_resumes(tmp_path, data_root, prepared):
+    from fieldsdk.training.trainer import learning_rate
+    o = load_config("tcn", {"optim.lr": 1e-3, "optim.schedule": "cosine", "optim.warmup_steps": 10,
+                            "optim.min_lr_ratio": 0.1}).optim
+    assert learning_rate(o, 0, 110) == pytest.approx(1e-4)
+    assert learning_rate(o, 9, 110) == pytest.approx(1e-3)
+    assert learning_rate(o, 60, 110) == pytest.approx(0.55e-3)
+    assert learning_rate(o, 110, 110) == pytest.approx(1e-4)
+    lrs = [learning_rate(o, s, 110) for s in range(10, 111)]
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+    assert learning_rate(load_config("tcn").optim, 50, 110) == pytest.approx(1.6788e-4)   # the paper's: constant
+    _, data = prepared
+    over = {**TINY, "optim.steps_per_epoch": 3, "optim.epochs": 3, "optim.schedule": "cosine",
+            "optim.warmup_steps": 2}
+    train(load_config("tcn", over), data_root, tmp_path / "a", progress=False, log=lambda m: None, data=data)
+    train(load_config("tcn", {**over, "optim.time_limit_min": 1e-6}), data_root, tmp_path / "b",
+          progress=False, log=lambda m: None, data=data)                     # stopped after one epoch
+    train(load_config("tcn", over), data_root, tmp_path / "b", resume=True, progress=False,
+          log=lambda m: None, data=data)
+    ta, _ = load_tensors(tmp_path / "a" / "last.safetensors")
+    tb, _ = load_tensors(tmp_path / "b" / "last.safetensors")
+    for k in ta:
+        torch.testing.assert_close(ta[k], tb[k], rtol=0, atol=0)

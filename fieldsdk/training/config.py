@@ -42,6 +42,12 @@ class OptimConfig(_Strict):
     bf16: bool = Field(False, description=(
         "run the network's forward/backward under CPU bfloat16 autocast (weights and loss stay float32; "
         "about 1.5x faster on CPUs with AMX/AVX512-BF16); evaluation and inference are float32"))
+    schedule: Literal["constant", "cosine"] = Field("constant", description=(
+        "learning-rate schedule: constant (the paper's), or a linear warm-up then cosine decay to "
+        "lr * min_lr_ratio over epochs x steps-per-epoch steps (resuming with another optim.epochs "
+        "stretches what is left of it)"))
+    warmup_steps: int = Field(0, ge=0, description="linear warm-up steps (cosine schedule only)")
+    min_lr_ratio: float = Field(0.02, ge=0, le=1, description="final lr as a fraction of lr (cosine schedule only)")
     time_limit_min: float | None = Field(None, gt=0, description=(
         "stop after the first epoch that ends past this many minutes of this process (None: no limit); "
         "the run stays reproducible with optim.epochs set to the epochs it completed"))

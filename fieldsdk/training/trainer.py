@@ -62,6 +62,17 @@ def evaluate_split(model: RefinerModel, data: SplitData, batch_size: int = 256) 
 
 
 # -- checkpoints -------------------------------------------------------------------------------
+def learning_rate(o, step: int, total_steps: int) -> float:
+    """The learning rate of optimizer step ``step`` (0-based) of ``total_steps`` under ``o.schedule``."""
+    if o.schedule == "constant":
+        return o.lr
+    if step < o.warmup_steps:
+        return o.lr * (step + 1) / o.warmup_steps
+    span = max(total_steps - o.warmup_steps, 1)
+    progress = min((step - o.warmup_steps) / span, 1.0)
+    return o.lr * (o.min_lr_ratio + (1.0 - o.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
+
 def _save_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
     tensors = {f"net.{k}": v for k, v in model.net.state_dict().items()}
     sd = opt.state_dict()
@@ -179,6 +190,9 @@ def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: b
                 pred = model.net(batch["x"], batch["in_mask"])
             pred = pred.float()
             loss, terms = refiner_loss(pred, batch, mean, std, cfg.loss, residual)
+            lr = learning_rate(o, epoch * steps + s, o.epochs * steps)
+            for group in opt.param_groups:
+                group["lr"] = lr
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.net.parameters(), o.grad_clip)

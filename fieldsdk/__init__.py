@@ -11,7 +11,7 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from .data import Cameras, Observations, Sequence  # noqa: E402
-from .errors import FieldsdkError, InputError, PluginError, WeightsError  # noqa: E402
+from .errors import FieldsdkError, InitializerMismatchWarning, InputError, PluginError, WeightsError  # noqa: E402
 from .hookspecs import hookimpl  # noqa: E402
 from .pipeline import Pipeline  # noqa: E402
 from .result import Result  # noqa: E402
@@ -29,5 +29,6 @@ def load_sequence(path, sequence: str | None = None) -> Sequence:
 __all__ = [
     "Pipeline", "Result", "Sequence", "Cameras", "Observations", "load_sequence", "hookimpl",
     "PoseSource", "CalibrationSource", "Initializer", "Refiner", "RootEstimate", "StageConfig",
-    "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "__version__",
+    "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "InitializerMismatchWarning",
+    "__version__",
 ]

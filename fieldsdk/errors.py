@@ -63,3 +63,11 @@ class PluginError(FieldsdkError):
 
 class WeightsError(FieldsdkError):
     """A weights file that is missing, corrupted, or does not match the model."""
+
+
+class InitializerMismatchWarning(UserWarning):
+    """A residual refiner runs on another initializer than the one its weights were trained on.
+
+    The learned residual corrects that initializer's typical errors; on another one's it may
+    make things worse (e.g. the shipped ``tcn`` after ``contact-aware``).
+    """

@@ -5,6 +5,7 @@ pose source -> (calibration source) -> initializer -> refiner -> world transform
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -15,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError,
 from . import __version__
 from . import geometry as geo
 from .data import Sequence
-from .errors import InputError, PluginError
+from .errors import InitializerMismatchWarning, InputError, PluginError
 from .registry import get_registry
 from .result import Result
 from .stages import CalibrationSource, Initializer, PoseSource, Refiner, RootEstimate
@@ -132,9 +133,18 @@ class Pipeline(BaseModel):
             yield self.process(self.load(video, name))
 
     def process(self, seq: Sequence) -> Result:
+        self._check_trained_initializer()
         init = self.initializer_stage.initialize(seq)
         refined = self.refiner_stage.refine(seq, init)
         return assemble_result(seq, init, refined, self.describe())
+
+    def _check_trained_initializer(self) -> None:
+        trained = getattr(self.refiner_stage, "trained_initializer", None)
+        if trained is not None and trained != self.initializer:
+            warnings.warn(InitializerMismatchWarning(
+                f"refiner '{self.refiner}' was trained on '{trained}' initialisations but runs after "
+                f"'{self.initializer}'; its residual may not fit (train one with `fieldsdk train "
+                f"--set initializer={self.initializer}`)"), stacklevel=3)
 
     def describe(self) -> dict[str, Any]:
         return {

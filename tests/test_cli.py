@@ -227,3 +227,22 @@ def test_real_directory_without_skeletons(runner, shared_data, tmp_path):
     res = runner.invoke(cli, ["run", str(root), "-s", "ARG_CRO_000737", "-o", str(tmp_path / "p.npz")])
     one_line_error(res, str(root / "skel_2d" / "ARG_CRO_000737.npy"), "missing file", "has: boxes, cameras")
     assert not (tmp_path / "p.npz").exists()
+
+
+def test_every_option_of_every_command_has_help_text():
+    import click
+
+    from fieldsdk.cli import cli
+
+    missing = []
+
+    def walk(cmd, path):
+        if isinstance(cmd, click.Group):
+            for name, sub in cmd.commands.items():
+                walk(sub, path + [name])
+            return
+        missing.extend(f"{' '.join(path)} {p.opts[0]}" for p in cmd.params
+                       if isinstance(p, click.Option) and not p.hidden and not p.help)
+
+    walk(cli, ["fieldsdk"])
+    assert not missing, f"options without help text: {missing}"

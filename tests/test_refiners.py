@@ -89,3 +89,17 @@ def test_train_and_bench_commands(tmp_path):
     assert rows[0]["reduction_pct"] == 0 and np.isfinite(rows[1]["reprojection_px"])
     bad = CliRunner().invoke(cli, ["train", str(tmp_path), "--out", str(tmp_path / "r2"), "--quiet"])
     assert bad.exit_code == 1 and "missing split directory 'train/'" in bad.output
+
+
+def test_a_refiner_after_another_initializer_than_it_was_trained_on_warns(tmp_path):
+    import warnings
+
+    from fieldsdk import InitializerMismatchWarning, Pipeline
+    from fieldsdk.toy import toy_sequence
+
+    seq = toy_sequence(frames=12, players=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InitializerMismatchWarning)
+        Pipeline(initializer="ray-ground", refiner="tcn").process(seq)          # what it was trained on
+    with pytest.warns(InitializerMismatchWarning, match="trained on 'ray-ground'.*after 'box-height'"):
+        Pipeline(initializer="box-height", refiner="tcn").process(seq)

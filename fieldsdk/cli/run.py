@@ -178,7 +178,8 @@ def run(data, sequence, initializer, initializer_opt, refiner, refiner_opt, pose
 
 
 @click.command()
-@click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("out/demo"), show_default=True)
+@click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("out/demo"), show_default=True,
+              help="directory for the demo's clip, poses and pictures")
 def demo(out: Path) -> None:
     """Run the main job on the built-in example clip and print what it measured."""
     from ..demo import run_demo

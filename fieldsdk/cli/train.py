@@ -89,8 +89,10 @@ def install_weights(model: Path, dest: Path, dtype: str) -> None:
 @click.option("--split", default="test", show_default=True, help="sub-directory of DATA to evaluate ('' for DATA)")
 @click.option("--model", "models", multiple=True, metavar="[LABEL=]REFINER[:WEIGHTS]",
               help="rows to evaluate (default: none, mlp, tcn, transformer with shipped weights)")
-@click.option("--initializer", default="ray-ground", show_default=True)
-@click.option("--max-sequences", type=int, default=None)
+@click.option("--initializer", default="ray-ground", show_default=True,
+              help="initializer every row starts from (residual models warn if trained on another)")
+@click.option("--max-sequences", type=click.IntRange(min=1), default=None,
+              help="evaluate only the first N sequences of the split (default: all)")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), help="also write rows as JSON")
 @click.option("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
 def bench_refiners(data: Path, split: str, models: tuple[str, ...], initializer: str, max_sequences: int | None,

@@ -48,6 +48,11 @@ class LearnedRefiner(Refiner):
             self._model = load_model(self.config.weights or default_weights_path(self.arch), arch=self.arch)
         return self._model
 
+    @property
+    def trained_initializer(self) -> str | None:
+        """The initializer a residual model was trained on (None for a direct model)."""
+        return self.model.spec.initializer if self.model.spec.mode == "residual" else None
+
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         return self.model.refine(sequence, init, batch_size=self.config.batch_size)
 

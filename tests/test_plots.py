@@ -11,6 +11,7 @@ pytest.importorskip("mplsoccer", reason="plots need the plot extra (mplsoccer)")
 
 from fieldsdk import InputError, Pipeline, plots  # noqa: E402
 from fieldsdk.cli import cli  # noqa: E402
+from fieldsdk.io.outputs import attach_ground_truth  # noqa: E402
 from fieldsdk.io.videojson import write_video_json  # noqa: E402
 from fieldsdk.joints import BONES, root_of  # noqa: E402
 from fieldsdk.toy import template_skeleton, toy_sequence  # noqa: E402
@@ -178,10 +179,10 @@ def test_save_figure_is_atomic(result, tmp_path, monkeypatch):
 
 def test_attach_ground_truth_checks_the_pair(result, seq):
     bare = result.model_copy(update={"joints_world_gt": None})
-    back = plots.inputs.attach_ground_truth(bare, seq)
+    back = attach_ground_truth(bare, seq)
     assert back.joints_world_gt is seq.joints_world_gt
     with pytest.raises(InputError, match="do not belong together"):
-        plots.inputs.attach_ground_truth(bare, toy_sequence(frames=5, players=4))
+        attach_ground_truth(bare, toy_sequence(frames=5, players=4))
 
 
 @pytest.fixture(scope="module")

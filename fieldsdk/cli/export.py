@@ -33,7 +33,7 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
     from .. import export as ex
     from ..io.outputs import read_result
     from ..pipeline import Pipeline
-    from ..plots.inputs import attach_ground_truth
+    from ..io.outputs import attach_ground_truth
 
     loaded = [read_result(p) for p in results]
     if video is not None:

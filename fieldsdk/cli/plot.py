@@ -47,17 +47,17 @@ def _frame_range(text: str | None):
 def plot(data, kind, frame, frames, players, video, sequence, image, teams, out, dpi) -> None:
     """Draw DATA (a result .npz of `fieldsdk run`, or a clip with ground truth) as a figure."""
     from .. import plots
-    from ..io.outputs import read_result
+    from ..io import outputs
     from ..pipeline import Pipeline
 
     result = seq = None
-    if plots.inputs.is_result_file(data):
-        result = read_result(data)
+    if outputs.is_result_file(data):
+        result = outputs.read_result(data)
         if video is not None:
             if sequence is None and len(Pipeline().sequence_names(video)) > 1:
                 sequence = result.sequence          # a FIFA directory: the result names its clip
             seq = Pipeline().load(video, sequence)
-            result = plots.inputs.attach_ground_truth(result, seq)
+            result = outputs.attach_ground_truth(result, seq)
     else:
         if video is not None:
             raise click.UsageError("--video goes with a result .npz; DATA is already a clip")

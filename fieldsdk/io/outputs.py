@@ -184,3 +184,23 @@ def read_submission(path: Path) -> dict[str, np.ndarray]:
 __all__ = ["FORMATS", "result_arrays", "result_metadata", "write_npz", "write_json",
            "write_fifa_submission", "write_result", "write_results", "read_result_npz",
            "read_result", "read_submission"]
+
+
+def attach_ground_truth(result: "Result", sequence) -> "Result":
+    """``result`` with the ground truth (and player ids) of ``sequence``, checking they belong together."""
+    T, N = sequence.observations.shape
+    if tuple(result.valid.shape) != (T, N):
+        raise InputError(f"result '{result.sequence}' has {result.valid.shape[0]} frames x "
+                         f"{result.valid.shape[1]} tracks, sequence '{sequence.name}' {T} x {N}: they do "
+                         "not belong together", field="sequence")
+    return result.model_copy(update={"joints_world_gt": sequence.joints_world_gt,
+                                     "player_ids": result.player_ids or sequence.player_ids})
+
+
+def is_result_file(path: str | Path) -> bool:
+    """True for a result ``.npz`` (by name and content), False for clips (video.json, FIFA dirs)."""
+    path = Path(path)
+    if not (path.is_file() and path.suffix.lower() == ".npz"):
+        return False
+    with np.load(path, allow_pickle=False) as z:
+        return "joints_world" in z.files

@@ -13,7 +13,6 @@ Needs the ``plot`` extra (matplotlib, mplsoccer).
 
 from __future__ import annotations
 
-from . import inputs
 from ._common import PITCH_LENGTH, PITCH_WIDTH, WorldTracks, save_figure, world_tracks
 from .markings import pitch_points, pitch_polylines
 from .overlay import plot_overlay, project_points

@@ -78,3 +78,14 @@ def test_mismatched_file_is_a_weights_error(tmp_path):
     save_tensors(tmp_path / "foreign.safetensors", {"a": torch.zeros(2)}, {"format": "other"})
     with pytest.raises(WeightsError, match="format"):
         load_model(tmp_path / "foreign.safetensors")
+
+
+def test_weights_files_are_ordinary_files(tmp_path):
+    import os
+    import stat
+
+    path = tmp_path / "m.safetensors"
+    save_model(path, _model("mlp"))
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask      # safetensors alone leaves 0600

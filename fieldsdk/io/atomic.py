@@ -47,6 +47,7 @@ def atomic_path(target: str | os.PathLike) -> Iterator[str]:
     tmp = _temp_beside(target)
     try:
         yield tmp
+        os.chmod(tmp, _default_mode())   # again: some writers (safetensors) recreate the file as 0600
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -70,6 +71,7 @@ def atomic_paths(targets: "list[str | os.PathLike]") -> Iterator[list[str]]:
             tmps.append(_temp_beside(p))
         yield list(tmps)
         for tmp, p in zip(tmps, paths):
+            os.chmod(tmp, _default_mode())
             os.replace(tmp, p)
     except BaseException:
         for tmp in tmps:

@@ -46,7 +46,8 @@ def binned_errors(pred_root: np.ndarray, gt_root: np.ndarray, clearance: np.ndar
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", type=Path, help="FIFA-layout directory with joints_3d_gt (e.g. data/synth/test)")
-    ap.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), metavar="INIT+REFINER")
+    ap.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), metavar="[LABEL=]INIT+REFINER[:WEIGHTS]",
+                    help="pipelines to compare; WEIGHTS: a refiner weights file instead of the shipped one")
     ap.add_argument("--max-sequences", type=int, default=None)
     ap.add_argument("--figure", type=Path, default=None, help="write the error-vs-clearance plot here")
     args = ap.parse_args(argv)
@@ -57,9 +58,13 @@ def main(argv=None) -> int:
     clearance = np.concatenate([foot_clearance(s.joints_world_gt).ravel() for s in seqs])
     table = {}
     for row in args.rows:
-        init, _, ref = row.partition("+")
+        label, _, spec = row.rpartition("=")
+        init, _, ref = spec.partition("+")
+        ref, _, weights = ref.partition(":")
+        row = label or spec
         try:
-            pipe = Pipeline(initializer=init, refiner=ref or "none")
+            pipe = Pipeline(initializer=init, refiner=ref or "none",
+                            refiner_config={"weights": weights} if weights else {})
             roots = [pipe.process(s).root_world.reshape(-1, 3) for s in tqdm(seqs, desc=row, leave=False)]
         except FieldsdkError as exc:
             print(f"skipped {row}: {exc}", file=sys.stderr)

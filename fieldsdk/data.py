@@ -104,9 +104,9 @@ class Cameras(_ArrayModel):
     def _check(self) -> "Cameras":
         T = self.K.shape[0] if self.K.ndim == 3 else None
         _check_shape(self.K, "cameras.K", (T, 3, 3), "(T, 3, 3)")
-        _check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3)")
-        _check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3)")
-        _check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2)")
+        _check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3) as cameras.K has")
+        _check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3) as cameras.K has")
+        _check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2), T as cameras.K has")
         for name in ("K", "R", "t", "dist"):
             arr = getattr(self, name)
             bad = ~np.isfinite(arr)
@@ -196,9 +196,9 @@ class Observations(_ArrayModel):
         if T == 0:
             raise InputError("expected at least one frame, got 0", field="observations.boxes")
         _check_shape(self.keypoints_2d, "observations.keypoints_2d", (T, N, NUM_JOINTS, 2),
-                     f"(T={T}, N={N}, 25, 2)")
+                     f"(T={T}, N={N}, 25, 2) as observations.boxes has")
         _check_shape(self.pose_3d, "observations.pose_3d", (T, N, NUM_JOINTS, 3),
-                     f"(T={T}, N={N}, 25, 3)")
+                     f"(T={T}, N={N}, 25, 3) as observations.boxes has")
         for name in ("boxes", "keypoints_2d", "pose_3d"):
             arr = getattr(self, name)
             bad = np.isinf(arr)
@@ -223,7 +223,8 @@ class Observations(_ArrayModel):
             self.joint_valid = finite
         else:
             jv = np.asarray(self.joint_valid)
-            _check_shape(jv, "observations.joint_valid", (T, N, NUM_JOINTS), f"(T={T}, N={N}, 25)")
+            _check_shape(jv, "observations.joint_valid", (T, N, NUM_JOINTS),
+                         f"(T={T}, N={N}, 25) as observations.boxes has")
             if jv.dtype != bool:
                 try:
                     flags = jv.astype(np.float64)

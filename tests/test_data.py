@@ -270,7 +270,8 @@ def test_property_constructors_raise_only_input_errors(seq, data):
         else:
             Observations(**{**obs_kw(seq), which: value})
     except InputError as exc:
-        assert exc.field and exc.field.endswith(which) and "\n" not in str(exc)
+        # the replaced field is named, as the field or as the one whose shape the others must match
+        assert exc.field and (exc.field.endswith(which) or f".{which} has" in str(exc)) and "\n" not in str(exc)
 
 
 def test_sequence_accepts_lists_and_checks_pitch_points(seq):

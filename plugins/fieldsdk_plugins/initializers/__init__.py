@@ -54,6 +54,8 @@ class ContactAware(Initializer):
 
     Frames whose ground distance bumps away from the camera get their foot moved back along
     its own ray onto the track's robust local-line baseline (see :mod:`fieldsdk.contact`).
+    For geometry-only use: with a learned refiner keep ``ray-ground`` (on simulated data the
+    TCN undoes jumps better from ray-ground roots; docs/accuracy.md, airborne players).
     """
 
     name = "contact-aware"

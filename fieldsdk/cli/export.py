@@ -31,9 +31,8 @@ from .common import read_json_object
 def export(results, fmt, out, video, include_absent, coordinates, teams) -> None:
     """Export RESULTS (result .npz files of `fieldsdk run`) to another tool's format."""
     from .. import export as ex
-    from ..io.outputs import read_result
+    from ..io.outputs import attach_ground_truth, read_result
     from ..pipeline import Pipeline
-    from ..io.outputs import attach_ground_truth
 
     loaded = [read_result(p) for p in results]
     if video is not None:

@@ -32,7 +32,6 @@ def _temp_beside(target: Path) -> str:
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
     os.close(fd)
-    os.chmod(tmp, _default_mode())   # mkstemp makes 0600; outputs should be ordinary files
     return tmp
 
 
@@ -47,7 +46,9 @@ def atomic_path(target: str | os.PathLike) -> Iterator[str]:
     tmp = _temp_beside(target)
     try:
         yield tmp
-        os.chmod(tmp, _default_mode())   # again: some writers (safetensors) recreate the file as 0600
+        # mkstemp makes 0600, and some writers (safetensors) recreate the file so: set the
+        # ordinary mode once the writer is done
+        os.chmod(tmp, _default_mode())
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

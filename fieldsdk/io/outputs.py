@@ -181,11 +181,6 @@ def read_submission(path: Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-__all__ = ["FORMATS", "result_arrays", "result_metadata", "write_npz", "write_json",
-           "write_fifa_submission", "write_result", "write_results", "read_result_npz",
-           "read_result", "read_submission"]
-
-
 def attach_ground_truth(result: "Result", sequence) -> "Result":
     """``result`` with the ground truth (and player ids) of ``sequence``, checking they belong together."""
     T, N = sequence.observations.shape
@@ -204,3 +199,8 @@ def is_result_file(path: str | Path) -> bool:
         return False
     with np.load(path, allow_pickle=False) as z:
         return "joints_world" in z.files
+
+
+__all__ = ["FORMATS", "result_arrays", "result_metadata", "write_npz", "write_json",
+           "write_fifa_submission", "write_result", "write_results", "read_result_npz",
+           "read_result", "read_submission", "attach_ground_truth", "is_result_file"]

@@ -53,11 +53,9 @@ def hip_ray_at_height(seq, height: np.ndarray) -> np.ndarray:
     kp = seq.observations.keypoints_2d
     hip = torch.as_tensor(0.5 * (kp[..., 9, :] + kp[..., 12, :]))
     dirs, _ = geo.pixel_rays(hip, torch.as_tensor(cams.K), torch.as_tensor(cams.dist))
-    R, t = torch.as_tensor(cams.R), torch.as_tensor(cams.t)
-    d = torch.einsum("tji,tnj->tni", R, dirs).numpy()                     # world directions
-    C = geo.camera_center(R, t).numpy()[:, None]
-    lam = (height - C[..., 2]) / d[..., 2]
-    return C + lam[..., None] * d
+    q_world, _, _ = geo.intersect_ground(dirs, torch.as_tensor(cams.R), torch.as_tensor(cams.t),
+                                         height=torch.as_tensor(height))
+    return q_world.numpy()
 
 
 def main(argv=None) -> None:
@@ -86,7 +84,7 @@ def main(argv=None) -> None:
         for s in (4, 8):
             add(f"hip ray at the TRUE root height, smoothed sigma={s}", smooth_tracks(hip, hv, s), gt, ok)
     print(f"\nReference estimators on {args.data} (our simulator's data; cm)\n")
-    print(f"| estimator | root error mean | median | player-frames |\n| --- | ---: | ---: | ---: |")
+    print("| estimator | root error mean | median | player-frames |\n| --- | ---: | ---: | ---: |")
     for label, parts in errs.items():
         e = np.concatenate(parts) * 100
         print(f"| {label} | {e.mean():.2f} | {np.median(e):.2f} | {e.size:,} |")

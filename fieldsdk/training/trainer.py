@@ -61,7 +61,7 @@ def evaluate_split(model: RefinerModel, data: SplitData, batch_size: int = 256) 
             "player_frames": int(m.sum())}
 
 
-# -- checkpoints -------------------------------------------------------------------------------
+# -- learning rate -----------------------------------------------------------------------------
 def learning_rate(o, step: int, total_steps: int) -> float:
     """The learning rate of optimizer step ``step`` (0-based) of ``total_steps`` under ``o.schedule``."""
     if o.schedule == "constant":
@@ -73,6 +73,7 @@ def learning_rate(o, step: int, total_steps: int) -> float:
     return o.lr * (o.min_lr_ratio + (1.0 - o.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
 
 
+# -- checkpoints -------------------------------------------------------------------------------
 def _save_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
     tensors = {f"net.{k}": v for k, v in model.net.state_dict().items()}
     sd = opt.state_dict()

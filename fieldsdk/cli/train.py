@@ -13,7 +13,7 @@ from fieldsdk.io.atomic import atomic_path
 
 
 @click.command()
-@click.argument("data", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("data", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--config", "config", default="tcn", show_default=True,
               help="TOML training config, or a built-in name (mlp, tcn, transformer, tcn_direct)")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
@@ -24,16 +24,19 @@ from fieldsdk.io.atomic import atomic_path
 @click.option("--install", type=click.Path(dir_okay=False, path_type=Path),
               help="also copy the selected model here (e.g. fieldsdk/refiners/shipped/tcn.safetensors)")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def train(data: Path, config: str, out: Path, sets: tuple[str, ...], resume: bool, install: Path | None,
+def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...], resume: bool, install: Path | None,
           quiet: bool) -> None:
-    """Train a refiner on DATA (a root with train/ and val/ FIFA-layout directories with joints_3d_gt)."""
+    """Train a refiner on DATA (a root with train/ and val/ FIFA-layout directories with joints_3d_gt).
+
+    Several roots pool their splits (e.g. clips on the operator camera and on real camera rigs).
+    """
     import shutil
 
     from fieldsdk.training import load_config
     from fieldsdk.training import train as run_training
 
     cfg = load_config(config, parse_key_values(sets, "--set"))
-    summary = run_training(cfg, data, out, resume=resume, progress=not quiet, log=click.echo)
+    summary = run_training(cfg, list(data), out, resume=resume, progress=not quiet, log=click.echo)
     click.echo(json.dumps(summary, indent=1))
     if install is not None:
         with atomic_path(install) as tmp:       # never a half-copied weights file under that name

@@ -58,7 +58,7 @@ class OptimConfig(_Strict):
 class DataConfig(_Strict):
     train: str = "train"
     val: str = "val"
-    max_sequences: int | None = Field(None, ge=1, description="use at most this many training sequences")
+    max_sequences: int | None = Field(None, ge=1, description="use at most this many training sequences (per data root)")
     max_val_sequences: int | None = Field(None, ge=1)
     frame_stride: int = Field(1, ge=1, description="use every k-th training window (thins the data)")
 

@@ -16,7 +16,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -26,10 +26,13 @@ from fieldsdk.core.errors import WeightsError
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model, load_tensors, save_model, save_tensors
+from fieldsdk.training.init_weights import narrow_features
 from fieldsdk.training.config import TrainConfig
 from fieldsdk.refiners.precision import resolve_bf16
 from fieldsdk.training.dataset import SplitData, build_split, load_split_sequences
 from fieldsdk.training.distributed import from_env, wrap
+
+DataRoots = str | Path | Sequence[str | Path]
 from fieldsdk.training.losses import anchored_root, refiner_loss
 
 
@@ -141,30 +144,48 @@ def initial_model(cfg: TrainConfig) -> RefinerModel | None:
     m = load_model(path, arch=cfg.arch)
     s = m.spec
     for name, mine, theirs in (("mode", cfg.mode, s.mode), ("initializer", cfg.initializer, s.initializer),
-                               ("features", cfg.features, s.features), ("window", cfg.window, s.window)):
+                               ("window", cfg.window, s.window)):
         if mine != theirs:
             raise WeightsError(f"{cfg.init_weights}: init_weights has {name} {theirs!r}, the config {mine!r}")
-    return m
+    try:    # fewer feature groups than the weights were trained on: cut the input layer to them
+        return narrow_features(m, cfg.features)
+    except WeightsError as exc:
+        raise WeightsError(f"{cfg.init_weights}: {exc}") from None
 
 
-def prepare_data(cfg: TrainConfig, data_root: str | Path, progress: bool = True):
-    """Train and val :class:`SplitData` and the statistics (from train only)."""
+def data_roots(data_root: DataRoots) -> list[Path]:
+    """One data root or several, as a list of paths."""
+    return [Path(data_root)] if isinstance(data_root, (str, Path)) else [Path(r) for r in data_root]
+
+
+def _split_sequences(data_root: DataRoots, split: str, max_sequences: int | None) -> list:
+    """The split's sequences of every root, in the order given (``max_sequences`` per root)."""
+    return [s for r in data_roots(data_root) for s in load_split_sequences(r, split, max_sequences)]
+
+
+def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
+    """Train and val :class:`SplitData` and the statistics (from train only).
+
+    ``data_root`` is one root with train/ and val/ splits or several, whose splits are pooled
+    (e.g. clips on the operator camera beside clips on the real camera rigs).
+    """
     kw = dict(initializer=cfg.initializer, initializer_config=cfg.initializer_config, features=cfg.features,
               mode=cfg.mode, window=cfg.window, stride=cfg.stride, progress=progress)
-    tr_seqs = load_split_sequences(data_root, cfg.data.train, cfg.data.max_sequences)
+    tr_seqs = _split_sequences(data_root, cfg.data.train, cfg.data.max_sequences)
     init = initial_model(cfg)
     stats = {} if init is None else {"feature_stats": init.spec.feature_stats, "target_stats": init.spec.target_stats}
     train, fstats, tstats = build_split(tr_seqs, window_stride=cfg.data.frame_stride, name="train", **stats, **kw)
-    va_seqs = load_split_sequences(data_root, cfg.data.val, cfg.data.max_val_sequences)
+    va_seqs = _split_sequences(data_root, cfg.data.val, cfg.data.max_val_sequences)
     val, _, _ = build_split(va_seqs, feature_stats=fstats, target_stats=tstats, name="val", **kw)
-    train.description["root"] = val.description["root"] = str(Path(data_root))
+    roots = [str(r) for r in data_roots(data_root)]
+    train.description["root"] = val.description["root"] = roots[0] if len(roots) == 1 else roots
     return train, val, fstats, tstats
 
 
-def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: bool = False,
+def train(cfg: TrainConfig, data_root: DataRoots, out: str | Path, *, resume: bool = False,
           progress: bool = True, log: Callable[[str], None] = print,
           data: tuple | None = None) -> dict[str, Any]:
-    """Train ``cfg`` on ``data_root`` (train/ and val/ splits), writing to ``out``.
+    """Train ``cfg`` on ``data_root`` (train/ and val/ splits; or several roots, pooled), writing to ``out``.
 
     Returns a summary: best epoch, its validation metrics, throughput, paths. ``data``
     may pass pre-built ``prepare_data`` output (tests, sweeps).
@@ -180,7 +201,7 @@ def train(cfg: TrainConfig, data_root: str | Path, out: str | Path, *, resume: b
         raise
 
 
-def _train(cfg: TrainConfig, data_root: str | Path, out: Path, *, resume: bool, progress: bool,
+def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, progress: bool,
            log: Callable[[str], None], data: tuple | None) -> dict[str, Any]:
     ctx = from_env(cfg.device)
     if not ctx.is_main:

@@ -1,0 +1,79 @@
+"""Training inputs: several data roots pooled, and fine-tuning with fewer feature groups."""
+
+import numpy as np
+import pytest
+import torch
+
+from fieldsdk import WeightsError
+from fieldsdk.refiners.features import FeatureConfig, FeatureStats
+from fieldsdk.refiners.model import ModelSpec, RefinerModel, TargetStats
+from fieldsdk.training import load_config, prepare_data, train
+from fieldsdk.training.init_weights import feature_columns, narrow_features
+from fieldsdk.refiners.weights import load_model
+
+from refiner_data import write_data_root
+
+TINY = {"net": {"channels": 16, "blocks": 1, "head_hidden": 8}, "optim.batch_size": 8, "optim.lr": 3e-3}
+
+
+def _model(arch: str, features: FeatureConfig) -> RefinerModel:
+    F = features.size
+    spec = ModelSpec(arch=arch, features=features,
+                     feature_stats=FeatureStats(mean=list(np.linspace(-1, 1, F)), std=list(np.linspace(1, 2, F))),
+                     target_stats=TargetStats(mean=[0.0] * 3, std=[1.0] * 3))
+    torch.manual_seed(0)
+    return RefinerModel.create(spec)
+
+
+class TestNarrowFeatures:
+    def test_columns_follow_the_groups(self):
+        full, no_pitch = FeatureConfig(), FeatureConfig(pitch=False, box=False)
+        cols = feature_columns(full, no_pitch)
+        assert len(cols) == no_pitch.size == 370 - 150 - 5
+        s = full.slices()
+        assert not set(cols) & set(range(s["pitch"].start, s["pitch"].stop))
+        assert not set(cols) & set(range(s["box"].start, s["box"].stop))
+        assert list(cols) == sorted(cols)
+
+    @pytest.mark.parametrize("arch", ["mlp", "tcn", "transformer"])
+    def test_equals_the_full_model_with_dropped_groups_at_their_mean(self, arch):
+        full_cfg = FeatureConfig(joint_mask=arch != "transformer")
+        m = _model(arch, full_cfg)
+        x = torch.randn(2, 41, full_cfg.size)
+        mask = torch.ones(2, 41, dtype=torch.bool)
+        target = FeatureConfig(joint_mask=full_cfg.joint_mask, pitch=False)
+        x0 = x.clone()
+        s = full_cfg.slices()["pitch"]
+        x0[..., s] = 0.0                 # standardised features at the training mean
+        ref = m.predict_windows(x0, mask)
+        n = narrow_features(m, target)
+        cols = torch.from_numpy(feature_columns(full_cfg, target))
+        got = n.predict_windows(x[..., cols], mask)
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+        assert n.spec.features == target and len(n.spec.feature_stats.mean) == target.size
+        assert n.spec.feature_stats.mean == [m.spec.feature_stats.mean[i] for i in cols.tolist()]
+
+    def test_a_group_the_weights_lack_is_refused(self):
+        m = _model("mlp", FeatureConfig(pitch=False))
+        with pytest.raises(WeightsError, match="without the feature group.*pitch"):
+            narrow_features(m, FeatureConfig())
+
+
+def test_fine_tuning_without_a_group_and_on_pooled_roots(tmp_path):
+    a = write_data_root(tmp_path / "a")
+    b = write_data_root(tmp_path / "b", sizes=(("train", 2), ("val", 1), ("test", 1)))
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 2})
+    tr_a, _, _, _ = prepare_data(cfg, a, progress=False)
+    tr_ab, va_ab, _, _ = prepare_data(cfg, [a, b], progress=False)
+    assert tr_ab.description["player_frames"] > tr_a.description["player_frames"]
+    assert tr_ab.description["root"] == [str(a), str(b)]
+    first = train(cfg, [a, b], tmp_path / "full", progress=False, log=lambda m: None)
+    msgs = []
+    cfg2 = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 2,
+                               "features.pitch": False, "init_weights": first["model"]})
+    s = train(cfg2, [a, b], tmp_path / "narrow", progress=False, log=msgs.append)
+    m = load_model(s["model"])
+    assert m.spec.features.size == 220 and any("fine-tuning from" in x for x in msgs)
+    cfg3 = load_config("tcn", {**TINY, "optim.epochs": 1, "init_weights": s["model"]})
+    with pytest.raises(WeightsError, match="without the feature group"):
+        train(cfg3, a, tmp_path / "wider", progress=False, log=lambda m: None)

@@ -46,9 +46,11 @@ def test_finetune_with_another_net_size_is_a_clear_error(tmp_path, base):
                               "optim.epochs": 1, "optim.steps_per_epoch": 1, "init_weights": str(path)})
     with pytest.raises(WeightsError, match="does not fit the config's net"):
         train(cfg, root, tmp_path / "bad", progress=False, log=lambda m: None)
-    cfg = load_config("tcn", {**TINY, "features.pitch": False, "init_weights": str(path)})
-    with pytest.raises(WeightsError, match="features"):
-        train(cfg, root, tmp_path / "bad2", progress=False, log=lambda m: None)
+    # fewer feature groups than the weights: their input layer is cut to the groups kept
+    cfg = load_config("tcn", {**TINY, "features.pitch": False, "optim.epochs": 1, "optim.steps_per_epoch": 1,
+                              "init_weights": str(path)})
+    narrowed = initial_model(cfg)
+    assert narrowed.spec.features.size == 220 and len(narrowed.spec.feature_stats.std) == 220
 
 
 def test_generalisation_configs_load():
@@ -56,7 +58,7 @@ def test_generalisation_configs_load():
     assert not g.features.pitch and g.optim.batch_size == 256 and g.loss.velocity == 0.1
     assert g.loss.consistency == 0 and g.loss.reprojection == 0
     f = load_config("tcn_finetune")
-    assert str(f.init_weights) == "tcn" and f.features.pitch and f.optim.batch_size == 256
+    assert str(f.init_weights) == "tcn_paper" and f.features.pitch and f.optim.batch_size == 256
 
 
 def test_init_weights_by_shipped_name():

@@ -77,3 +77,24 @@ def test_fine_tuning_without_a_group_and_on_pooled_roots(tmp_path):
     cfg3 = load_config("tcn", {**TINY, "optim.epochs": 1, "init_weights": s["model"]})
     with pytest.raises(WeightsError, match="without the feature group"):
         train(cfg3, a, tmp_path / "wider", progress=False, log=lambda m: None)
+
+
+def test_airborne_windows_are_oversampled(tmp_path):
+    from fieldsdk.training.dataset import SplitData
+    air = torch.zeros(100, dtype=torch.bool)
+    air[40:45] = True
+    windows = torch.arange(100).unfold(0, 10, 10)          # 10 windows of 10 frames; window 4 is airborne
+    d = SplitData({"airborne": air}, windows, torch.ones_like(windows, dtype=torch.bool))
+    assert d.window_weights(1.0) is None
+    w = d.window_weights(5.0)
+    assert w[4] == 5.0 and (np.delete(w, 4) == 1.0).all()
+    none_air = SplitData({"airborne": torch.zeros(100, dtype=torch.bool)}, windows, d.unique)
+    assert none_air.window_weights(5.0) is None
+    # and the trainer logs and uses it on real split data (the toy clips jump now and then or not at all)
+    root = write_data_root(tmp_path / "a")
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 2, "data.airborne_weight": 4.0})
+    tr, _, _, _ = prepare_data(cfg, root, progress=False)
+    assert tr.arrays["airborne"].dtype == torch.bool and len(tr.arrays["airborne"]) == len(tr.arrays["x"])
+    msgs = []
+    train(cfg, root, tmp_path / "run", progress=False, log=msgs.append)
+    assert any("airborne windows sampled 4x" in m for m in msgs) == bool(tr.window_weights(4.0) is not None)

@@ -40,6 +40,10 @@ def root_of(joints: np.ndarray) -> np.ndarray:
     return 0.5 * (joints[..., R_HIP, :] + joints[..., L_HIP, :])
 
 
+#: a player-frame is airborne when its lowest true foot joint is higher than this (metres)
+AIRBORNE_M = 0.20
+
+
 def foot_clearance(joints_world: np.ndarray) -> np.ndarray:
     """Height above the pitch of the lowest foot joint of world joints ``(*, 25, 3)`` -> ``(*)``."""
     return joints_world[..., list(FOOT_JOINTS), 2].min(-1)

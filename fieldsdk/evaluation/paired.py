@@ -17,13 +17,12 @@ from typing import Any, Mapping
 import numpy as np
 from tqdm.auto import tqdm
 
-from fieldsdk.core.joints import foot_clearance, root_of
+from fieldsdk.core.joints import AIRBORNE_M, foot_clearance, root_of
 from fieldsdk.evaluation.intervals import Interval, cluster_bootstrap_mean, paired_difference
 from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.pipeline import Pipeline, assemble_result
 
 #: Lowest true foot joint above this (metres): the player-frame counts as airborne.
-AIRBORNE_M = 0.20
 
 
 @dataclass

@@ -61,6 +61,9 @@ class DataConfig(_Strict):
     max_sequences: int | None = Field(None, ge=1, description="use at most this many training sequences (per data root)")
     max_val_sequences: int | None = Field(None, ge=1)
     frame_stride: int = Field(1, ge=1, description="use every k-th training window (thins the data)")
+    airborne_weight: float = Field(1.0, ge=1.0, description=(
+        "sample training windows with an airborne frame (lowest true foot > 20 cm) this many times more "
+        "often (1: uniform)"))
 
 
 class TrainConfig(_Strict):

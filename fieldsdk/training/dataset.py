@@ -21,14 +21,14 @@ from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.refiners.features import FeatureConfig, FeatureStats, sequence_features
 from fieldsdk.io.fifa import read_sequence, sequence_names
-from fieldsdk.core.joints import root_of
+from fieldsdk.core.joints import AIRBORNE_M, foot_clearance, root_of
 from fieldsdk.refiners.model import TargetStats
 from fieldsdk.registry import get_registry
 from fieldsdk.refiners.windows import track_windows
 
 #: per player-frame arrays a batch gathers (name -> trailing shape)
 FIELDS = ("x", "in_mask", "tgt_mask", "init", "gt_root", "gt_joints", "gt_jmask", "pose3d", "kp2d",
-          "jvalid", "K", "dist")
+          "jvalid", "K", "dist", "airborne")
 
 
 @dataclass
@@ -46,6 +46,18 @@ class SplitData:
     @property
     def player_frames(self) -> int:
         return int(self.arrays["tgt_mask"].sum())
+
+    def window_weights(self, airborne_weight: float = 1.0) -> np.ndarray | None:
+        """Sampling weight per window: ``airborne_weight`` where a frame of it is airborne, else 1.
+
+        None when every weight is 1 (uniform sampling).
+        """
+        if airborne_weight == 1.0:
+            return None
+        air = self.arrays["airborne"][self.windows].any(-1).numpy()
+        if not air.any():
+            return None
+        return np.where(air, airborne_weight, 1.0)
 
     def batch(self, idx: np.ndarray | torch.Tensor) -> dict[str, torch.Tensor]:
         """Window batch: every field gathered to ``(B, L, ...)``, plus ``unique``."""
@@ -108,6 +120,7 @@ def sequence_arrays(seq: Sequence, initializer, features: FeatureConfig) -> dict
         "kp2d": flat(np.where(jv[..., None], o.keypoints_2d, 0.0)).astype(f32), "jvalid": flat(jv),
         "K": np.repeat(c.K[:, None], N, 1).reshape(T * N, 3, 3).astype(f32),
         "dist": np.repeat(c.dist[:, None], N, 1).reshape(T * N, 2).astype(f32),
+        "airborne": flat(np.nan_to_num(foot_clearance(seq.joints_world_gt), nan=0.0) > AIRBORNE_M),
         "_valid_tn": in_mask,
     }
 

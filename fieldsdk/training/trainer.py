@@ -246,6 +246,11 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     mean, std = torch.tensor(tstats.mean, device=ctx.device), torch.tensor(tstats.std, device=ctx.device)
     residual = cfg.mode == "residual"
     n_win = len(train_data)
+    weights = train_data.window_weights(cfg.data.airborne_weight)
+    if weights is not None:
+        log(f"airborne windows sampled {cfg.data.airborne_weight:g}x as often "
+            f"({int((weights > 1).sum())} of {n_win} windows)")
+        weights = weights / weights.sum()
     steps = math.ceil(n_win / o.batch_size)
     if o.steps_per_epoch:
         steps = min(steps, o.steps_per_epoch)
@@ -257,7 +262,7 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
             log(f"early stopping: no better val root error for {o.patience} epochs")
             break
         rng = np.random.default_rng([cfg.seed, epoch])
-        order = rng.permutation(n_win)
+        order = rng.permutation(n_win) if weights is None else rng.choice(n_win, size=n_win, p=weights)
         torch.manual_seed(cfg.seed * 1000 + epoch)
         model.net.train()
         sums: dict[str, float] = {}

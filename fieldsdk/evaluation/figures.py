@@ -1,4 +1,4 @@
-"""PNG figures of the breakdowns (matplotlib, the ``plot`` extra): error vs covariate, per axis, per regime."""
+"""PNG figures of the breakdowns (matplotlib, the ``plot`` extra): error vs covariate, per axis, per regime, per family set."""
 
 from __future__ import annotations
 
@@ -106,6 +106,19 @@ def regime_figure(rg: dict[str, Any], path: Path, title_note: str = "") -> Path:
     ax.axhline(0, color="k", lw=0.6)
     ax.set_ylabel(f"gain over {rg['reference']} (cm)")
     ax.set_title(f"root error gain over {rg['reference']} per motion regime{title_note}", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+@_compact
+def cross_family_figure(series: dict[str, list[dict[str, float]]], sets: list[str], path: Path) -> Path:
+    """Root error per evaluation set (in-family and out-of-family), one bar per pipeline, with 95 % intervals."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(SIZE[0], 1.3 * len(sets)), SIZE[1]))
+    _interval_bars(ax, series, [s.replace(" + ", "\n+ ") for s in sets], nan_as_zero=True, fontsize=7)
+    ax.set_ylabel("root error (cm)")
+    ax.set_title("root error per set (* = out-of-family)", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)

@@ -5,7 +5,9 @@ correlated in time), so the resampling unit is the *cluster* (a sequence, or any
 caller passes): each bootstrap replicate draws clusters with replacement and recomputes the
 statistic over all their player-frames. For a difference between two methods evaluated on
 the same player-frames the replicate draws the clusters once for both (paired), so what
-they share cancels: "B − A = −3.1 cm [−4.0, −2.2]".
+they share cancels: "B − A = −3.1 cm [−4.0, −2.2]". Two *different* data sets (in-family vs a
+held-out family) share no player-frames; their difference and ratio resample each set's
+clusters on its own (:func:`independent_difference`, :func:`independent_ratio`).
 
 Shapes: ``values`` ``(M,)`` per player-frame (NaN = not evaluated, dropped), ``clusters``
 ``(M,)`` any hashable labels of the same length.
@@ -171,3 +173,79 @@ def paired_ratio_difference(num_a, den_a, num_b, den_b, clusters, *, n_boot: int
     a = (1 - level) / 2
     lo, hi = np.nanquantile(reps, [a, 1 - a])
     return Interval(float(sb.sum() / cb.sum() - sa.sum() / ca.sum()), float(lo), float(hi), level)
+
+
+def _sums_over(values: np.ndarray, clusters: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cluster sum and count of the finite ``values``, indexed by the sorted ``labels``."""
+    ok = np.isfinite(values)
+    idx = np.searchsorted(labels, clusters[ok])
+    k = len(labels)
+    return np.bincount(idx, weights=values[ok], minlength=k), np.bincount(idx, minlength=k).astype(float)
+
+
+def _interval(est: float, reps: np.ndarray, level: float) -> Interval:
+    a = (1 - level) / 2
+    if not np.isfinite(est) or not np.isfinite(reps).any():
+        return Interval(float(est), float("nan"), float("nan"), level)
+    lo, hi = np.nanquantile(reps, [a, 1 - a])
+    return Interval(float(est), float(lo), float(hi), level)
+
+
+def ratio_of_means(a, b, clusters, *, n_boot: int = N_BOOT, level: float = LEVEL, seed: int = 0) -> Interval:
+    """``mean(b) / mean(a)`` (each over its own finite values) on one data set, clusters resampled once for both.
+
+    For two methods on the same player-frames, or two subsets of them (``a`` grounded,
+    ``b`` airborne: NaN where a player-frame is not in the subset).
+    """
+    a = np.asarray(a, dtype=float).ravel()
+    b = np.asarray(b, dtype=float).ravel()
+    clusters = np.asarray(clusters).ravel()
+    if not (a.shape == b.shape == clusters.shape):
+        raise ValueError(f"a {a.shape}, b {b.shape} and clusters {clusters.shape} differ in shape")
+    labels = np.unique(clusters)
+    sa, na = _sums_over(a, clusters, labels)
+    sb, nb = _sums_over(b, clusters, labels)
+    if na.sum() == 0 or nb.sum() == 0 or sa.sum() == 0:
+        return Interval(float("nan"), float("nan"), float("nan"), level)
+    w = _replicate_weights(len(labels), n_boot, seed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        reps = ((w @ sb) / (w @ nb)) / ((w @ sa) / (w @ na))
+    return _interval((sb.sum() / nb.sum()) / (sa.sum() / na.sum()), reps, level)
+
+
+def _independent_means(a, clusters_a, b, clusters_b, n_boot: int, seed: int):
+    """Point means and bootstrap replicates of the means of two data sets, each resampled on its own."""
+    out = []
+    for i, (v, c) in enumerate(((a, clusters_a), (b, clusters_b))):
+        v = np.asarray(v, dtype=float).ravel()
+        c = np.asarray(c).ravel()
+        if v.shape != c.shape:
+            raise ValueError(f"values {v.shape} and clusters {c.shape} differ in shape")
+        s, n = _cluster_sums(v, c)
+        if n.sum() == 0:
+            return None
+        w = _replicate_weights(len(s), n_boot, seed + i)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out.append((s.sum() / n.sum(), (w @ s) / (w @ n)))
+    return out
+
+
+def independent_difference(a, clusters_a, b, clusters_b, *, n_boot: int = N_BOOT, level: float = LEVEL,
+                           seed: int = 0) -> Interval:
+    """``mean(b) − mean(a)`` of two different data sets (not paired): each one's clusters resampled on its own."""
+    m = _independent_means(a, clusters_a, b, clusters_b, n_boot, seed)
+    if m is None:
+        return Interval(float("nan"), float("nan"), float("nan"), level)
+    (ea, ra), (eb, rb) = m
+    return _interval(eb - ea, rb - ra, level)
+
+
+def independent_ratio(a, clusters_a, b, clusters_b, *, n_boot: int = N_BOOT, level: float = LEVEL,
+                      seed: int = 0) -> Interval:
+    """``mean(b) / mean(a)`` of two different data sets (not paired): each one's clusters resampled on its own."""
+    m = _independent_means(a, clusters_a, b, clusters_b, n_boot, seed)
+    if m is None or m[0][0] == 0:
+        return Interval(float("nan"), float("nan"), float("nan"), level)
+    (ea, ra), (eb, rb) = m
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _interval(eb / ea, rb / ra, level)

@@ -3,7 +3,9 @@
 :func:`player_frame_errors` runs each refiner, then each smoother on its output, on every
 sequence of a FIFA-layout directory with ground truth and keeps, per player-frame, the
 root error, the signed error along the camera's line of sight to the true root (depth
-bias: positive = placed too far), whether the player is airborne (lowest true foot joint
+bias: positive = placed too far), the signed error across it in the plane of the line of
+sight and the camera's x axis (lateral bias: positive = placed to the image's right, as
+:func:`fieldsdk.evaluation.metrics.ray_components` splits it), whether the player is airborne (lowest true foot joint
 above :data:`AIRBORNE_M`) and the sequence it belongs to (the bootstrap cluster).
 :func:`compare` turns two such records into a paired interval.
 """
@@ -32,6 +34,7 @@ class Errors:
 
     root: np.ndarray
     depth: np.ndarray
+    lateral: np.ndarray
     airborne: np.ndarray
     cluster: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
@@ -70,6 +73,9 @@ def player_frame_errors(data: str | Path, refiners: Mapping[str, tuple[str, Mapp
         gt_root = root_of(gt)
         sight = gt_root - seq.cameras.centers[:, None, :]
         sight = sight / np.linalg.norm(sight, axis=-1, keepdims=True)
+        right = np.broadcast_to(seq.cameras.R[:, None, 0, :], sight.shape)     # camera x axis, world frame
+        across = right - (right * sight).sum(-1, keepdims=True) * sight
+        across = across / np.linalg.norm(across, axis=-1, keepdims=True)
         air = (foot_clearance(gt) > AIRBORNE_M).ravel()
         cluster = np.full(gt_root.shape[0] * gt_root.shape[1], name, dtype=object)
         for r in refiners:
@@ -80,10 +86,11 @@ def player_frame_errors(data: str | Path, refiners: Mapping[str, tuple[str, Mapp
                 pipe = pipes[(r, s)]
                 res = assemble_result(seq, init, pipe.smoother_stage.smooth(seq, refined), pipe.describe())
                 d = root_of(res.joints_world.astype(np.float64)) - gt_root
-                acc[(r, s)].append((np.linalg.norm(d, axis=-1).ravel(), (d * sight).sum(-1).ravel(), air, cluster))
+                acc[(r, s)].append((np.linalg.norm(d, axis=-1).ravel(), (d * sight).sum(-1).ravel(),
+                                    (d * across).sum(-1).ravel(), air, cluster))
     out = {}
     for key, parts in acc.items():
-        cols = [np.concatenate([p[i] for p in parts]) for i in range(4)]
+        cols = [np.concatenate([p[i] for p in parts]) for i in range(5)]
         out[key] = Errors(*cols, meta={"refiner": refiners[key[0]], "smoother": smoothers[key[1]]})
     return out
 

@@ -1,0 +1,306 @@
+"""The cross-family protocol (issue 11): the observation-model families a refiner trains on, the held-out ones, the test sets.
+
+Each *kind* of upstream output has its families (:mod:`fieldsdk.synth.families`): 2D
+keypoints, relative 3D pose, boxes, the camera (the simulated ``operator`` or ``real`` FIFA
+camera rigs) and the motion (``procedural`` or ``mocap``, DeepMimic motion capture). A
+:class:`Protocol` names, per kind, the families used in training (a domain-randomised
+training set draws one per clip from them) and the held-out ones, and the evaluation sets:
+each set fixes one family per kind (or ``randomise`` over the training families) and is
+*out-of-family* when any of its families is held out. :func:`default_protocol` is the one
+``docs/accuracy.md`` measured. Real camera files and motion capture are optional
+(:func:`find_real_data`): sets that need them are skipped, with the reason, when absent.
+
+A protocol file is TOML of :class:`Protocol`::
+
+    [train]
+    family2d = ["independent", "heatmap"]
+    [held_out]
+    family2d = ["drift"]
+    [[sets]]
+    name = "drift"
+    seed = 21
+    family2d = "drift"
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from fieldsdk.core.errors import InputError
+from fieldsdk.synth.config import MotionConfig, NoiseConfig, SynthConfig
+from fieldsdk.synth.families import BOX_CONVENTIONS, FAMILIES_2D, FAMILIES_3D
+
+#: the families of each kind
+KINDS: dict[str, tuple[str, ...]] = {"family2d": FAMILIES_2D, "family3d": FAMILIES_3D, "box": BOX_CONVENTIONS,
+                                     "camera": ("operator", "real"), "motion": ("procedural", "mocap")}
+KIND_LABELS = {"family2d": "2D keypoints", "family3d": "relative 3D pose", "box": "boxes", "camera": "camera",
+               "motion": "motion"}
+#: the kinds the simulator can draw per clip (``randomise``); camera and motion are per data set
+NOISE_KINDS = ("family2d", "family3d", "box")
+RANDOMISE = "randomise"
+#: the real data: ``$FIELDSDK_SHARED_DATA``, default ``../shared/data`` (from the working directory)
+SHARED_DATA_ENV = "FIELDSDK_SHARED_DATA"
+CAMERAS_SUBDIR = Path("fifa-light-2026") / "cameras"
+MOTIONS_SUBDIR = Path("motions") / "deepmimic"
+HINT = f"pass --shared-data DIR or set {SHARED_DATA_ENV} to the real data directory"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _check_families(kind: str, names: list[str]) -> list[str]:
+    for n in names:
+        if n not in KINDS[kind]:
+            raise ValueError(f"unknown {KIND_LABELS[kind]} family '{n}' (known: {', '.join(KINDS[kind])})")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{KIND_LABELS[kind]}: a family is listed twice in {names}")
+    return names
+
+
+class TrainFamilies(_Strict):
+    """The families of each kind used in training (the ``randomise`` pools of the training set)."""
+
+    family2d: list[str] = Field(default_factory=lambda: ["independent", "heatmap"])
+    family3d: list[str] = Field(default_factory=lambda: ["orient-scale", "depth-scale", "orientation"])
+    box: list[str] = Field(default_factory=lambda: ["tight", "padded"])
+    camera: list[str] = Field(default_factory=lambda: ["operator"])
+    motion: list[str] = Field(default_factory=lambda: ["procedural"])
+
+    @field_validator(*KINDS)
+    @classmethod
+    def _known(cls, v: list[str], info) -> list[str]:
+        return _check_families(info.field_name, v)
+
+
+class HeldOutFamilies(_Strict):
+    """The families of each kind no training set sees."""
+
+    family2d: list[str] = Field(default_factory=lambda: ["drift"])
+    family3d: list[str] = Field(default_factory=lambda: ["bone-bias"])
+    box: list[str] = Field(default_factory=list)
+    camera: list[str] = Field(default_factory=lambda: ["real"])
+    motion: list[str] = Field(default_factory=lambda: ["mocap"])
+
+    @field_validator(*KINDS)
+    @classmethod
+    def _known(cls, v: list[str], info) -> list[str]:
+        return _check_families(info.field_name, v)
+
+
+class EvalSet(_Strict):
+    """One evaluation data set: a family per kind (unset: the first training family), its seed and size."""
+
+    name: str = Field(min_length=1)
+    seed: int
+    family2d: str | None = None
+    family3d: str | None = None
+    box: str | None = None
+    camera: str | None = None
+    motion: str | None = None
+    sequences: int | None = Field(None, ge=1, description="clips (unset: the protocol's)")
+    frames: int | None = Field(None, ge=2, description="frames per clip (unset: the protocol's)")
+
+    def family(self, kind: str) -> str:
+        value = getattr(self, kind)
+        assert value is not None, "resolved by Protocol"
+        return value
+
+
+class TrainingPlan(_Strict):
+    """The domain-randomised training set and the ``fieldsdk train`` run on it."""
+
+    sequences: int = Field(96, ge=3, description="clips, split match-disjoint into train/val/test")
+    frames: int = Field(500, ge=2)
+    seed: int = 31
+    clips_per_rig: int = Field(2, ge=1)
+    config: str = Field("tcn_finetune", description="training config (a built-in name or a TOML file)")
+    overrides: dict[str, Any] = Field(default_factory=lambda: {
+        "init_weights": "tcn_paper", "data.max_val_sequences": 6, "optim.batch_size": 128, "optim.lr": 3e-4,
+        "optim.steps_per_epoch": 100, "optim.epochs": 40, "optim.warmup_steps": 50, "optim.patience": 8,
+        "optim.time_limit_min": 42}, description="dotted-key overrides of the config (fieldsdk train --set)")
+
+
+class Protocol(_Strict):
+    """Training families, held-out families and evaluation sets; see the module docstring."""
+
+    train: TrainFamilies = Field(default_factory=TrainFamilies)
+    held_out: HeldOutFamilies = Field(default_factory=HeldOutFamilies)
+    sequences: int = Field(6, ge=1, description="clips per evaluation set")
+    frames: int = Field(500, ge=2, description="frames per clip of an evaluation set")
+    seed: int = Field(20, description="seed of the first derived set (each next one +1)")
+    sets: list[EvalSet] = Field(default_factory=list, description=(
+        "evaluation sets (empty: derived: in-family, randomised, one per held-out family, all held out)"))
+    training: TrainingPlan = Field(default_factory=TrainingPlan)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Protocol":
+        for kind in KINDS:
+            tr, ho = getattr(self.train, kind), getattr(self.held_out, kind)
+            if not tr:
+                raise ValueError(f"train.{kind}: needs at least one {KIND_LABELS[kind]} family")
+            both = sorted(set(tr) & set(ho))
+            if both:
+                raise ValueError(f"{kind}: {', '.join(both)} is both a training and a held-out family")
+            if kind not in NOISE_KINDS and len(tr) != 1:
+                raise ValueError(f"train.{kind}: the simulator uses one {kind} mode per data set, so training "
+                                 f"takes exactly one of {', '.join(KINDS[kind])} (got {tr})")
+        if not self.sets:
+            self.sets = self._derived_sets()
+        for s in self.sets:
+            for kind in KINDS:
+                v = getattr(s, kind)
+                if v is None:
+                    setattr(s, kind, getattr(self.train, kind)[0])
+                elif v == RANDOMISE and kind in NOISE_KINDS:
+                    continue
+                elif v not in getattr(self.train, kind) + getattr(self.held_out, kind):
+                    extra = f", or {RANDOMISE}" if kind in NOISE_KINDS else ""
+                    raise ValueError(
+                        f"set '{s.name}': {kind} '{v}' is neither a training family "
+                        f"({', '.join(getattr(self.train, kind))}) nor a held-out one "
+                        f"({', '.join(getattr(self.held_out, kind)) or 'none'}){extra}")
+        names = [s.name for s in self.sets]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"sets: the name {', '.join(dup)} is used twice")
+        if not any(not self.held_out_in(s) for s in self.sets):
+            raise ValueError("sets: needs an in-family set (every family among the training ones)")
+        return self
+
+    def _derived_sets(self) -> list[EvalSet]:
+        out = [EvalSet(name="in-family", seed=self.seed)]
+        if any(len(getattr(self.train, k)) > 1 for k in NOISE_KINDS):
+            out.append(EvalSet(name="randomised", seed=self.seed + 1,
+                               **{k: RANDOMISE for k in NOISE_KINDS if len(getattr(self.train, k)) > 1}))
+        held = [(k, f) for k in KINDS for f in getattr(self.held_out, k)]
+        out += [EvalSet(name=f, seed=self.seed + len(out) + i, **{k: f}) for i, (k, f) in enumerate(held)]
+        firsts = {k: getattr(self.held_out, k)[0] for k in KINDS if getattr(self.held_out, k)}
+        if len(firsts) > 1:
+            out.append(EvalSet(name="all held out", seed=self.seed + len(out), **firsts))
+        return out
+
+    # -- per set ------------------------------------------------------------------------------
+    def held_out_in(self, s: EvalSet) -> list[str]:
+        """``kind=family`` of each held-out family the set uses (empty: an in-family set)."""
+        return [f"{k}={s.family(k)}" for k in KINDS if s.family(k) in getattr(self.held_out, k)]
+
+    @property
+    def reference(self) -> EvalSet:
+        """The in-family set the others are compared with: ``in-family`` or the first in-family set."""
+        ins = [s for s in self.sets if not self.held_out_in(s)]
+        return next((s for s in ins if s.name == "in-family"), ins[0])
+
+    def size(self, s: EvalSet) -> tuple[int, int]:
+        """``(clips, frames)`` of a set."""
+        return s.sequences or self.sequences, s.frames or self.frames
+
+    def noise(self, families: dict[str, str]) -> NoiseConfig:
+        """The simulator's observation model for one family per noise kind (``randomise``: the training pools)."""
+        return NoiseConfig(family2d=families["family2d"], family3d=families["family3d"], box=families["box"],
+                           pool2d=self.train.family2d, pool3d=self.train.family3d, pool_box=self.train.box)
+
+    def synth_config(self, families: dict[str, str], frames: int, real: "RealData") -> SynthConfig:
+        """The complete simulator config of a data set with these families (real data paths resolved)."""
+        cfg = SynthConfig(frames=frames, noise=self.noise(families))
+        if families["camera"] == "real":
+            cfg.cameras_dir = real.require("cameras")
+        if families["motion"] == "mocap":
+            cfg.motion = MotionConfig(source="mocap", motions_dir=real.require("motions"))
+        return cfg
+
+    def training_families(self) -> dict[str, str]:
+        """The training set's families: ``randomise`` over each pool of more than one family."""
+        return {k: (RANDOMISE if k in NOISE_KINDS and len(getattr(self.train, k)) > 1 else getattr(self.train, k)[0])
+                for k in KINDS}
+
+    def quick(self) -> "Protocol":
+        """The same protocol on tiny data and a few training steps (``--quick``)."""
+        sets = [s.model_copy(update={"sequences": None, "frames": None}) for s in self.sets]
+        training = self.training.model_copy(update={
+            "sequences": 6, "frames": 60, "overrides": {
+                **self.training.overrides, "data.max_val_sequences": 1, "optim.batch_size": 32,
+                "optim.steps_per_epoch": 2, "optim.epochs": 1, "optim.warmup_steps": 0,
+                "optim.time_limit_min": None}})
+        return self.model_copy(update={"sequences": 2, "frames": 60, "sets": sets, "training": training})
+
+
+def default_protocol() -> Protocol:
+    """The protocol of ``docs/accuracy.md`` (cross-family generalisation), its seeds included."""
+    return Protocol(sets=[
+        EvalSet(name="in-family", seed=8),
+        EvalSet(name="randomised", seed=12, family2d=RANDOMISE, family3d=RANDOMISE, box=RANDOMISE),
+        EvalSet(name="drift", seed=21, family2d="drift"),
+        EvalSet(name="bone-bias", seed=22, family3d="bone-bias"),
+        EvalSet(name="padded", seed=23, box="padded"),
+        EvalSet(name="all held out + real rigs + mocap", seed=25, family2d="drift", family3d="bone-bias",
+                box="padded", camera="real", motion="mocap"),
+    ])
+
+
+def load_protocol(path: str | Path | None) -> Protocol:
+    """A protocol from a TOML file (None: :func:`default_protocol`), errors naming the file and field."""
+    if path is None:
+        return default_protocol()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise InputError(f"cannot read the protocol ({exc.strerror or exc})", file=str(p)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML ({exc})", file=str(p)) from None
+    return validate_protocol(data, source=str(p))
+
+
+def validate_protocol(data: dict[str, Any], source: str | None = None) -> Protocol:
+    """:class:`Protocol` from a dict, a pydantic error turned into one :class:`InputError` line."""
+    try:
+        return Protocol.model_validate(data)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        msg = str(e["msg"]).removeprefix("Value error, ")
+        where = ".".join(str(x) for x in e["loc"]) or None
+        raise InputError(msg, file=source, field=where) from None
+
+
+@dataclass(frozen=True)
+class RealData:
+    """Where the real camera files and motion capture are, and why a missing part is missing."""
+
+    root: Path
+    cameras: Path | None
+    motions: Path | None
+    missing: dict[str, str] = field(default_factory=dict)
+
+    def require(self, part: str) -> Path:
+        path = getattr(self, part)
+        if path is None:
+            raise InputError(f"{self.missing[part]} ({HINT})")
+        return path
+
+    def why_not(self, families: dict[str, str]) -> str | None:
+        """Why a data set with these families cannot be made here (None: it can)."""
+        need = [p for p, ok in (("cameras", families["camera"] == "real"), ("motions", families["motion"] == "mocap"))
+                if ok and getattr(self, p) is None]
+        if not need:
+            return None
+        return "; ".join(self.missing[p] for p in need) + f" ({HINT})"
+
+
+def find_real_data(shared: str | Path | None = None) -> RealData:
+    """The real data directory: ``shared``, else ``$FIELDSDK_SHARED_DATA``, else ``../shared/data``."""
+    root = Path(shared if shared is not None else os.environ.get(SHARED_DATA_ENV) or Path("..") / "shared" / "data")
+    cams, mocap = root / CAMERAS_SUBDIR, root / MOTIONS_SUBDIR
+    missing = {}
+    if not any(cams.glob("*.npz")):
+        missing["cameras"] = f"no real FIFA camera files (*.npz) under {cams}"
+    if not any(mocap.glob("*.txt")):
+        missing["motions"] = f"no DeepMimic motion-capture clips (*.txt) under {mocap}"
+    return RealData(root, None if "cameras" in missing else cams.resolve(),
+                    None if "motions" in missing else mocap.resolve(), missing)

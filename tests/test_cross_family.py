@@ -1,0 +1,272 @@
+"""``fieldsdk study --cross-family``: the protocol, resumable data, the report's numbers and targets, real data optional."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from fieldsdk.cli import cli
+from fieldsdk.core.errors import InputError
+from fieldsdk.evaluation.cross_family.study import ensure_dataset, parse_model
+from fieldsdk.evaluation.cross_family.protocol import (KINDS, Protocol, default_protocol, find_real_data,
+                                                       load_protocol, validate_protocol)
+from fieldsdk.evaluation.cross_family.report import TARGETS
+from fieldsdk.evaluation.intervals import independent_difference, independent_ratio, ratio_of_means
+from fieldsdk.evaluation.paired import player_frame_errors
+
+
+# -- the protocol -----------------------------------------------------------------------------------
+def test_default_protocol_is_the_documented_one():
+    p = default_protocol()
+    assert p.train.family2d == ["independent", "heatmap"]
+    assert p.train.family3d == ["orient-scale", "depth-scale", "orientation"]
+    assert p.train.box == ["tight", "padded"]
+    assert (p.held_out.family2d, p.held_out.family3d, p.held_out.camera, p.held_out.motion) == \
+        (["drift"], ["bone-bias"], ["real"], ["mocap"])
+    seeds = {s.name: s.seed for s in p.sets}
+    assert seeds == {"in-family": 8, "randomised": 12, "drift": 21, "bone-bias": 22, "padded": 23,
+                     "all held out + real rigs + mocap": 25}
+    assert p.reference.name == "in-family"
+    assert [s.name for s in p.sets if p.held_out_in(s)] == ["drift", "bone-bias", "all held out + real rigs + mocap"]
+    assert p.training_families() == {"family2d": "randomise", "family3d": "randomise", "box": "randomise",
+                                     "camera": "operator", "motion": "procedural"}
+    assert p.training.seed == 31 and p.training.sequences == 96 and p.training.config == "tcn_finetune"
+
+
+def test_unknown_family_is_a_clear_error_naming_the_known_ones(tmp_path):
+    with pytest.raises(InputError) as exc:
+        validate_protocol({"held_out": {"family2d": ["wobble"]}})
+    msg = str(exc.value)
+    assert "held_out.family2d" in msg and "'wobble'" in msg and "independent, heatmap, drift" in msg
+    f = tmp_path / "p.toml"
+    f.write_text('[[sets]]\nname = "x"\nseed = 1\nbox = "loose"\n')
+    with pytest.raises(InputError, match=r"p\.toml.*box 'loose' is neither a training family \(tight, padded\)"):
+        load_protocol(f)
+    res = CliRunner().invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--protocol", str(f)])
+    assert res.exit_code == 1 and "Traceback" not in res.output and "box 'loose'" in res.output
+
+
+@pytest.mark.parametrize("data, expected", [
+    ({"train": {"family2d": ["drift"]}}, "drift is both a training and a held-out family"),
+    ({"train": {"camera": ["operator", "real"]}, "held_out": {"camera": []}}, "exactly one of operator, real"),
+    ({"train": {"box": []}}, "needs at least one boxes family"),
+    ({"sets": [{"name": "a", "seed": 1, "family2d": "drift"}]}, "needs an in-family set"),
+    ({"sets": [{"name": "a", "seed": 1}, {"name": "a", "seed": 2}]}, "the name a is used twice"),
+    ({"sets": [{"name": "a", "seed": 1, "camera": "randomise"}]}, "camera 'randomise' is neither"),
+    ({"colour": "red"}, "Extra inputs"),
+])
+def test_protocol_refuses_inconsistent_settings(data, expected):
+    with pytest.raises(InputError, match=re.escape(expected)):
+        validate_protocol(data)
+
+
+def test_derived_sets_cover_every_held_out_family():
+    p = Protocol()
+    names = [s.name for s in p.sets]
+    assert names == ["in-family", "randomised", "drift", "bone-bias", "real", "mocap", "all held out"]
+    last = p.sets[-1]
+    assert [last.family(k) for k in KINDS] == ["drift", "bone-bias", "tight", "real", "mocap"]
+    assert len({s.seed for s in p.sets}) == len(p.sets)
+
+
+def test_model_specs():
+    m = parse_model("tcn (paper)=tcn:paper")
+    assert (m.label, m.refiner, m.config) == ("tcn (paper)", "tcn", {"variant": "paper"})
+    assert parse_model("mlp").config == {} and parse_model("mlp").label == "mlp"
+    with pytest.raises(InputError, match="shipped variants: paper"):
+        parse_model("x=tcn:nonsense")
+    with pytest.raises(InputError, match="geometry-only row"):
+        parse_model("geometry=tcn")
+
+
+# -- intervals of two sets ------------------------------------------------------------------------
+def test_ratio_and_difference_intervals():
+    rng = np.random.default_rng(0)
+    c = np.repeat(np.arange(6), 50)
+    a = rng.uniform(0.5, 1.5, c.size)
+    r = ratio_of_means(a, 2 * a, c)
+    assert r.estimate == pytest.approx(2.0) and r.low == pytest.approx(2.0) and r.high == pytest.approx(2.0)
+    b = a + 0.3
+    d = independent_difference(a, c, b, c + 100)
+    assert d.estimate == pytest.approx(0.3) and d.low < 0.3 < d.high    # not paired: the sets vary on their own
+    q = independent_ratio(a, c, b, c + 100)
+    assert q.estimate == pytest.approx(b.mean() / a.mean()) and q.low < q.estimate < q.high
+    sub = ratio_of_means(np.where(c < 3, a, np.nan), np.where(c >= 3, a, np.nan), c)   # disjoint subsets
+    assert sub.estimate == pytest.approx(a[c >= 3].mean() / a[c < 3].mean())
+
+
+# -- resumable data ---------------------------------------------------------------------------------
+def test_a_complete_set_is_reused_and_other_settings_regenerate(tmp_path):
+    p = default_protocol()
+    real = find_real_data(tmp_path / "absent")
+    fam = {k: p.sets[2].family(k) for k in KINDS}             # drift
+    cfg = p.synth_config(fam, 40, real)
+    path = tmp_path / "drift"
+    logs: list[str] = []
+    assert ensure_dataset(path, cfg, 2, 40, 5, progress=False, log=logs.append) is False
+    stamp = {f: f.stat().st_mtime_ns for f in path.rglob("*.npy")}
+    assert ensure_dataset(path, cfg, 2, 40, 5, progress=False, log=logs.append) is True
+    assert {f: f.stat().st_mtime_ns for f in path.rglob("*.npy")} == stamp and "reused" in logs[-1]
+    manifest = json.loads((path / "synth_manifest.json").read_text())
+    assert manifest["splits"]["all"]["dir"] == str(path) and not (tmp_path / "drift.partial").exists()
+    assert ensure_dataset(path, cfg, 2, 40, 6, progress=False, log=logs.append) is False     # another seed
+    assert "other settings" in logs[-1]
+    assert json.loads((path / "synth_manifest.json").read_text())["seed"] == 6
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep")
+    with pytest.raises(InputError, match="not a simulated data set"):
+        ensure_dataset(foreign, cfg, 2, 40, 5, progress=False, log=logs.append)
+
+
+def test_real_data_is_found_by_option_or_environment(tmp_path, monkeypatch):
+    root = tmp_path / "shared"
+    (root / "fifa-light-2026" / "cameras").mkdir(parents=True)
+    (root / "fifa-light-2026" / "cameras" / "ARG_CRO_000001.npz").write_bytes(b"")
+    monkeypatch.setenv("FIELDSDK_SHARED_DATA", str(root))
+    real = find_real_data()
+    assert real.cameras is not None and real.motions is None
+    assert real.why_not({"camera": "real", "motion": "procedural"}) is None
+    why = real.why_not({"camera": "real", "motion": "mocap"})
+    assert "no DeepMimic motion-capture clips" in why and "FIELDSDK_SHARED_DATA" in why
+    assert find_real_data(tmp_path / "none").cameras is None
+
+
+# -- the command end to end -------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("xfam") / "report"
+    absent = out.parent / "no-shared-data"
+    res = CliRunner().invoke(cli, ["study", "--cross-family", "--out", str(out), "--quick", "-q", "--n-boot", "50",
+                                   "--shared-data", str(absent)])
+    assert res.exit_code == 0, res.output
+    return out, res.output, json.loads((out / "results.json").read_text())
+
+
+def _cells(md: str, head: str) -> list[list[str]]:
+    """The body cells of the markdown table whose header row starts with ``head``."""
+    lines = md.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith(f"| {head} |"))
+    rows = []
+    for line in lines[i + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def _fmt(iv, d=1):
+    return f"{iv['estimate']:.{d}f} [{iv['low']:.{d}f}, {iv['high']:.{d}f}]" if iv["estimate"] is not None else "—"
+
+
+def test_quick_run_writes_the_report_and_skips_real_data_with_a_reason(quick_run):
+    out, output, doc = quick_run
+    md = (out / "report.md").read_text()
+    assert doc["simulated"] and "(simulator data)" in md
+    assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded"}
+    why = doc["skipped"]["all held out + real rigs + mocap"]
+    assert "no real FIFA camera files" in why and "no-shared-data" in why and "FIELDSDK_SHARED_DATA" in why
+    assert "**skipped**" in md and "skipped" in output
+    assert doc["models"]["trained"]["trained"] and (out / "runs" / "trained" / "model.safetensors").is_file()
+    assert doc["smoothers"] == ["none", "rts"]
+    assert (out / "figures" / "cross_family.png").stat().st_size > 1000 and "figures/cross_family.png" in md
+    assert "data:image/png;base64," in (out / "report.html").read_text()
+
+
+def test_report_numbers_equal_recomputation_from_the_json(quick_run):
+    out, _, doc = quick_run
+    md = (out / "report.md").read_text()
+    rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
+    assert len(rows) == 5 * 2 * 2
+    table = _cells(md, "set | pipeline | root error cm")
+    assert len(table) == len(rows)
+    for cells in table:
+        r = rows[(cells[0].removesuffix(" *"), cells[1])]
+        assert cells[2] == _fmt(r["root_cm"]) and cells[5] == _fmt(r["depth_bias_cm"])
+        assert cells[6] == _fmt(r["lateral_bias_cm"]) and cells[3] == _fmt(r["ratio_geometry"], 2)
+        assert cells[4] == _fmt(r["ratio_in_family"], 2) and cells[9] == _fmt(r["airborne_ratio"], 2)
+        assert cells[7] == _fmt(r["airborne_cm"]) and cells[8] == _fmt(r["grounded_cm"])
+        assert cells[10] == f"{r['player_frames']:,}"
+    ref = doc["reference_set"]
+    for (s, pipe), r in rows.items():
+        geo = rows[(s, "geometry + none")]["root_cm"]["estimate"]
+        assert r["ratio_geometry"]["estimate"] == pytest.approx(r["root_cm"]["estimate"] / geo)
+        assert r["ratio_in_family"]["estimate"] == pytest.approx(r["root_cm"]["estimate"] /
+                                                                 rows[(ref, pipe)]["root_cm"]["estimate"])
+        assert r["root_cm"]["low"] <= r["root_cm"]["estimate"] <= r["root_cm"]["high"]
+    for d in doc["differences"]:
+        if d["kind"] == "out-of-family - in-family":
+            a, b = (rows[(ref, d["a"].split(" on ")[0])], rows[(d["set"], d["b"].split(" on ")[0])])
+            assert d["difference_cm"]["estimate"] == pytest.approx(b["root_cm"]["estimate"] - a["root_cm"]["estimate"])
+    # and the JSON against the per player-frame errors recomputed from the data on disk
+    e = player_frame_errors(out / "data" / "in-family", {"geometry": ("none", {})}, progress=False)
+    assert rows[("in-family", "geometry + none")]["root_cm"]["estimate"] == \
+        pytest.approx(100 * np.nanmean(e[("geometry", "none")].root))
+
+
+def test_targets_follow_from_the_numbers(quick_run):
+    out, _, doc = quick_run
+    rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
+    oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
+    assert oof == ["drift", "bone-bias"]
+    pipe = "trained + rts"
+    expect = {
+        "oof_vs_geometry": all(rows[(n, pipe)]["ratio_geometry"]["estimate"] <= 0.30 for n in oof),
+        "oof_vs_in_family": all(rows[(n, pipe)]["ratio_in_family"]["estimate"] <= 1.3 for n in oof),
+        "oof_vs_smoothed_geometry": all(
+            d["difference_cm"]["estimate"] <= 0 for d in doc["differences"]
+            if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["set"] in oof),
+        "in_family_cm": rows[("in-family", pipe)]["root_cm"]["estimate"] <= 8.0,
+    }
+    air = [rows[(n, pipe)]["airborne_ratio"]["estimate"] for n in oof
+           if rows[(n, pipe)]["airborne_ratio"]["estimate"] is not None]
+    expect["oof_airborne"] = all(a <= 1.5 for a in air) if air else None
+    got = {t["target"]: t["reached"] for t in doc["targets"] if t["pipeline"] == pipe}
+    assert got == expect and set(got) == set(TARGETS)
+    md_rows = [c for c in _cells((out / "report.md").read_text(), "pipeline | target") if c[0] == pipe]
+    assert len(md_rows) == len(TARGETS)
+    for cells, t in zip(md_rows, [t for t in doc["targets"] if t["pipeline"] == pipe]):
+        assert cells[3].startswith({True: "yes", False: "no", None: "—"}[t["reached"]])
+
+
+def test_a_second_run_reuses_data_and_training(quick_run):
+    out, _, doc = quick_run
+    res = CliRunner().invoke(cli, ["study", "--cross-family", "--out", str(out), "--quick", "-q", "--n-boot", "50",
+                                   "--shared-data", str(out.parent / "no-shared-data")])
+    assert res.exit_code == 0, res.output
+    again = json.loads((out / "results.json").read_text())
+    assert all(s["reused"] for s in again["sets"].values()) and again["models"]["trained"]["training"]["reused"]
+    assert again["rows"] == doc["rows"]
+
+
+@pytest.mark.realdata
+def test_real_data_sets_run_when_present(tmp_path, shared_data):
+    if find_real_data(shared_data).why_not({"camera": "real", "motion": "mocap"}):
+        pytest.skip(f"real cameras or motion capture missing under {shared_data}")
+    p = tmp_path / "p.toml"
+    p.write_text('[[sets]]\nname = "in-family"\nseed = 1\n[[sets]]\nname = "real"\nseed = 2\ncamera = "real"\n'
+                 'motion = "mocap"\n')
+    res = CliRunner().invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--quick", "-q",
+                                   "--n-boot", "20", "--protocol", str(p), "--model", "tcn=tcn",
+                                   "--shared-data", str(shared_data)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert doc["sets"]["real"]["held_out"] == ["camera=real", "motion=mocap"] and not doc["skipped"]
+
+
+def test_cli_refuses_mixed_options(tmp_path):
+    r = CliRunner()
+    res = r.invoke(cli, ["study", "--cross-family", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "give --data DIR instead of DATA_ROOT" in res.output
+    res = r.invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--reuse"])
+    assert res.exit_code == 2 and "does not take --reuse" in res.output
+    res = r.invoke(cli, ["study", str(tmp_path), "--out", str(tmp_path / "o"), "--model", "tcn"])
+    assert res.exit_code == 2 and "--model needs --cross-family" in res.output
+    res = r.invoke(cli, ["study", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "DATA_ROOT" in res.output
+    res = r.invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--model", "x=nosuch", "-q"])
+    assert res.exit_code == 1 and "model 'x'" in res.output and "Traceback" not in res.output

@@ -241,6 +241,15 @@ def test_a_second_run_reuses_data_and_training(quick_run):
     again = json.loads((out / "results.json").read_text())
     assert all(s["reused"] for s in again["sets"].values()) and again["models"]["trained"]["training"]["reused"]
     assert again["rows"] == doc["rows"]
+    res = CliRunner().invoke(cli, ["study", "--cross-family", "--out", str(out), "--quick", "-q", "--n-boot", "50",
+                                   "--shared-data", str(out.parent / "no-shared-data"), "--train-set", "optim.lr=1e-4",
+                                   "--sequences", "1"])
+    assert res.exit_code == 0, res.output
+    third = json.loads((out / "results.json").read_text())
+    t = third["models"]["trained"]["training"]
+    assert not t["reused"] and t["data_reused"] and t["overrides"]["optim.lr"] == 1e-4   # another config: trained anew
+    assert not any(s["reused"] for s in third["sets"].values())                          # other sizes: simulated anew
+    assert {s["sequences"] for s in third["sets"].values()} == {1}
 
 
 @pytest.mark.realdata

@@ -22,7 +22,8 @@ CROSS_FAMILY_ONLY = ("data", "protocol", "models", "smoothers", "train_config", 
 @click.option("--runs", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="run directories of the trained configurations  [default: OUT/runs]")
 @click.option("--quick", is_flag=True,
-              help="tiny simulated data (generated into DATA_ROOT when it has no test/) and a few steps")
+              help="tiny simulated data (generated into DATA_ROOT when it has no test/; with --cross-family: "
+                   "2 clips x 60 frames per set) and a few training steps")
 @click.option("--reuse", is_flag=True, help="reuse RUNS/<configuration>/model.safetensors where it exists")
 @click.option("--main-weights", type=click.Choice(["train", "shipped"]), default="train", show_default=True,
               help="main MLP/TCN/Transformer rows: the residual runs trained here, or the shipped weights")

@@ -112,14 +112,19 @@ def regime_figure(rg: dict[str, Any], path: Path, title_note: str = "") -> Path:
 
 
 @_compact
-def cross_family_figure(series: dict[str, list[dict[str, float]]], sets: list[str], path: Path) -> Path:
-    """Root error per evaluation set (in-family and out-of-family), one bar per pipeline, with 95 % intervals."""
+def cross_family_figure(series: dict[str, list[dict[str, float]]], sets: list[str], out_of_family: list[bool],
+                        path: Path) -> Path:
+    """Root error per evaluation set, one bar per pipeline with its 95 % interval; out-of-family sets shaded."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(max(SIZE[0], 1.3 * len(sets)), SIZE[1]))
+    fig, ax = plt.subplots(figsize=(max(SIZE[0], 1.1 * len(sets) + 2.0), SIZE[1]))
+    w = 0.8 / max(len(series), 1)
+    for i, oof in enumerate(out_of_family):
+        if oof:
+            ax.axvspan(i - w / 2 - 0.08, i + 0.8 - w / 2 + 0.08, color="0.9", zorder=0)
     _interval_bars(ax, series, [s.replace(" + ", "\n+ ") for s in sets], nan_as_zero=True, fontsize=7)
     ax.set_ylabel("root error (cm)")
-    ax.set_title("root error per set (* = out-of-family)", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.set_title("root error per set (shaded, *: out-of-family)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)
 

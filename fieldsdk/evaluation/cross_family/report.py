@@ -263,7 +263,8 @@ def _figure(doc: dict[str, Any], out: Path) -> str | None:
                   for n in doc["sets"]] for p in dict.fromkeys(r["pipeline"] for r in doc["rows"])}
     series = {p: [{k: (math.nan if v is None else v) for k, v in iv.items()} for iv in ivs]
               for p, ivs in series.items()}
-    cross_family_figure(series, cats, out / "figures" / "cross_family.png")
+    cross_family_figure(series, cats, [s["out_of_family"] for s in doc["sets"].values()],
+                        out / "figures" / "cross_family.png")
     return "figures/cross_family.png"
 
 

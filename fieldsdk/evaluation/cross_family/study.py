@@ -135,9 +135,12 @@ class CrossFamilyResults:
 
 
 # -- data ------------------------------------------------------------------------------------
-def _settings(cfg: SynthConfig, n: int, frames: int, seed: int, split: bool) -> dict[str, Any]:
+def dataset_settings(cfg: SynthConfig, n: int, frames: int, seed: int, split: bool = False,
+                     clips_per_rig: int = 2) -> dict[str, Any]:
+    """What a finished set's ``synth_manifest.json`` records of how it was made (compared to reuse it)."""
+    cfg = cfg.model_copy(update={"frames": int(frames)})
     return {"seed": int(seed), "n_sequences": int(n), "frames": int(frames), "split": bool(split),
-            "config": json.loads(cfg.model_dump_json())}
+            "clips_per_rig": int(clips_per_rig), "config": json.loads(cfg.model_dump_json())}
 
 
 def complete_dataset(path: Path, settings: dict[str, Any]) -> bool:
@@ -161,7 +164,7 @@ def ensure_dataset(path: Path, cfg: SynthConfig, n: int, frames: int, seed: int,
     """
     path = Path(path)
     cfg = cfg.model_copy(update={"frames": int(frames)})
-    settings = _settings(cfg, n, frames, seed, split)
+    settings = dataset_settings(cfg, n, frames, seed, split, clips_per_rig)
     if complete_dataset(path, settings):
         log(f"{path}: complete with the same settings, reused")
         return True
@@ -174,16 +177,17 @@ def ensure_dataset(path: Path, cfg: SynthConfig, n: int, frames: int, seed: int,
     shutil.rmtree(tmp, ignore_errors=True)
     generate_dataset(tmp, n_sequences=n, frames=frames, seed=seed, split=split, config=cfg,
                      clips_per_rig=clips_per_rig, progress=progress)
-    _fix_manifest_dirs(tmp, path)
+    _finish_manifest(tmp, path, clips_per_rig)
     shutil.rmtree(path, ignore_errors=True)
     tmp.rename(path)
     return False
 
 
-def _fix_manifest_dirs(tmp: Path, final: Path) -> None:
-    """The manifest names the final directories, not the ``.partial`` ones they were written to."""
+def _finish_manifest(tmp: Path, final: Path, clips_per_rig: int) -> None:
+    """The manifest names the final directories (not the ``.partial`` ones) and the clips per rig."""
     p = tmp / "synth_manifest.json"
     m = json.loads(p.read_text())
+    m["clips_per_rig"] = int(clips_per_rig)
     for part in m.get("splits", {}).values():
         part["dir"] = str(final / Path(part["dir"]).relative_to(tmp))
     p.write_text(json.dumps(m, indent=1))
@@ -195,15 +199,16 @@ def _slug(name: str) -> str:
 
 
 # -- models ----------------------------------------------------------------------------------
-def _finished_run(run: Path, cfg_json: dict[str, Any]) -> bool:
-    if not ((run / "model.safetensors").is_file() and (run / "history.json").is_file()):
-        return False
-    return load_model(run / "model.safetensors").metadata.get("training", {}).get("config") == cfg_json
+RUN_RECORD = "cross_family_training.json"
 
 
 def train_refiner(plan: CrossFamilyPlan, protocol: Protocol, real: RealData, *, progress: bool,
                   log: Callable[[str], None]) -> tuple[Model, dict[str, Any]]:
-    """The domain-randomised training set (simulated if needed) and a refiner trained on it (or reused)."""
+    """The domain-randomised training set (simulated if needed) and a refiner trained on it (or reused).
+
+    ``RUNS/trained/cross_family_training.json`` records the training config and data settings:
+    a finished run of the same is reused, an interrupted one resumed, anything else trained anew.
+    """
     fam = protocol.training_families()
     why = real.why_not(fam)
     if why:
@@ -211,21 +216,31 @@ def train_refiner(plan: CrossFamilyPlan, protocol: Protocol, real: RealData, *, 
                          "evaluate given weights without training")
     tp = protocol.training
     root = plan.data_dir / "train"
-    reused = ensure_dataset(root, protocol.synth_config(fam, tp.frames, real), tp.sequences, tp.frames, tp.seed,
-                            split=True, clips_per_rig=tp.clips_per_rig, progress=progress, log=log)
+    synth = protocol.synth_config(fam, tp.frames, real)
+    reused = ensure_dataset(root, synth, tp.sequences, tp.frames, tp.seed, split=True,
+                            clips_per_rig=tp.clips_per_rig, progress=progress, log=log)
     overrides = {**tp.overrides, **plan.train_overrides}
     cfg = load_config(plan.train_config or tp.config, overrides)
     run = plan.runs_dir / TRAINED
-    cfg_json = cfg.model_dump(mode="json")
+    want = {"config": cfg.model_dump(mode="json"),
+            "data": dataset_settings(synth, tp.sequences, tp.frames, tp.seed, True, tp.clips_per_rig)}
+    try:
+        prev = json.loads((run / RUN_RECORD).read_text())
+    except (OSError, json.JSONDecodeError):
+        prev = {}
+    same = {k: prev.get(k) for k in want} == want
     record: dict[str, Any] = {"config": plan.train_config or tp.config, "overrides": overrides,
                               "data": str(root), "data_reused": reused, "run": str(run)}
     t0 = time.perf_counter()
-    if _finished_run(run, cfg_json):
-        log(f"{run}: finished run of the same config, reused")
+    if same and prev.get("finished") and (run / "model.safetensors").is_file():
+        log(f"{run}: finished run of the same config and data, reused")
         record["reused"] = True
     else:
-        log(f"training {cfg.arch} ({record['config']}) on {root}")
-        run_training(cfg, root, run, resume=True, progress=progress, log=log)
+        log(f"training {cfg.arch} ({record['config']}) on {root}" + (" (resuming)" if same else ""))
+        run.mkdir(parents=True, exist_ok=True)
+        (run / RUN_RECORD).write_text(json.dumps({**want, "finished": False}, indent=1))
+        run_training(cfg, root, run, resume=same, progress=progress, log=log)
+        (run / RUN_RECORD).write_text(json.dumps({**want, "finished": True}, indent=1))
         record["reused"] = False
     record["wall_s"] = time.perf_counter() - t0
     meta = load_model(run / "model.safetensors").metadata

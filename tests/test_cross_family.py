@@ -267,6 +267,21 @@ def test_real_data_sets_run_when_present(tmp_path, shared_data):
     assert doc["sets"]["real"]["held_out"] == ["camera=real", "motion=mocap"] and not doc["skipped"]
 
 
+@pytest.mark.parametrize("sets, expected", [
+    ('[[sets]]\nname = "Train"\nseed = 1\n', "share the directory train/ with the training set"),
+    ('[[sets]]\nname = "a b"\nseed = 1\n[[sets]]\nname = "a-b"\nseed = 2\n', "with set 'a b'"),
+    ('[[sets]]\nname = "real"\nseed = 1\ncamera = "real"\n[held_out]\ncamera = []\n[train]\ncamera = ["real"]\n',
+     "the in-family reference set 'real' cannot be made here: no real FIFA camera files"),
+])
+def test_sets_that_cannot_be_made_are_refused_before_any_work(tmp_path, sets, expected):
+    p = tmp_path / "p.toml"
+    p.write_text(sets)
+    res = CliRunner().invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--protocol", str(p),
+                                   "--model", "tcn", "--shared-data", str(tmp_path / "absent"), "-q"])
+    assert res.exit_code == 1 and expected in res.output and "Traceback" not in res.output, res.output
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_refuses_mixed_options(tmp_path):
     r = CliRunner()
     res = r.invoke(cli, ["study", "--cross-family", str(tmp_path), "--out", str(tmp_path / "o")])
@@ -279,3 +294,6 @@ def test_cli_refuses_mixed_options(tmp_path):
     assert res.exit_code == 2 and "DATA_ROOT" in res.output
     res = r.invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--model", "x=nosuch", "-q"])
     assert res.exit_code == 1 and "model 'x'" in res.output and "Traceback" not in res.output
+    res = r.invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--quick", "-q",
+                         "--train-set", "optim.epochs=abc", "--shared-data", str(tmp_path / "absent")])
+    assert res.exit_code == 1 and "field 'optim.epochs'" in res.output and not (tmp_path / "o").exists()

@@ -42,7 +42,8 @@ CROSS_FAMILY_ONLY = ("data", "protocol", "models", "smoothers", "train_config", 
 @click.option("--data", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="--cross-family: where the simulated sets go (reused when complete)  [default: OUT/data]")
 @click.option("--protocol", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="--cross-family: protocol TOML (training and held-out families, sets)  [default: docs/accuracy.md's]")
+              help="--cross-family: protocol TOML (training and held-out families, sets)  "
+                   "[default: docs/accuracy.md's]")
 @click.option("--model", "models", multiple=True, metavar="LABEL=REFINER[:WEIGHTS]",
               help="--cross-family: evaluate this refiner (WEIGHTS: a file or a shipped variant, e.g. tcn:paper) "
                    "instead of training one (repeatable)")

@@ -111,7 +111,8 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
         if oof:
             for key, e in sr.errors.items():
                 a = ref[key]
-                diffs.append({"set": name, "kind": "out-of-family - in-family", "a": f"{pipeline_name(*key)} on {ref_name}",
+                diffs.append({"set": name, "kind": "out-of-family - in-family",
+                              "a": f"{pipeline_name(*key)} on {ref_name}",
                               "b": f"{pipeline_name(*key)} on {name}", "out_of_family": True,
                               "difference_cm": _iv(independent_difference(a.root, a.cluster, e.root, e.cluster,
                                                                           n_boot=n_boot), 100)})
@@ -269,7 +270,7 @@ def _figure(doc: dict[str, Any], out: Path) -> str | None:
 
 
 def write_cross_family_report(res: CrossFamilyResults, out: Path) -> dict[str, Path]:
-    """``report.md``, ``report.html``, ``results.json`` and (with matplotlib) ``figures/cross_family.png`` under ``out``."""
+    """``report.md``, ``report.html``, ``results.json`` and (with matplotlib) ``figures/cross_family.png``."""
     out = Path(out)
     doc = summarize(res)
     fig = _figure(doc, out)

@@ -41,6 +41,8 @@ from fieldsdk.training import train as run_training
 
 GEOMETRY = "geometry"
 TRAINED = "trained"
+#: the training set's directory under DATA (the evaluation sets are DATA/<set name, slugged>)
+TRAINING_DIR = "train"
 
 
 @dataclass(frozen=True)
@@ -215,12 +217,12 @@ def train_refiner(plan: CrossFamilyPlan, protocol: Protocol, real: RealData, *, 
         raise InputError(f"the protocol trains on real data that is not here: {why}; or pass --model to "
                          "evaluate given weights without training")
     tp = protocol.training
-    root = plan.data_dir / "train"
+    overrides = {**tp.overrides, **plan.train_overrides}
+    cfg = load_config(plan.train_config or tp.config, overrides)        # a bad config fails before any work
+    root = plan.data_dir / TRAINING_DIR
     synth = protocol.synth_config(fam, tp.frames, real)
     reused = ensure_dataset(root, synth, tp.sequences, tp.frames, tp.seed, split=True,
                             clips_per_rig=tp.clips_per_rig, progress=progress, log=log)
-    overrides = {**tp.overrides, **plan.train_overrides}
-    cfg = load_config(plan.train_config or tp.config, overrides)
     run = plan.runs_dir / TRAINED
     want = {"config": cfg.model_dump(mode="json"),
             "data": dataset_settings(synth, tp.sequences, tp.frames, tp.seed, True, tp.clips_per_rig)}
@@ -265,6 +267,21 @@ def check_pipelines(models: list[Model], smoothers: list[str]) -> None:
             raise InputError(str(exc), field="--smoother") from None
 
 
+def check_sets(protocol: Protocol, real: RealData) -> None:
+    """Each set gets a directory of its own (not the training set's) and the in-family reference can be made."""
+    dirs: dict[str, str] = {}
+    for s in protocol.sets:
+        d = _slug(s.name)
+        if d == TRAINING_DIR or d in dirs:
+            other = f"set '{dirs[d]}'" if d in dirs else "the training set"
+            raise InputError(f"sets: '{s.name}' would share the directory {d}/ with {other}; rename it")
+        dirs[d] = s.name
+    ref = protocol.reference
+    why = real.why_not({k: ref.family(k) for k in KINDS})
+    if why:
+        raise InputError(f"the in-family reference set '{ref.name}' cannot be made here: {why}")
+
+
 # -- the study --------------------------------------------------------------------------------
 def resolved_protocol(plan: CrossFamilyPlan) -> Protocol:
     """The plan's protocol with ``--quick``, ``--sequences`` and ``--frames`` applied."""
@@ -290,6 +307,7 @@ def run_cross_family(plan: CrossFamilyPlan, *, progress: bool = True,
         raise InputError(f"model labels must differ (and '{TRAINED}' is the trained model's): {labels}",
                          field="--model")
     check_pipelines(models, smoothers)
+    check_sets(protocol, real)
     t0 = time.perf_counter()
     records: dict[str, dict[str, Any]] = {m.label: {"refiner": m.refiner, "config": m.config, "trained": False}
                                           for m in models}
@@ -320,9 +338,6 @@ def run_cross_family(plan: CrossFamilyPlan, *, progress: bool = True,
                                 progress=progress, log=log)
         errors = player_frame_errors(path, refiners, smoother_cfg, progress=progress)
         sets[s.name] = SetResult(s, fam, protocol.held_out_in(s), path, reused, errors)
-    if protocol.reference.name not in sets:
-        raise InputError(f"the in-family reference set '{protocol.reference.name}' was skipped "
-                         f"({skipped.get(protocol.reference.name)})")
     t_eval = time.perf_counter()
     return CrossFamilyResults(plan, protocol, sets, skipped, records, smoothers, real,
                               {"train_s": t_train - t0, "evaluate_s": t_eval - t_train})

@@ -64,6 +64,18 @@ def test_protocol_refuses_inconsistent_settings(data, expected):
         validate_protocol(data)
 
 
+def test_the_documented_protocol_file_is_valid(tmp_path):
+    from fieldsdk.evaluation.cross_family import protocol as module
+
+    f = tmp_path / "p.toml"
+    f.write_text(module.__doc__.split("::\n", 1)[1].replace("\n    ", "\n").strip().removesuffix('"""'))
+    p = load_protocol(f)
+    assert p.train.family2d == ["independent", "drift"] and p.train.box == ["tight"]      # padded held out
+    assert p.train.family3d == default_protocol().train.family3d and p.sequences == 4
+    assert [p.held_out_in(s) for s in p.sets] == [[], ["family2d=heatmap", "box=padded"]]
+    assert p.training.overrides == {"init_weights": "tcn_paper", "optim.epochs": 10}
+
+
 def test_derived_sets_cover_every_held_out_family():
     p = Protocol()
     names = [s.name for s in p.sets]

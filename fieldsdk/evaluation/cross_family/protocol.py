@@ -10,16 +10,26 @@ each set fixes one family per kind (or ``randomise`` over the training families)
 ``docs/accuracy.md`` measured. Real camera files and motion capture are optional
 (:func:`find_real_data`): sets that need them are skipped, with the reason, when absent.
 
-A protocol file is TOML of :class:`Protocol`::
+A protocol file is TOML of :class:`Protocol` (what it leaves out keeps the default)::
 
+    sequences = 4                  # clips per set
     [train]
-    family2d = ["independent", "heatmap"]
+    family2d = ["independent", "drift"]
+    box = ["tight"]
     [held_out]
-    family2d = ["drift"]
+    family2d = ["heatmap"]
+    box = ["padded"]
+    [training]
+    sequences = 48
+    overrides = {"init_weights" = "tcn_paper", "optim.epochs" = 10}    # replaces the default overrides
     [[sets]]
-    name = "drift"
-    seed = 21
-    family2d = "drift"
+    name = "in-family"
+    seed = 8
+    [[sets]]
+    name = "heatmap + padded"
+    seed = 30
+    family2d = "heatmap"
+    box = "padded"
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""PNG figures of the breakdowns (matplotlib, the ``plot`` extra): error vs covariate, per axis, per regime."""
+"""PNG figures of the breakdowns (matplotlib, the ``plot`` extra): error vs covariate, per axis, per regime, per family set."""
 
 from __future__ import annotations
 
@@ -107,6 +107,24 @@ def regime_figure(rg: dict[str, Any], path: Path, title_note: str = "") -> Path:
     ax.set_ylabel(f"gain over {rg['reference']} (cm)")
     ax.set_title(f"root error gain over {rg['reference']} per motion regime{title_note}", fontsize=9)
     ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+@_compact
+def cross_family_figure(series: dict[str, list[dict[str, float]]], sets: list[str], out_of_family: list[bool],
+                        path: Path) -> Path:
+    """Root error per evaluation set, one bar per pipeline with its 95 % interval; out-of-family sets shaded."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(SIZE[0], 1.1 * len(sets) + 2.0), SIZE[1]))
+    w = 0.8 / max(len(series), 1)
+    for i, oof in enumerate(out_of_family):
+        if oof:
+            ax.axvspan(i - w / 2 - 0.08, i + 0.8 - w / 2 + 0.08, color="0.9", zorder=0)
+    _interval_bars(ax, series, [s.replace(" + ", "\n+ ") for s in sets], nan_as_zero=True, fontsize=7)
+    ax.set_ylabel("root error (cm)")
+    ax.set_title("root error per set (shaded, *: out-of-family)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)
 

@@ -57,6 +57,9 @@ def test_generalisation_configs_load():
     g = load_config("tcn_general")
     assert not g.features.pitch and g.optim.batch_size == 256 and g.loss.velocity == 0.1
     assert g.loss.consistency == 0 and g.loss.reprojection == 0
+    m = load_config("mlp_general")
+    assert m.arch == "mlp" and not m.features.pitch and m.optim.batch_size == 256 and m.optim.schedule == "cosine"
+    assert m.loss.axis_weights == (1.0, 1.0, 1.0) and m.loss.consistency == 0
     f = load_config("tcn_finetune")
     assert str(f.init_weights) == "tcn_paper" and f.features.pitch and f.optim.batch_size == 256
 

@@ -36,7 +36,7 @@ def test_configs_load_and_validate(tmp_path):
     bad.write_text('arch = "tcn"\n[optim]\nlr = "fast"\n')
     with pytest.raises(InputError, match="optim.lr"):
         load_config(bad)
-    with pytest.raises(InputError, match="built in: mlp, tcn, tcn_direct, tcn_finetune, tcn_general, transformer"):
+    with pytest.raises(InputError, match="built in: mlp, mlp_general, tcn, tcn_direct, tcn_finetune, tcn_general, transformer"):
         load_config("nope")
 
 

@@ -79,6 +79,43 @@ class TestRayGround:
                                             Invalid.BEHIND_CAMERA}
         np.testing.assert_allclose(vec.root_cam, loop.root_cam, atol=1e-9, equal_nan=True)
 
+    @pytest.mark.parametrize("k1,k2", [(0.3, 0.6), (0.99, -1.06)])
+    def test_fast_path_equals_torch_form(self, k1, k2):
+        """ray_ground_sequence (numpy, flat) equals the batched torch ray_ground on a scene with
+        every awkward case: NaN/inf feet flagged valid, NaN u with finite v, ties in v, missing
+        3D of the chosen foot, pixels beyond the distortion fold, the degenerate cameras."""
+        rng = np.random.default_rng(1)
+        seq = toy_sequence(frames=40, players=12, k1=k1, k2=k2, seed=5)
+        o, c = seq.observations, seq.cameras
+        kp, jv, pose = o.keypoints_2d.copy(), o.joint_valid.copy(), o.pose_3d.copy()
+        feet = np.asarray(FOOT_JOINTS)
+        pick = lambda n: (rng.integers(0, 40, n), rng.integers(0, 12, n), rng.choice(feet, n))  # noqa: E731
+        kp[pick(60)] = np.nan                                   # flagged valid but NaN
+        f, p, j = pick(30)
+        kp[f, p, j, 0] = np.nan                                 # u NaN, v finite (maybe the lowest)
+        f, p, j = pick(30)
+        kp[f, p, j, 1] = kp[f, p, :, 1][:, feet].max(-1)        # ties with the lowest foot
+        jv[pick(200)] = False
+        jv[rng.integers(0, 40, 8), rng.integers(0, 12, 8)] = False    # no foot at all
+        pose[pick(40)] = np.nan                                 # the chosen joint's 3D may be NaN
+        f, p, _ = pick(10)
+        kp[f, p, feet[0]] = [960.0 + 3000.0 * 2, 2000.0]        # beyond the fold (k2 < 0), far out
+        # model_copy skips validation: flags stay set on NaN values, as at the tensor level
+        bad = seq.model_copy(update={"observations": o.model_copy(update=dict(
+            keypoints_2d=kp, pose_3d=pose, joint_valid=jv))})
+        for s in (bad, _degenerate_scene()):
+            o, c = s.observations, s.cameras
+            ref = ray_ground(*(torch.as_tensor(a) for a in (o.keypoints_2d, o.joint_valid, o.pose_3d, c.K, c.R,
+                                                            c.t, c.dist, o.present)))
+            est = ray_ground_sequence(s, chunk=97)
+            np.testing.assert_array_equal(est.code, ref[3].numpy())
+            np.testing.assert_array_equal(est.extras["foot_joint"], ref[2].numpy())
+            np.testing.assert_allclose(est.root_cam, ref[0].numpy(), rtol=1e-12, atol=1e-12, equal_nan=True)
+            np.testing.assert_allclose(est.extras["ground_cam"], ref[1].numpy(), rtol=1e-12, atol=1e-12,
+                                       equal_nan=True)
+        want = {0, Invalid.NON_FINITE, Invalid.NO_FOOT} | ({Invalid.UNDISTORT_FAILED} if k2 < 0 else set())
+        assert want <= set(np.unique(ray_ground_sequence(bad).code))
+
     def test_chunks_equal_whole(self):
         seq = toy_sequence(frames=13, players=5, k1=0.99, k2=2.0)
         a, b = ray_ground_sequence(seq, chunk=None), ray_ground_sequence(seq, chunk=7)

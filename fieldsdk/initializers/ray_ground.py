@@ -4,15 +4,20 @@ The lowest valid lower-limb keypoint (max image v among ankles, heels, toes) is 
 cast as a ray, intersected with the pitch plane z = 0, and the root is the hit minus that
 joint's offset in the relative pose.
 
-Shapes: ``T`` frames, ``N`` players, 25 BODY_25 joints. Arrays in and out are numpy
-(float64); the maths runs in torch via :mod:`fieldsdk.core.geometry`.
+Shapes: ``T`` frames, ``N`` players, 25 BODY_25 joints. :func:`ray_ground` is the batched,
+differentiable torch form (:mod:`fieldsdk.core.geometry`); :func:`ray_ground_sequence`, the
+initializer's work, computes the same in numpy on flat arrays of player-frames
+(:mod:`fieldsdk.core.flat_geometry`), without gradients and many times faster.
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import torch
 
+from fieldsdk.core import flat_geometry as fg
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import FOOT_JOINTS
@@ -79,24 +84,125 @@ def ray_ground(
     return torch.where(bad, nan, root), torch.where(bad, nan, q_cam), joint, code
 
 
+#: bit weights of the 8 foot rows (the first the highest) and, per byte, the row of its highest set bit
+_BITS = (2.0 ** np.arange(len(FOOT_JOINTS) - 1, -1, -1)).astype(np.float32)
+_FIRST_SET = np.array([0] + [len(FOOT_JOINTS) - b.bit_length() for b in range(1, 256)], np.intp)
+
+
+@functools.lru_cache(maxsize=8)
+def _foot_index(M: int, width: int) -> np.ndarray:
+    """Flat indices ``(8, M)`` of the foot joints in ``M`` rows of 25 joints x ``width`` values (cached)."""
+    return np.arange(M)[None, :] * (25 * width) + np.asarray(FOOT_JOINTS)[:, None] * width
+
+
+def lowest_foot_flat(keypoints_2d: np.ndarray, joint_valid: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The lowest valid foot keypoint of ``M`` player-frames: ``joint`` (BODY_25), ``found``, ``flagged``, ``u``, ``v``.
+
+    ``keypoints_2d`` ``(M, 50)`` (25 joints x (u, v)), ``joint_valid`` ``(M, 25)``. The same
+    choice as :func:`~fieldsdk.initializers.common.lowest_foot_joint` (max ``v`` among the
+    flagged feet with finite ``(u, v)``, the first of the ties; ``FOOT_JOINTS[0]`` where
+    none). The feet's ``v`` and flags are gathered joint-major ``(8, M)``, so that the
+    maximum is a reduction over the outer axis (over a short last axis it is many times
+    slower). Non-finite values are only looked at where the maximum is one (NaN propagates):
+    those rows are redone carefully. ``flagged``: any foot flagged in ``joint_valid``;
+    ``u, v`` the chosen keypoint (meaningful where ``found``).
+    """
+    M = len(keypoints_2d)
+    kflat = keypoints_2d.reshape(-1)
+    v = kflat.take(_foot_index(M, 2) + 1)
+    flags = joint_valid.reshape(-1).take(_foot_index(M, 1))
+    np.copyto(v, -np.inf, where=~flags)
+    best = v.max(0)
+    # the first foot at the maximum: its row's bit is the highest of the 8 set bits (exact in float32)
+    at_max = _FIRST_SET.take((_BITS @ (v == best).astype(np.float32)).astype(np.intp))
+    joint = np.asarray(FOOT_JOINTS)[at_max]
+    u = kflat.take(_foot_index(M, 2)[0] - 2 * FOOT_JOINTS[0] + 2 * joint)
+    found = np.isfinite(u + best)
+    flagged = flags.any(0)
+    feet = list(FOOT_JOINTS)
+    # where nothing is flagged, best is -inf and joint the first foot: right as it is
+    odd = np.flatnonzero(~found & flagged)
+    if odd.size:                      # a NaN/inf foot was the maximum: the careful choice
+        uv = keypoints_2d[odd].reshape(-1, 25, 2)[:, feet]
+        ok = joint_valid[odd][:, feet] & np.isfinite(uv.sum(-1))
+        pick = np.where(ok, uv[..., 1], -np.inf).argmax(-1)
+        joint[odd] = np.asarray(FOOT_JOINTS)[pick]
+        found[odd] = ok.any(-1)
+        u[odd], best[odd] = uv[np.arange(len(odd)), pick].T
+    return joint, found, flagged, u, best
+
+
+def _ray_ground_into(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, present: np.ndarray,
+                     intrinsics: np.ndarray, extrinsics: np.ndarray, dtype, root: np.ndarray,
+                     ground: np.ndarray, joint: np.ndarray, code: np.ndarray) -> None:
+    """:func:`ray_ground` on flat numpy arrays of ``M = F x N`` player-frames, written into the outputs.
+
+    ``kp`` ``(M, 50)``, ``jv`` ``(M, 25)``, ``pose`` ``(M, 75)``, ``present`` ``(M,)``; the
+    ``F`` frames' cameras as rows: ``intrinsics`` ``(7, F)`` (fx, fy, cx, cy, k1, k2, the
+    distortion's fold radius) and ``extrinsics`` ``(10, F)``
+    (:func:`~fieldsdk.core.flat_geometry.ground_rows`); outputs ``root``, ``ground`` ``(M, 3)``
+    NaN, ``joint``, ``code`` ``(M,)``. Only present player-frames with a foot go through
+    the geometry, each with its frame's camera gathered.
+    """
+    N = len(present) // intrinsics.shape[1]
+    joint[:], found, flagged, u, v = lowest_foot_flat(kp, jv)
+    code[:] = np.where(found, 0, np.where(flagged, np.uint8(Invalid.NON_FINITE), np.uint8(Invalid.NO_FOOT)))
+    code[~present] = Invalid.ABSENT
+    go = np.flatnonzero(present & found)
+    if not go.size:
+        return
+    frame = go // N
+    fx, fy, cx, cy, k1, k2, fold = intrinsics.take(frame, axis=1)
+    xd = (u[go].astype(dtype, copy=False) - cx) / fx
+    yd = (v[go].astype(dtype, copy=False) - cy) / fy
+    rd = np.sqrt(xd * xd + yd * yd)
+    r, ok = fg.undistort_radius(rd, k1, k2, fold)
+    small = rd <= np.finfo(dtype).tiny
+    scale = np.where(small, 1.0, r / np.where(small, 1.0, rd)).astype(dtype, copy=False)
+    x, y = xd * scale, yd * scale
+    lam, hit = fg.ground_hit(x, y, extrinsics.take(frame, axis=1))
+    at = go * 75 + 3 * joint[go]
+    pflat = pose.reshape(-1)
+    q = (lam * x, lam * y, lam)
+    rc = tuple(q[i] - pflat.take(at + i) for i in range(3))
+    c = np.where(ok, hit, np.uint8(Invalid.UNDISTORT_FAILED))
+    c[(c == 0) & ~np.isfinite(rc[0] + rc[1] + rc[2])] = Invalid.NON_FINITE
+    code[go] = c
+    at = go[c == 0] * 3
+    good = c == 0
+    rflat, gflat = root.reshape(-1), ground.reshape(-1)
+    for i in range(3):
+        rflat[at + i] = rc[i][good]
+        gflat[at + i] = q[i][good]
+
+
+
 def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,
                         progress: ProgressCallback | None = None) -> RootEstimate:
     """:func:`ray_ground` on a :class:`~fieldsdk.core.data.Sequence`, ``chunk`` player-frames at a time.
 
-    ``progress(done, total)`` (frames) is called after each chunk.
+    The same results, computed in numpy on flat arrays (no gradients; ``dtype`` the float
+    type of the geometry). ``progress(done, total)`` (frames) is called after each chunk.
     """
-    o = seq.observations
-    K, R, t, dist = sequence_cameras(seq, dtype)
+    o, c = seq.observations, seq.cameras
+    np_dtype = torch.empty((), dtype=dtype).numpy().dtype
+    K, R, t, dist = (np.asarray(a, np_dtype) for a in (c.K, c.R, c.t, c.dist))
+    fold = geo.distortion_fold_radius(torch.from_numpy(dist)).numpy()
+    # per-frame scalars as rows, gathered per player-frame in one take
+    intrinsics = np.stack((K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], dist[:, 0], dist[:, 1], fold))
+    extrinsics = fg.ground_rows(R, t)
     T, N = o.shape
-    kp, jv, pose = (torch.as_tensor(o.keypoints_2d), torch.as_tensor(o.joint_valid), torch.as_tensor(o.pose_3d))
-    present = torch.as_tensor(o.present)
     root = np.full((T, N, 3), np.nan)
     ground = np.full((T, N, 3), np.nan)
     joint = np.zeros((T, N), dtype=np.int64)
     code = np.zeros((T, N), dtype=np.uint8)
     for f in frame_chunks(T, N, chunk):
-        r, g, j, c = ray_ground(kp[f].to(dtype), jv[f], pose[f].to(dtype), K[f], R[f], t[f], dist[f], present[f])
-        root[f], ground[f], joint[f], code[f] = r.numpy(), g.numpy(), j.numpy(), c.numpy()
+        M = (f.stop - f.start) * N
+        b = o.boxes[f]
+        present = np.isfinite(b[..., 0] + b[..., 1] + b[..., 2] + b[..., 3]).reshape(-1)   # Observations.present
+        _ray_ground_into(o.keypoints_2d[f].reshape(M, -1), o.joint_valid[f].reshape(M, -1),
+                         o.pose_3d[f].reshape(M, -1), present, intrinsics[:, f], extrinsics[:, f], np_dtype,
+                         root[f].reshape(M, 3), ground[f].reshape(M, 3), joint[f].reshape(M), code[f].reshape(M))
         if progress is not None:
             progress(f.stop, T)
     return RootEstimate(root, with_observation_codes(seq, code), {"ground_cam": ground, "foot_joint": joint})

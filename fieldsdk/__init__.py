@@ -26,7 +26,7 @@ _LAZY = {
     "Result": "fieldsdk.result",
     "CalibrationSource": "fieldsdk.stages", "Initializer": "fieldsdk.stages", "PoseSource": "fieldsdk.stages",
     "Refiner": "fieldsdk.stages", "RootEstimate": "fieldsdk.stages", "StageConfig": "fieldsdk.stages",
-    "Smoother": "fieldsdk.stages", "OpenedInput": "fieldsdk.stages",
+    "Smoother": "fieldsdk.stages", "SmootherStream": "fieldsdk.stages", "OpenedInput": "fieldsdk.stages",
     "Invalid": "fieldsdk.core.validity",
 }
 
@@ -38,7 +38,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from fieldsdk.pipeline import Pipeline
     from fieldsdk.result import Result
     from fieldsdk.stages import (CalibrationSource, Initializer, OpenedInput, PoseSource, Refiner, RootEstimate,
-                                 Smoother, StageConfig)
+                                 Smoother, SmootherStream, StageConfig)
 
 
 def __getattr__(name: str) -> Any:
@@ -63,8 +63,8 @@ def load_sequence(path, sequence: str | None = None) -> "Sequence":
 
 __all__ = [
     "Pipeline", "Result", "Sequence", "Cameras", "Observations", "load_sequence", "hookimpl",
-    "PoseSource", "CalibrationSource", "Initializer", "Refiner", "Smoother", "RootEstimate", "StageConfig",
-    "OpenedInput",
+    "PoseSource", "CalibrationSource", "Initializer", "Refiner", "Smoother", "SmootherStream", "RootEstimate",
+    "StageConfig", "OpenedInput",
     "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "InitializerMismatchWarning",
     "__version__",
 ]

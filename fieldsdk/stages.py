@@ -180,12 +180,40 @@ class Refiner(Stage):
 
 
 class Smoother(Stage):
-    """Temporal smoothing of the refined root along each track (after any refiner)."""
+    """Temporal smoothing of the refined root along each track (after any refiner).
+
+    A smoother that needs whole tracks can still stream (bounded memory) by returning a
+    :class:`SmootherStream` from :meth:`stream`; one that returns None and declares no
+    ``context_frames`` gets the whole clip as one chunk.
+    """
 
     kind: ClassVar[str] = "smoother"
 
     def smooth(self, sequence: Sequence, estimate: RootEstimate) -> RootEstimate:
         raise NotImplementedError
+
+    def stream(self, frames: int, tracks: int, fps: float) -> "SmootherStream | None":
+        """A streaming form of :meth:`smooth` over a clip of ``frames`` frames, or None."""
+        return None
+
+
+class SmootherStream:
+    """:meth:`Smoother.smooth` of one clip fed in chunks (``fieldsdk.streaming`` drives it).
+
+    First every chunk of the refined estimate is given to :meth:`observe`, in frame order;
+    then :meth:`results` yields the smoothed estimate in frame order, in blocks of its choice.
+    :meth:`close` frees what it holds (it is called whatever happens).
+    """
+
+    def observe(self, start: int, cameras: Cameras, estimate: RootEstimate) -> None:
+        raise NotImplementedError
+
+    def results(self, read: Callable[[slice], Sequence], chunk: int) -> Iterator[tuple[int, Sequence, RootEstimate]]:
+        """``(start, frames [start, start + n) as read by read, their smoothed estimate)``."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
 
 
 @dataclass(frozen=True)

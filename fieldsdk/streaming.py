@@ -10,7 +10,10 @@ pass runs the initializer over the chunks to find every track's span, and each c
 runs exactly the whole clip's windows that fall inside it (``init.extras['track_spans']``).
 Either way a chunked run equals a whole-clip run up to float summation order. A stage
 without a declared context (e.g. ``contact-aware``, whose statistics span the whole
-track) makes the whole clip one chunk.
+track) makes the whole clip one chunk, unless it streams itself (``Smoother.stream``: the
+``rts`` smoother, :mod:`fieldsdk.smoothing.rts_stream`): then the refined chunks are fed to
+it and its smoothed blocks are assembled as they become final (equal to the whole-clip run
+to the tolerance measured there).
 
 :func:`stream_results` yields ``(start, Result)`` chunks; :func:`write_streamed_npz`
 writes them into one result ``.npz`` (the same file ``Result.save`` writes, ground-truth
@@ -34,10 +37,12 @@ from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.io.spill import Spill
 from fieldsdk.io.outputs import result_arrays, result_metadata
 from fieldsdk.pipeline import Pipeline, assemble_result
 from fieldsdk.refiners.windows import track_spans
 from fieldsdk.result import Result
+from fieldsdk.stages import RootEstimate, SmootherStream
 
 #: frames per chunk: 66k player-frames with 22 tracks (a few hundred MB of features and activations)
 DEFAULT_CHUNK = 3000
@@ -79,6 +84,12 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
     """
     init_stage, ref_stage, smo_stage = pipeline.initializer_stage, pipeline.refiner_stage, pipeline.smoother_stage
     ctx = [stage_context(s) for s in (init_stage, ref_stage, smo_stage)]
+    if ctx[2] is None and None not in ctx[:2] and frames > chunk:
+        first = read(slice(0, 1))
+        smoother = smo_stage.stream(frames, first.num_players, first.fps)
+        if smoother is not None:
+            yield from _stream_with_smoother(pipeline, read, frames, chunk, smoother, sum(ctx[:2]), progress, report)
+            return
     if any(c is None for c in ctx) or frames <= chunk:
         yield 0, pipeline.process(read(slice(0, frames)), progress=report)
         return
@@ -101,6 +112,51 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
         if report is not None:
             report(e, frames)
         yield s, cut(assemble_result(sub, init, smoothed, meta), s - lo, e - lo)
+
+
+def _estimate(est: RootEstimate, lo: int, hi: int) -> RootEstimate:
+    return RootEstimate(root_cam=est.root_cam[lo:hi], code=est.code[lo:hi])
+
+
+def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: int, smoother: SmootherStream,
+                          margin: int, progress: bool, report) -> Iterator[tuple[int, Result]]:
+    """Chunks through the initializer and refiner, each refined chunk observed by the streaming
+    smoother and the initial estimate spilled to disk; then the smoother's blocks assembled."""
+    init_stage, ref_stage = pipeline.initializer_stage, pipeline.refiner_stage
+    bounds = chunk_bounds(frames, chunk)
+    spans = None
+    if getattr(ref_stage, "needs_track_spans", False):
+        spans = _spans(init_stage, read, frames, bounds, stage_context(init_stage), progress)
+    meta = pipeline.describe()
+    pipeline._check_trained_initializer()
+    init_root = init_code = None
+    try:
+        for s, e in tqdm(bounds, desc="chunks", disable=not progress, leave=False):
+            lo, hi = max(0, s - margin), min(frames, e + margin)
+            sub = read(slice(lo, hi))
+            init = init_stage.initialize(sub)
+            if spans is not None:
+                init.extras.update(track_spans=spans, frame_offset=lo)
+            refined = ref_stage.refine(sub, init)
+            if init_root is None:
+                N = init.code.shape[1]
+                init_root, init_code = Spill((frames, N, 3), np.float64), Spill((frames, N), np.uint8)
+            init_root.write(s, init.root_cam[s - lo:e - lo])
+            init_code.write(s, init.code[s - lo:e - lo])
+            smoother.observe(s, sub.cameras.slice(slice(s - lo, e - lo)), _estimate(refined, s - lo, e - lo))
+            if report is not None:
+                report(e // 2, frames)
+        for a, seq, smoothed in smoother.results(read, chunk):
+            b = a + seq.num_frames
+            init = RootEstimate(root_cam=init_root.read(a, b), code=init_code.read(a, b))
+            if report is not None:
+                report((frames + b) // 2, frames)
+            yield a, assemble_result(seq, init, smoothed, meta)
+    finally:
+        smoother.close()
+        for f in (init_root, init_code):
+            if f is not None:
+                f.close()
 
 
 def _spans(init_stage, read: Reader, frames: int, bounds, ci: int, progress: bool) -> np.ndarray:

@@ -38,8 +38,10 @@ def test_streamed_chunks_equal_the_whole_clip(seq, refiner, config):
 
 
 def test_a_stage_without_declared_context_gets_the_whole_clip(seq):
-    for pipe in (Pipeline(initializer="contact-aware", smoother="none"), Pipeline(smoother="rts")):
+    for pipe in (Pipeline(initializer="contact-aware", smoother="none"),
+                 Pipeline(initializer="contact-aware", smoother="rts")):
         assert len(list(stream_results(pipe, reader_of(seq), seq.num_frames, chunk=70))) == 1
+    # (the rts smoother streams itself: tests/test_rts_stream.py)
 
 
 def test_streamed_npz_from_fifa_chunks_equals_result_save(tmp_path, seq):

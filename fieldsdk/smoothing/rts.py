@@ -70,41 +70,77 @@ def noise_sd(z: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.maximum(np.nan_to_num(sd, nan=MIN_NOISE_SD), MIN_NOISE_SD)
 
 
+#: "no valid frame yet" in :func:`segment_starts_after`
+NO_FRAME = np.iinfo(np.int64).min // 2
+
+
 def segment_starts(valid: np.ndarray, max_gap: int) -> np.ndarray:
     """``(T, B)`` True at a valid frame that starts a segment (first one, or after a gap > ``max_gap``)."""
+    return segment_starts_after(valid, max_gap)[0]
+
+
+def segment_starts_after(valid: np.ndarray, max_gap: int,
+                         last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`segment_starts` of a block of frames that continues earlier ones.
+
+    ``last`` ``(B,)``: the last valid frame before the block, counted from the block's first
+    frame (so negative; :data:`NO_FRAME` where none; None: the block starts the clip).
+    Returns the starts ``(T, B)`` and the same ``last`` for the next block.
+    """
     T = valid.shape[0]
-    idx = np.where(valid, np.arange(T)[:, None], -1)
-    last = np.maximum.accumulate(idx, axis=0)            # last valid frame at or before t
-    prev = np.vstack([np.full((1,) + valid.shape[1:], -1), last[:-1]])
-    return valid & ((prev < 0) | (np.arange(T)[:, None] - prev - 1 > max_gap))
+    idx = np.where(valid, np.arange(T)[:, None], NO_FRAME)
+    first = np.full((1,) + valid.shape[1:], NO_FRAME) if last is None else np.asarray(last)[None]
+    seen = np.maximum.accumulate(np.vstack([first, idx]), axis=0)      # last valid frame before t, at t
+    prev = seen[:-1]
+    starts = valid & ((prev == NO_FRAME) | (np.arange(T)[:, None] - prev - 1 > max_gap))
+    return starts, np.where(seen[-1] == NO_FRAME, NO_FRAME, seen[-1] - T)
 
 
-def _filter_smooth(z: np.ndarray, valid: np.ndarray, start: np.ndarray, r: np.ndarray, q: np.ndarray,
-                   groups: np.ndarray, dt: float, huber_c: float) -> tuple[np.ndarray, np.ndarray]:
-    """One forward Kalman pass and RTS backward sweep over ``B`` independent 1D series.
+@dataclass
+class FilterModel:
+    """What the forward filter and backward sweep of :func:`forward` / :func:`backward` share."""
 
-    ``z``, ``valid``, ``start``, ``r`` (measurement variance, per frame) are ``(T, B)``;
-    ``q`` ``(B,)``; ``groups`` ``(B,)`` ids of the series whose innovations are pooled for
-    the Huber weight (the three axes of one player). Returns smoothed positions ``(T, B)``
-    and the smoothed position variance ``(T, B)``.
+    F: np.ndarray            #: (3, 3) transition
+    Q: np.ndarray            #: (B, 3, 3) process covariance per series
+    groups: np.ndarray       #: (B,) ids of the series whose innovations are pooled (one player's axes)
+    counts: np.ndarray       #: (n_groups,) series per group
+    huber_c: float
+
+    @classmethod
+    def of(cls, q: np.ndarray, groups: np.ndarray, dt: float, huber_c: float) -> "FilterModel":
+        F, Qu = ca_model(dt)
+        n_groups = int(groups.max()) + 1 if len(groups) else 0
+        return cls(F, q[:, None, None] * Qu, groups, np.bincount(groups, minlength=n_groups).astype(float), huber_c)
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        B = len(self.groups)
+        return np.zeros((B, 3)), np.broadcast_to(np.diag([1e6, START_VEL_SD**2, START_ACC_SD**2]), (B, 3, 3)).copy()
+
+
+def forward(model: FilterModel, z: np.ndarray, valid: np.ndarray, start: np.ndarray, r: np.ndarray,
+            x: np.ndarray, P: np.ndarray, predict_first: bool) -> tuple[np.ndarray, ...]:
+    """Forward Kalman pass over ``T`` frames of ``B`` 1D series from the state ``(x, P)``.
+
+    ``z``, ``valid``, ``start``, ``r`` (measurement variance) are ``(T, B)``; the state is the
+    filtered one of the frame before the block (``predict_first``) or the prior of its first
+    frame. Returns the filtered means ``(T, B, 3)``, covariances and predicted covariances
+    ``(T, B, 3, 3)``, and the state after the last frame (to continue with the next block).
     """
     T, B = z.shape
-    F, Qu = ca_model(dt)
-    Q = q[:, None, None] * Qu                              # (B, 3, 3)
-    n_groups = int(groups.max()) + 1 if B else 0
-    counts = np.bincount(groups, minlength=n_groups).astype(float)
+    F, Q, groups, counts, huber_c = model.F, model.Q, model.groups, model.counts, model.huber_c
+    n_groups = len(counts)
     xf = np.empty((T, B, 3))
     Pf = np.empty((T, B, 3, 3))
     Pp = np.empty((T, B, 3, 3))
-    x = np.zeros((B, 3))
-    P = np.broadcast_to(np.diag([1e6, START_VEL_SD**2, START_ACC_SD**2]), (B, 3, 3)).copy()
     P0 = np.diag([0.0, START_VEL_SD**2, START_ACC_SD**2])
     for t in range(T):
-        if t:
+        if t or predict_first:
             x = x @ F.T
             P = F @ P @ F.T + Q
         s = start[t]
         if s.any():                                        # new segment: forget the past
+            x = x.copy()
+            P = P.copy()
             x[s] = 0.0
             x[s, 0] = z[t, s]
             P[s] = P0
@@ -122,8 +158,19 @@ def _filter_smooth(z: np.ndarray, valid: np.ndarray, start: np.ndarray, r: np.nd
             x = x + K * nu[:, None]
             P = P - K[:, :, None] * P[:, None, 0, :]
         xf[t], Pf[t] = x, P
-    xs = np.empty((T, B))
-    var = np.empty((T, B))
+    return xf, Pf, Pp, x, P
+
+
+def backward(model: FilterModel, xf: np.ndarray, Pf: np.ndarray, Pp: np.ndarray,
+             start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """RTS backward sweep over a forward pass's output, from its last frame (taken as the end).
+
+    Returns smoothed positions ``(T, B)`` and their variance ``(T, B)``.
+    """
+    F = model.F
+    T = len(xf)
+    xs = np.empty(xf.shape[:2])
+    var = np.empty(xf.shape[:2])
     x, P = xf[-1], Pf[-1]
     xs[-1], var[-1] = x[:, 0], P[:, 0, 0]
     for t in range(T - 2, -1, -1):
@@ -135,6 +182,29 @@ def _filter_smooth(z: np.ndarray, valid: np.ndarray, start: np.ndarray, r: np.nd
         P = Pf[t] + C @ (P - Pp[t + 1]) @ C.transpose(0, 2, 1)
         xs[t], var[t] = x[:, 0], P[:, 0, 0]
     return xs, var
+
+
+def _filter_smooth(z: np.ndarray, valid: np.ndarray, start: np.ndarray, r: np.ndarray, q: np.ndarray,
+                   groups: np.ndarray, dt: float, huber_c: float) -> tuple[np.ndarray, np.ndarray]:
+    """One forward Kalman pass and RTS backward sweep over ``B`` independent 1D series.
+
+    ``z``, ``valid``, ``start``, ``r`` (measurement variance, per frame) are ``(T, B)``;
+    ``q`` ``(B,)``; ``groups`` ``(B,)`` ids of the series whose innovations are pooled for
+    the Huber weight (the three axes of one player). Returns smoothed positions ``(T, B)``
+    and the smoothed position variance ``(T, B)``.
+    """
+    model = FilterModel.of(q, groups, dt, huber_c)
+    xf, Pf, Pp, _, _ = forward(model, z, valid, start, r, *model.initial_state(), predict_first=False)
+    return backward(model, xf, Pf, Pp, start)
+
+
+def residual_weights(z: np.ndarray, valid: np.ndarray, xs: np.ndarray, r: np.ndarray, huber_c: float) -> np.ndarray:
+    """Per player-frame weights ``(T, n)`` from a smoothing pass's residuals (series ``(T, 3n)``): a frame
+    whose residual is far beyond the track's noise counts less."""
+    T, B = z.shape
+    res = np.where(valid, z - xs, 0.0)
+    nr = (res * res / r).reshape(T, B // 3, 3).mean(-1)
+    return np.where(nr > huber_c**2, huber_c**2 / np.maximum(nr, 1e-12), 1.0)
 
 
 def rts_smooth_tracks(z: np.ndarray, valid: np.ndarray, fps: float,
@@ -172,10 +242,7 @@ def _smooth_group(z: np.ndarray, valid: np.ndarray, fps: float, params: RTSParam
     dt = 1.0 / fps
     xs, var = _filter_smooth(zb, vb, start, r, q, groups, dt, params.huber_c)
     for _ in range(1, params.passes):
-        # residual weights: a frame whose residual is far beyond the track's noise counts less
-        res = np.where(vb, zb - xs, 0.0)
-        nr = (res * res / r).reshape(T, n, 3).mean(-1)
-        w = np.where(nr > params.huber_c**2, params.huber_c**2 / np.maximum(nr, 1e-12), 1.0)
+        w = residual_weights(zb, vb, xs, r, params.huber_c)
         xs, var = _filter_smooth(zb, vb, start, r / np.repeat(w, 3, axis=1), q, groups, dt, params.huber_c)
     return np.where(vb, xs, np.nan).reshape(T, n, 3)
 

@@ -10,8 +10,10 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from fieldsdk import RootEstimate, Sequence, Smoother, StageConfig, hookimpl
+from fieldsdk import Cameras, RootEstimate, Sequence, Smoother, SmootherStream, StageConfig, hookimpl
+from fieldsdk.io.spill import Spill
 from fieldsdk.smoothing.rts import RTSParams, smooth_world_roots
+from fieldsdk.smoothing.rts_stream import RTSStream
 
 
 class NoSmoothing(Smoother):
@@ -42,24 +44,63 @@ class RTSSmoother(Smoother):
     name = "rts"
     Config = RTSConfig
 
-    def smooth(self, sequence: Sequence, estimate: RootEstimate) -> RootEstimate:
-        import torch                                   # loaded when a stage runs, not to list plugins
-
-        from fieldsdk.core import geometry as geo
-
+    def params(self, fps: float) -> RTSParams:
         c = self.config
-        params = RTSParams(q_horizontal=c.q_horizontal, q_vertical=c.q_vertical, noise_scale=c.noise_scale,
-                           max_gap=int(round(c.max_gap_s * sequence.fps)), huber_c=c.huber_c, passes=c.passes)
+        return RTSParams(q_horizontal=c.q_horizontal, q_vertical=c.q_vertical, noise_scale=c.noise_scale,
+                         max_gap=int(round(c.max_gap_s * fps)), huber_c=c.huber_c, passes=c.passes)
+
+    def smooth(self, sequence: Sequence, estimate: RootEstimate) -> RootEstimate:
         cams = sequence.cameras
-        R, t = torch.from_numpy(cams.R), torch.from_numpy(cams.t)
         valid = estimate.valid & np.isfinite(estimate.root_cam).all(-1)
-        world = geo.camera_to_world(torch.from_numpy(np.ascontiguousarray(estimate.root_cam, dtype=np.float64)),
-                                    R, t).numpy()
-        sm = smooth_world_roots(world, valid, cams.centers, sequence.fps, params)
-        cam = geo.world_to_camera(torch.from_numpy(sm), R, t).numpy()
-        root = np.where(valid[..., None], cam, estimate.root_cam)
+        world = _to_world(estimate.root_cam, cams)
+        sm = smooth_world_roots(world, valid, cams.centers, sequence.fps, self.params(sequence.fps))
+        root = np.where(valid[..., None], _to_camera(sm, cams), estimate.root_cam)
         self.report_progress(sequence.num_frames, sequence.num_frames)
         return RootEstimate(root_cam=root, code=estimate.code, extras=dict(estimate.extras))
+
+    def stream(self, frames: int, tracks: int, fps: float) -> "RTSSmootherStream":
+        return RTSSmootherStream(frames, tracks, fps, self.params(fps))
+
+
+def _to_world(root_cam: np.ndarray, cams: Cameras) -> np.ndarray:
+    import torch                                   # loaded when a stage runs, not to list plugins
+
+    from fieldsdk.core import geometry as geo
+
+    return geo.camera_to_world(torch.from_numpy(np.ascontiguousarray(root_cam, dtype=np.float64)),
+                               torch.from_numpy(cams.R), torch.from_numpy(cams.t)).numpy()
+
+
+def _to_camera(world: np.ndarray, cams: Cameras) -> np.ndarray:
+    import torch
+
+    from fieldsdk.core import geometry as geo
+
+    return geo.world_to_camera(torch.from_numpy(world), torch.from_numpy(cams.R), torch.from_numpy(cams.t)).numpy()
+
+
+class RTSSmootherStream(SmootherStream):
+    """The ``rts`` smoother streamed (:class:`fieldsdk.smoothing.rts_stream.RTSStream`), in camera axes."""
+
+    def __init__(self, frames: int, tracks: int, fps: float, params: RTSParams) -> None:
+        self.rts = RTSStream(frames, tracks, fps, params)
+        self.code = Spill((frames, tracks), np.uint8)
+
+    def observe(self, start: int, cameras: Cameras, estimate: RootEstimate) -> None:
+        valid = estimate.valid & np.isfinite(estimate.root_cam).all(-1)
+        self.rts.observe(start, _to_world(estimate.root_cam, cameras), valid, cameras.centers)
+        self.code.write(start, estimate.code)
+
+    def results(self, read, chunk: int):
+        self.rts.prepare(chunk)
+        for start, world in self.rts.results(chunk):
+            seq = read(slice(start, start + len(world)))
+            yield start, seq, RootEstimate(root_cam=_to_camera(world, seq.cameras),
+                                           code=self.code.read(start, start + len(world)))
+
+    def close(self) -> None:
+        self.rts.close()
+        self.code.close()
 
 
 @hookimpl

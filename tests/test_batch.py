@@ -1,5 +1,7 @@
 """Many clips: one file per sequence as it finishes, --resume, and Ray tasks equal to the serial run."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,8 @@ from fieldsdk import Pipeline
 from fieldsdk.batch import is_done, plan_jobs, run_jobs
 from fieldsdk.io.fifa import write_fifa_dir
 from fieldsdk.io.outputs import read_result_npz
-from fieldsdk.io.videojson import write_video_json
+from fieldsdk.io import videojson
+from fieldsdk.io.videojson import read_name, read_video_json, sequence_to_document, write_video_json
 
 from refiner_data import noisy_toy
 
@@ -45,6 +48,29 @@ def test_a_directory_of_clips_writes_each_sequence_and_resumes(tmp_path, clips):
     assert sorted(d["sequence"] for d in again if d.get("skipped")) == ["a1", "c1"]
     assert sorted(d["sequence"] for d in again if not d.get("skipped")) == ["a2", "b1"]
     _check(tmp_path / "out", pipe, clips)
+
+
+def test_each_video_json_is_parsed_once(tmp_path, clips, monkeypatch):
+    """Planning reads a video.json's name from its head; the job parses the document, once."""
+    calls = []
+    real = videojson.read_video_json
+    monkeypatch.setattr(videojson, "read_video_json", lambda path: calls.append(path) or real(path))
+    pipe = Pipeline(smoother="none")
+    jobs = plan_jobs(pipe, [clips], tmp_path / "out")
+    assert [j.sequence for j in jobs if j.data.endswith(".json")] == ["c1"] and calls == []
+    list(run_jobs(pipe, [j for j in jobs if j.sequence == "c1"]))
+    assert len(calls) == 1
+
+
+def test_read_name_of_a_document_in_another_key_order(tmp_path):
+    doc = sequence_to_document(noisy_toy(5, frames=10, players=2, name="na\"me"))
+    moved = {"name": doc.pop("name"), **doc}                     # not the writer's order: read whole
+    (tmp_path / "x.video.json").write_text(json.dumps(moved))
+    assert read_name(tmp_path / "x.video.json") == 'na"me' == read_video_json(tmp_path / "x.video.json").name
+    write_video_json(noisy_toy(5, frames=10, players=2, name='na"me'), tmp_path / "y.video.json.gz")
+    assert read_name(tmp_path / "y.video.json.gz") == 'na"me'
+    with pytest.raises(Exception, match="no such file"):
+        read_name(tmp_path / "missing.video.json")
 
 
 def test_duplicate_sequence_names_are_refused(tmp_path, clips):

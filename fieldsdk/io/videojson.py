@@ -15,6 +15,7 @@ import base64
 import binascii
 import gzip
 import json
+import re
 import zlib
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -289,6 +290,36 @@ def write_video_json(seq: Sequence, path: str | Path, *, binary: bool = True) ->
     return path
 
 
+#: what :func:`write_video_json` writes first: format, version and name (the name a JSON string)
+_HEAD = re.compile(r'\s*\{\s*"format"\s*:\s*"fieldsdk\.video"\s*,\s*"version"\s*:\s*1\s*,'
+                   r'\s*"name"\s*:\s*("(?:[^"\\]|\\.)*")')
+
+
+def read_name(path: str | Path) -> str:
+    """The sequence name of a ``video.json`` without decoding its arrays (to plan jobs).
+
+    Read from the document's head where it starts as :func:`write_video_json` writes it
+    (format, version, name); any other document is read and validated whole. The name is
+    checked again when the clip is read.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file", file=str(path))
+    try:
+        if path.name.lower().endswith(".gz"):
+            with gzip.open(path, "rt", encoding="utf-8") as fh:
+                head = fh.read(4096)
+        else:
+            with open(path, encoding="utf-8") as fh:
+                head = fh.read(4096)
+        m = _HEAD.match(head)
+        if m:
+            return json.loads(m.group(1))
+    except (OSError, EOFError, gzip.BadGzipFile, zlib.error, UnicodeDecodeError, json.JSONDecodeError):
+        pass                                     # the whole read below names the problem
+    return read_video_json(path).name
+
+
 def is_video_json(path: Path) -> bool:
     """True for a file named ``*.json`` or ``*.json.gz``."""
     name = Path(path).name.lower()
@@ -297,4 +328,4 @@ def is_video_json(path: Path) -> bool:
 
 __all__ = ["FORMAT", "VERSION", "VideoDocument", "BinaryArray", "json_schema", "encode", "decode",
            "parse_document", "document_to_sequence", "read_video_json", "sequence_to_document",
-           "write_video_json", "is_video_json"]
+           "write_video_json", "is_video_json", "read_name"]

@@ -18,7 +18,7 @@ class VideoJsonSource(PoseSource):
         return videojson.is_video_json(path)
 
     def sequence_names(self, path: Path) -> list[str]:
-        return [self.read(path).name]
+        return [videojson.read_name(path)]
 
     def read(self, path: Path, sequence: str | None = None) -> Sequence:
         path = Path(path)
@@ -30,15 +30,18 @@ class VideoJsonSource(PoseSource):
         return seq
 
     def open(self, path: Path) -> OpenedInput:
-        """One clip per document: parse it once, and serve its name and data from that."""
-        seq = self.read(path)
+        """One clip per document: its name from the document's head, its data parsed once, when first read."""
+        name = videojson.read_name(path)
+        parsed: list[Sequence] = []
 
-        def reader(name: str) -> Sequence:
-            if name != seq.name:
-                raise InputError(f"holds sequence '{seq.name}', not '{name}'", file=str(path))
-            return seq
+        def reader(want: str) -> Sequence:
+            if want != name:
+                raise InputError(f"holds sequence '{name}', not '{want}'", file=str(path))
+            if not parsed:
+                parsed.append(self.read(path, name))
+            return parsed[0]
 
-        return OpenedInput(self, Path(path), [seq.name], reader)
+        return OpenedInput(self, Path(path), [name], reader)
 
 
 class FifaConfig(StageConfig):

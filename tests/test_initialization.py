@@ -266,6 +266,38 @@ class TestBoxHeight:
         assert np.median(bh) < 0.5 and np.median(rg) > 1.5
         assert np.median(bh) < np.median(rg) / 4
 
+    @pytest.mark.parametrize("reference", ["keypoints", "box"])
+    def test_sequence_path_equals_torch_form(self, reference):
+        """box_height_sequence (numpy, joint-major, present player-frames only) equals the batched
+        torch box_height: NaN and unflagged keypoints, missing hips (box centre), too few joints,
+        absent players, a hip beyond the distortion fold."""
+        rng = np.random.default_rng(2)
+        seq = toy_sequence(frames=30, players=10, k1=0.5, k2=-1.06, seed=4, lift=0.2)
+        o = seq.observations
+        kp, jv, boxes = o.keypoints_2d.copy(), o.joint_valid.copy(), o.boxes.copy()
+        pick = lambda n: (rng.integers(0, 30, n), rng.integers(0, 10, n))   # noqa: E731
+        kp[(*pick(80), rng.integers(0, 25, 80))] = np.nan
+        jv[(*pick(200), rng.integers(0, 25, 200))] = False
+        f, p = pick(15)
+        jv[f, p, 9] = False                                    # no right hip: the box centre's ray
+        f, p = pick(6)
+        jv[f, p, 4:] = False                                   # too few joints for the spread
+        f, p = pick(4)
+        kp[f, p, 12] = [960.0 + 3000.0 * 2, 540.0]             # a hip beyond the fold
+        f, p = pick(10)
+        boxes[f, p] = np.nan                                   # absent
+        seq = _replace_obs(seq, boxes=boxes, keypoints_2d=kp, joint_valid=jv)
+        o, c = seq.observations, seq.cameras
+        ref, ref_code = box_height(*(torch.as_tensor(a) for a in (o.keypoints_2d, o.joint_valid, o.pose_3d, o.boxes)),
+                                   torch.as_tensor(c.K)[:, None], torch.as_tensor(c.dist)[:, None],
+                                   reference=reference, present=torch.as_tensor(o.present))
+        est = box_height_sequence(seq, reference=reference, chunk=53)
+        ref_code = ref_code.numpy()
+        np.testing.assert_array_equal(est.code, np.where(o.invalid != 0, o.invalid, ref_code))
+        assert {0, Invalid.ABSENT} | ({Invalid.NO_SCALE} if reference == "keypoints" else set()) <= set(
+            np.unique(est.code))
+        np.testing.assert_allclose(est.root_cam, ref.numpy(), rtol=1e-9, atol=1e-9, equal_nan=True)
+
     def test_chunks_equal_whole(self):
         seq = toy_sequence(frames=9, players=4, k1=0.99, k2=2.0)
         a, b = box_height_sequence(seq, chunk=None), box_height_sequence(seq, chunk=5)

@@ -2,7 +2,10 @@
 
 It picks the depth at which the relative skeleton, placed on the ray through the observed
 root (or box centre), projects with the observed 2D spread of its keypoints (or the box
-height). Vectorised over all players and frames like :mod:`fieldsdk.initializers.ray_ground`.
+height). Vectorised over all players and frames like :mod:`fieldsdk.initializers.ray_ground`:
+:func:`box_height` is the batched torch form; :func:`box_height_sequence`, the initializer's
+work, computes the same in numpy (:func:`box_height_arrays`) on the present player-frames
+only, joint-major so that every reduction over the 25 joints runs over the outer axis.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from fieldsdk.core import flat_geometry as fg
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import L_HIP, R_HIP
@@ -137,24 +141,137 @@ def box_height(
     return torch.where((code != 0)[..., None], float("nan"), root), code
 
 
+def _spread_rows(u: np.ndarray, v: np.ndarray, w: np.ndarray, n: np.ndarray, fu=1.0, fv=1.0) -> np.ndarray:
+    """:func:`_spread` on joint-major arrays ``(25, M)`` -> ``(M,)``."""
+    def var(a):
+        d = a - (a * w).sum(0) / n
+        return (d * d * w).sum(0) / n
+    return np.sqrt(fu * fu * var(u) + fv * fv * var(v))
+
+
+def _extent_rows(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """:func:`_extent` on joint-major arrays ``(25, M)``."""
+    return np.where(mask, values, -1e30).max(0) - np.where(mask, values, 1e30).min(0)
+
+
+def _undistort_anchors(u: np.ndarray, v: np.ndarray, fx, fy, cx, cy, k1, k2, fold):
+    """Undistorted normalised ``x, y`` and ok ``(A,)`` of pixels ``u, v`` (as geo.undistort_pixels)."""
+    finite = np.isfinite(u + v)
+    xd, yd = np.where(finite, (u - cx) / fx, 0.0), np.where(finite, (v - cy) / fy, 0.0)
+    rd = np.sqrt(xd * xd + yd * yd)
+    r, ok = fg.undistort_radius(rd, k1, k2, fold)
+    ok &= finite
+    small = rd <= np.finfo(rd.dtype).tiny
+    scale = np.where(small, 1.0, r / np.where(small, 1.0, rd))
+    return np.where(ok, xd * scale, np.nan), np.where(ok, yd * scale, np.nan), ok
+
+
+def box_height_arrays(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, boxes: np.ndarray,
+                      intrinsics: np.ndarray, *, reference: str = "keypoints", box_margin: float = 1.12,
+                      min_joints: int = 6, iters: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`box_height` of ``M`` present player-frames as joint-major numpy arrays (the same maths).
+
+    ``kp`` ``(25, 2, M)``, ``jv`` ``(25, M)``, ``pose`` ``(25, 3, M)``, ``boxes`` ``(4, M)``,
+    ``intrinsics`` ``(7, M)`` each row's fx, fy, cx, cy, k1, k2 and distortion fold radius.
+    Every per-joint reduction runs over the outer axis. Returns ``root`` ``(M, 3)`` and the
+    code ``(M,)`` (without ``ABSENT``).
+    """
+    fx, fy, cx, cy, k1, k2, fold = intrinsics
+    M = kp.shape[-1]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        pose_ok = np.isfinite(pose[:, 0] + pose[:, 1] + pose[:, 2])
+        mask = jv & np.isfinite(kp[:, 0] + kp[:, 1]) & pose_ok
+        rel_x, rel_y, rel_z = (np.where(pose_ok, pose[:, i], 0.0) for i in range(3))
+        au = np.concatenate((kp[R_HIP, 0], kp[L_HIP, 0], (boxes[0] + boxes[2]) / 2))
+        av = np.concatenate((kp[R_HIP, 1], kp[L_HIP, 1], (boxes[1] + boxes[3]) / 2))
+        ax, ay, a_ok = _undistort_anchors(au, av, *(np.tile(c, 3) for c in (fx, fy, cx, cy, k1, k2, fold)))
+        ax, ay, a_ok = ax.reshape(3, M), ay.reshape(3, M), a_ok.reshape(3, M)
+        hips = mask[R_HIP] & mask[L_HIP] & a_ok[0] & a_ok[1]
+        ok_box = a_ok[2]
+        mid_x = np.where(hips, 0.5 * (ax[0] + ax[1]), 0.0)
+        mid_y = np.where(hips, 0.5 * (ay[0] + ay[1]), 0.0)
+        root_x = np.where(hips, mid_x, np.where(ok_box, ax[2], 0.0))
+        root_y = np.where(hips, mid_y, np.where(ok_box, ay[2], 0.0))
+        if reference == "keypoints":
+            w = mask.astype(kp.dtype)
+            n = np.maximum(w.sum(0), 1)
+            s_obs = _spread_rows(np.where(mask, kp[:, 0], 0.0), np.where(mask, kp[:, 1], 0.0), w, n)
+            enough = mask.sum(0) >= min_joints
+        else:
+            s_obs = (boxes[3] - boxes[1]) / box_margin
+            enough = np.isfinite(s_obs)
+        good_obs = enough & (s_obs > 0) & np.isfinite(s_obs)
+        s_safe = np.where(good_obs, s_obs, 1.0)
+        Z = np.clip(fy * np.maximum(_extent_rows(rel_y, pose_ok), 0.1) / s_safe, 1.0, 1e4)
+        if reference == "keypoints":
+            Z = Z * 0.35
+        live = np.flatnonzero(good_obs & (hips | ok_box))
+        Z_l = Z[live]
+        sub = (lambda a: a[:, live]) if len(live) < M else (lambda a: a)   # noqa: E731
+        rx, ry, rz = sub(rel_x), sub(rel_y), sub(rel_z)
+        k1_l, k2_l, fx_l, fy_l, s_l = k1[live], k2[live], fx[live], fy[live], s_safe[live]
+        hips_l, mx, my = hips[live], mid_x[live], mid_y[live]
+        px, py = root_x[live], root_y[live]
+        if reference == "keypoints":
+            w_l, n_l = sub(w), n[live]
+        else:
+            ok_l = sub(pose_ok)
+        for _ in range(iters if len(live) else 0):
+            den = np.maximum(Z_l + rz, 1e-6)
+            x = (Z_l * px + rx) / den
+            y = (Z_l * py + ry) / den
+            r2 = x * x + y * y
+            rad = 1 + r2 * (k1_l + k2_l * r2)
+            if reference == "keypoints":
+                s = _spread_rows(x * rad, y * rad, w_l, n_l, fx_l, fy_l)
+            else:
+                s = fy_l * _extent_rows(y * rad, ok_l)
+            Z_new = np.clip(Z_l * s / s_l, 0.5, 1e4)
+            sx = np.where(hips_l, mx - 0.5 * (x[R_HIP] + x[L_HIP]), 0.0)
+            sy = np.where(hips_l, my - 0.5 * (y[R_HIP] + y[L_HIP]), 0.0)
+            change = np.maximum(np.abs(Z_new - Z_l) / Z_l, np.maximum(np.abs(sx), np.abs(sy)))
+            Z_l, px, py = Z_new, px + sx, py + sy
+            if not (change > 1e-14).any():
+                break
+        root = np.full((M, 3), np.nan)
+        root[live] = Z_l[:, None] * np.stack((px, py, np.ones_like(px)), -1)
+    code = np.where(~(hips | ok_box), np.uint8(Invalid.UNDISTORT_FAILED),
+                    np.where(~good_obs, np.uint8(Invalid.NO_SCALE), np.uint8(0)))
+    code[(code == 0) & ~np.isfinite(root.sum(-1))] = Invalid.NON_FINITE
+    root[code != 0] = np.nan
+    return root, code
+
+
 def box_height_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES_BOX,
                         progress: ProgressCallback | None = None, **kw) -> RootEstimate:
     """:func:`box_height` on a :class:`~fieldsdk.core.data.Sequence`, ``chunk`` player-frames at a time.
 
-    ``progress(done, total)`` (frames) is called after each chunk.
+    Runs :func:`box_height_arrays` (numpy, joint-major, on the present player-frames only;
+    the same results without gradients) in ``dtype``. ``progress(done, total)`` (frames) is
+    called after each chunk.
     """
-    o = seq.observations
-    K, _, _, dist = sequence_cameras(seq, dtype)
+    if kw.get("reference", "keypoints") not in ("keypoints", "box"):
+        raise ValueError(f"reference must be 'keypoints' or 'box', got {kw['reference']!r}")
+    o, c = seq.observations, seq.cameras
+    np_dtype = torch.empty((), dtype=dtype).numpy().dtype
+    K, dist = np.asarray(c.K, np_dtype), np.asarray(c.dist, np_dtype)
+    fold = geo.distortion_fold_radius(torch.from_numpy(dist)).numpy()
+    intrinsics = np.stack((K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], dist[:, 0], dist[:, 1], fold))
     T, N = o.shape
-    kp, jv, pose, boxes = (torch.as_tensor(o.keypoints_2d), torch.as_tensor(o.joint_valid),
-                           torch.as_tensor(o.pose_3d), torch.as_tensor(o.boxes))
-    present = torch.as_tensor(o.present)
     root = np.full((T, N, 3), np.nan)
-    code = np.zeros((T, N), dtype=np.uint8)
+    code = np.full((T, N), np.uint8(Invalid.ABSENT))
     for f in frame_chunks(T, N, chunk):
-        r, c = box_height(kp[f].to(dtype), jv[f], pose[f].to(dtype), boxes[f].to(dtype),
-                          K[f, None], dist[f, None], present=present[f], **kw)
-        root[f], code[f] = r.numpy(), c.numpy()
+        b = o.boxes[f]
+        go = np.flatnonzero(np.isfinite(b[..., 0] + b[..., 1] + b[..., 2] + b[..., 3]))   # present
+        if go.size:
+            frame = go // N
+            rows = lambda a: a[f].reshape(len(b) * N, *a.shape[2:])[go]           # noqa: E731
+            r, cd = box_height_arrays(
+                rows(o.keypoints_2d).astype(np_dtype, copy=False).transpose(1, 2, 0).copy(),
+                rows(o.joint_valid).T.copy(), rows(o.pose_3d).astype(np_dtype, copy=False).transpose(1, 2, 0).copy(),
+                rows(o.boxes).astype(np_dtype, copy=False).T.copy(), intrinsics[:, f].take(frame, axis=1), **kw)
+            root[f].reshape(-1, 3)[go] = r
+            code[f].reshape(-1)[go] = cd
         if progress is not None:
             progress(f.stop, T)
     return RootEstimate(root, with_observation_codes(seq, code))

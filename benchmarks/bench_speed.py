@@ -7,15 +7,15 @@ Rows (all inputs **simulated**, ``fieldsdk.synth``; 22 players):
 * matmul peak: best of a few 2048² float32 ``torch.mm`` at the thread count used;
 * threads: ray-ground and the TCN (``full``) at 1 and 2 torch threads;
 * ``ray-ground`` (vectorised) vs :func:`fieldsdk.initializers.reference.ray_ground_loop`
-  (the same maths, one player-frame at a time in Python);
+  (the same maths, one player-frame at a time in Python), and ``box-height`` (both references);
 * each learned refiner and windowing: player-frames/s and video frames/s (22 players) of
   ``RefinerModel.refine`` (features included) and of the network alone, FLOPs per
   player-frame counted by ``torch.utils.flop_counter`` and achieved FLOP/s over the peak;
 * training player-frames/s (TCN, batch 64, forward + backward + AdamW) in float32 and
   under bf16 autocast, with what ``bf16 = "auto"`` decides here;
-* end to end: ``fieldsdk run MATCH -r tcn -R windowing=full --smoother none -o match.npz``
-  (the ``rts`` smoother needs whole tracks, so it would not stream) on a 15-, 45-
-  and 90-minute match (a simulated 60 s clip tiled to length, float32 FIFA layout),
+* end to end: ``fieldsdk run MATCH -r tcn -R windowing=full -o match.npz`` (with the default
+  ``rts`` smoother, which streams: ``fieldsdk.smoothing.rts_stream``; ``--smoother none``
+  with ``--e2e-smoother none``) on a 15-, 45- and 90-minute match (a simulated 60 s clip tiled to length, float32 FIFA layout),
   streamed in chunks into one result ``.npz``: wall time (start-up included) and peak
   resident memory of the ``fieldsdk`` process (``OMP_NUM_THREADS`` = ``--threads``);
 * start-up: ``fieldsdk --help`` and ``fieldsdk plugins`` (best and median of 5 runs).
@@ -151,6 +151,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--workdir", type=Path, default=None, help="where the matches go (default: a temp dir)")
     ap.add_argument("--only", default="peak,ray,threads,refiners,train,e2e,startup",
                     help="comma-separated sections to run (default: all)")
+    ap.add_argument("--e2e-smoother", default="rts", help="smoother of the end-to-end runs (default: rts)")
     ap.add_argument("--e2e-child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.e2e_child:
@@ -159,6 +160,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     torch.set_num_threads(args.threads)
     want = set(args.only.split(","))
 
+    from fieldsdk.initializers.box_height import box_height_sequence
     from fieldsdk.initializers.ray_ground import ray_ground_sequence
     from fieldsdk.initializers.reference import ray_ground_loop
     from fieldsdk.refiners.weights import default_weights_path, load_model
@@ -189,6 +191,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         rate = pf / t_vec
         row("ray-ground, Python loop", f"{loop_rate:,.0f} player-frames/s")
         row("ray-ground, vectorised", f"{rate:,.0f} player-frames/s", f"{rate / loop_rate:,.0f}x the loop")
+        for ref in ("keypoints", "box"):
+            t_bh, _ = best_of(repeat, lambda: box_height_sequence(clip, reference=ref))
+            row(f"box-height ({ref} reference)", f"{pf / t_bh:,.0f} player-frames/s",
+                f"{pf / t_bh / loop_rate:,.1f}x the ray-ground loop")
 
     # threads: the same work at 1 and 2 torch threads (decides what to recommend)
     if "threads" in want:
@@ -251,7 +257,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             out = work / f"match{mins}.npz"
             exe = Path(sys.executable).parent / "fieldsdk"
             cmd = [sys.executable, __file__, "--e2e-child", str(exe), "run", str(match), "-r", "tcn",
-                   "-R", "windowing=full", "--smoother", "none", "-o", str(out), "-q"]
+                   "-R", "windowing=full", "--smoother", args.e2e_smoother, "-o", str(out), "-q"]
             p = subprocess.run(cmd, capture_output=True, text=True,
                                env={**os.environ, "OMP_NUM_THREADS": str(args.threads)})
             if p.returncode != 0:
@@ -259,7 +265,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 continue
             r = json.loads(p.stdout.strip().splitlines()[-1])
             wall = r["wall_s"]
-            row(f"end to end {mins}-min match ({fr:,} frames x 22, ray-ground + tcn full)",
+            row(f"end to end {mins}-min match ({fr:,} frames x 22, ray-ground + tcn full + {args.e2e_smoother})",
                 f"{wall:.0f} s wall, peak RSS {r['peak_rss_mb']:,.0f} MB",
                 f"{fr * 22 / wall:,.0f} player-frames/s, {fr / wall:,.0f} video frames/s, "
                 f"output {out.stat().st_size / 1e9:.2f} GB")

@@ -8,7 +8,7 @@ import pytest
 
 from fieldsdk import Pipeline
 from fieldsdk.io.spill import Spill
-from fieldsdk.smoothing.rts import RTSParams, smooth_world_roots
+from fieldsdk.smoothing.rts import RTSParams, smooth_world_roots, spd_solve3
 from fieldsdk.smoothing.rts_stream import RTSStream
 from fieldsdk.streaming import reader_of, run_streaming, stream_results
 
@@ -95,3 +95,12 @@ def test_a_streamed_run_leaves_no_spill_file():
     seq = noisy_toy(3, frames=300, players=3)
     run_streaming(Pipeline(smoother="rts"), reader_of(seq), seq.num_frames, chunk=100)
     assert set(Path(tempfile.gettempdir()).glob(".fieldsdk-spill-*")) == before
+
+
+def test_spd_solve3_equals_linalg_solve_and_falls_back_on_indefinite():
+    rng = np.random.default_rng(3)
+    L = rng.normal(size=(50, 3, 3))
+    A = L @ L.transpose(0, 2, 1) + 1e-3 * np.eye(3)
+    A[7] = np.diag([1.0, -2.0, 3.0])                   # indefinite: Cholesky fails, LU does not
+    B = rng.normal(size=(50, 3, 3))
+    np.testing.assert_allclose(spd_solve3(A, B), np.linalg.solve(A, B), rtol=1e-8, atol=1e-10)

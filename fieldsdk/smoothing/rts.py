@@ -161,37 +161,64 @@ def forward(model: FilterModel, z: np.ndarray, valid: np.ndarray, start: np.ndar
     return xf, Pf, Pp, x, P
 
 
+def spd_solve3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A^-1 B`` for stacks of symmetric positive-definite ``A`` ``(..., 3, 3)`` and ``B`` ``(..., 3, k)``.
+
+    A closed-form Cholesky factorisation, vectorised over the stack (one numpy pass per
+    entry instead of one LAPACK call per matrix); a matrix it cannot factor (rounding made it
+    indefinite) is solved by :func:`numpy.linalg.solve` instead.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l00 = np.sqrt(A[..., 0, 0])
+        l10, l20 = A[..., 1, 0] / l00, A[..., 2, 0] / l00
+        l11 = np.sqrt(A[..., 1, 1] - l10 * l10)
+        l21 = (A[..., 2, 1] - l20 * l10) / l11
+        l22 = np.sqrt(A[..., 2, 2] - l20 * l20 - l21 * l21)
+        l00, l10, l20, l11, l21, l22 = (a[..., None] for a in (l00, l10, l20, l11, l21, l22))
+        y0 = B[..., 0, :] / l00
+        y1 = (B[..., 1, :] - l10 * y0) / l11
+        y2 = (B[..., 2, :] - l20 * y0 - l21 * y1) / l22
+        x2 = y2 / l22
+        x1 = (y1 - l21 * x2) / l11
+        x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    X = np.stack((x0, x1, x2), -2)
+    bad = ~np.isfinite(X).all((-2, -1))
+    if bad.any():
+        X[bad] = np.linalg.solve(A[bad], B[bad])
+    return X
+
+
 def backward(model: FilterModel, xf: np.ndarray, Pf: np.ndarray, Pp: np.ndarray,
-             start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             start: np.ndarray) -> np.ndarray:
     """RTS backward sweep over a forward pass's output, from its last frame (taken as the end).
 
-    Returns smoothed positions ``(T, B)`` and their variance ``(T, B)``.
+    The gains ``C_t = Pf[t] F^T Pp[t+1]^-1`` of all frames are solved at once (their
+    transposes, :func:`spd_solve3`); only the mean is swept back (the smoothed covariance is
+    not needed). Returns smoothed positions ``(T, B)``.
     """
     F = model.F
     T = len(xf)
     xs = np.empty(xf.shape[:2])
-    var = np.empty(xf.shape[:2])
-    x, P = xf[-1], Pf[-1]
-    xs[-1], var[-1] = x[:, 0], P[:, 0, 0]
+    x = xf[-1]
+    xs[-1] = x[:, 0]
+    if T < 2:
+        return xs
+    Ct = spd_solve3(Pp[1:], F @ Pf[:-1])                 # C_t^T, (T - 1, B, 3, 3)
+    Ct[start[1:]] = 0.0                                  # cut where t+1 starts a new segment
+    x_pred = xf[:-1] @ F.T
     for t in range(T - 2, -1, -1):
-        # C = Pf[t] F^T Pp[t+1]^-1 ; cut where t+1 starts a new segment
-        C = np.linalg.solve(Pp[t + 1], F @ Pf[t]).transpose(0, 2, 1)
-        C[start[t + 1]] = 0.0
-        x_pred = xf[t] @ F.T
-        x = xf[t] + np.einsum("bij,bj->bi", C, x - x_pred)
-        P = Pf[t] + C @ (P - Pp[t + 1]) @ C.transpose(0, 2, 1)
-        xs[t], var[t] = x[:, 0], P[:, 0, 0]
-    return xs, var
+        x = xf[t] + np.einsum("bji,bj->bi", Ct[t], x - x_pred[t])
+        xs[t] = x[:, 0]
+    return xs
 
 
 def _filter_smooth(z: np.ndarray, valid: np.ndarray, start: np.ndarray, r: np.ndarray, q: np.ndarray,
-                   groups: np.ndarray, dt: float, huber_c: float) -> tuple[np.ndarray, np.ndarray]:
+                   groups: np.ndarray, dt: float, huber_c: float) -> np.ndarray:
     """One forward Kalman pass and RTS backward sweep over ``B`` independent 1D series.
 
     ``z``, ``valid``, ``start``, ``r`` (measurement variance, per frame) are ``(T, B)``;
     ``q`` ``(B,)``; ``groups`` ``(B,)`` ids of the series whose innovations are pooled for
-    the Huber weight (the three axes of one player). Returns smoothed positions ``(T, B)``
-    and the smoothed position variance ``(T, B)``.
+    the Huber weight (the three axes of one player). Returns smoothed positions ``(T, B)``.
     """
     model = FilterModel.of(q, groups, dt, huber_c)
     xf, Pf, Pp, _, _ = forward(model, z, valid, start, r, *model.initial_state(), predict_first=False)
@@ -218,7 +245,7 @@ def rts_smooth_tracks(z: np.ndarray, valid: np.ndarray, fps: float,
     T, N, _ = z.shape
     out = np.full((T, N, 3), np.nan)
     valid = valid & np.isfinite(z).all(-1)
-    per_track = max(1, T * 3 * 3 * 3 * 8 * 3)
+    per_track = max(1, T * 3 * 3 * 3 * 8 * 4)            # Pf, Pp, the gains and the rest per series
     step = max(1, int(STATE_BUDGET_BYTES // per_track))
     for a in range(0, N, step):
         b = min(N, a + step)
@@ -240,10 +267,10 @@ def _smooth_group(z: np.ndarray, valid: np.ndarray, fps: float, params: RTSParam
     sd = noise_sd(zb, vb) * params.noise_scale
     r = np.broadcast_to(sd**2, (T, n * 3)).copy()
     dt = 1.0 / fps
-    xs, var = _filter_smooth(zb, vb, start, r, q, groups, dt, params.huber_c)
+    xs = _filter_smooth(zb, vb, start, r, q, groups, dt, params.huber_c)
     for _ in range(1, params.passes):
         w = residual_weights(zb, vb, xs, r, params.huber_c)
-        xs, var = _filter_smooth(zb, vb, start, r / np.repeat(w, 3, axis=1), q, groups, dt, params.huber_c)
+        xs = _filter_smooth(zb, vb, start, r / np.repeat(w, 3, axis=1), q, groups, dt, params.huber_c)
     return np.where(vb, xs, np.nan).reshape(T, n, 3)
 
 

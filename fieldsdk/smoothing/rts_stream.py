@@ -62,7 +62,7 @@ class _LagPass:
         n = len(self.buf[0]) if final else len(self.buf[0]) - self.lag
         if n <= 0:
             return np.empty((0, len(self.model.groups)))
-        xs, _ = backward(self.model, *self.buf)
+        xs = backward(self.model, *self.buf)
         self.buf = [a[n:] for a in self.buf] if n < len(self.buf[0]) else None
         return xs[:n]
 

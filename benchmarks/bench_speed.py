@@ -13,10 +13,10 @@ Rows (all inputs **simulated**, ``fieldsdk.synth``; 22 players):
   player-frame counted by ``torch.utils.flop_counter`` and achieved FLOP/s over the peak;
 * training player-frames/s (TCN, batch 64, forward + backward + AdamW) in float32 and
   under bf16 autocast, with what ``bf16 = "auto"`` decides here;
-* end to end: ``fieldsdk run MATCH -r tcn -R windowing=full -o match.npz`` (with the default
-  ``rts`` smoother, which streams: ``fieldsdk.smoothing.rts_stream``; ``--smoother none``
-  with ``--e2e-smoother none``) on a 15-, 45- and 90-minute match (a simulated 60 s clip tiled to length, float32 FIFA layout),
-  streamed in chunks into one result ``.npz``: wall time (start-up included) and peak
+* end to end: ``fieldsdk run MATCH -r tcn -R windowing=full -o match.npz`` with the
+  default ``rts`` smoother (it streams: ``fieldsdk.smoothing.rts_stream``; ``--e2e-smoother
+  none`` for none) on a 15-, 45- and 90-minute match (a simulated 60 s clip tiled to
+  length, float32 FIFA layout), streamed in chunks into one result ``.npz``: wall time (start-up included) and peak
   resident memory of the ``fieldsdk`` process (``OMP_NUM_THREADS`` = ``--threads``);
 * start-up: ``fieldsdk --help`` and ``fieldsdk plugins`` (best and median of 5 runs).
 """

@@ -35,7 +35,7 @@ def _check(out, pipe, clips):
 
 
 def test_a_directory_of_clips_writes_each_sequence_and_resumes(tmp_path, clips):
-    pipe = Pipeline(refiner="tcn", smoother="none")       # chunked (the rts smoother needs whole tracks)
+    pipe = Pipeline(refiner="tcn", smoother="none")       # chunked (rts streams too: tests/test_rts_stream.py)
     jobs = plan_jobs(pipe, [clips], tmp_path / "out")
     assert [j.sequence for j in jobs] == ["c1", "a1", "a2", "b1"]
     done = list(run_jobs(pipe, jobs, chunk=30))             # FIFA sequences stream in chunks of 30 frames

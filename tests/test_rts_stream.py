@@ -9,6 +9,7 @@ import pytest
 from fieldsdk import Pipeline
 from fieldsdk.io.spill import Spill
 from fieldsdk.smoothing.rts import RTSParams, smooth_world_roots, spd_solve3
+from fieldsdk.smoothing import rts_stream
 from fieldsdk.smoothing.rts_stream import RTSStream
 from fieldsdk.streaming import reader_of, run_streaming, stream_results
 
@@ -104,3 +105,12 @@ def test_spd_solve3_equals_linalg_solve_and_falls_back_on_indefinite():
     A[7] = np.diag([1.0, -2.0, 3.0])                   # indefinite: Cholesky fails, LU does not
     B = rng.normal(size=(50, 3, 3))
     np.testing.assert_allclose(spd_solve3(A, B), np.linalg.solve(A, B), rtol=1e-8, atol=1e-10)
+
+
+def test_noise_estimated_one_track_at_a_time_is_the_same(monkeypatch):
+    world, valid, centers = _tracks(T=600)
+    params = RTSParams(max_gap=12)
+    whole = smooth_world_roots(world, valid, centers, FPS, params)
+    monkeypatch.setattr(rts_stream, "NOISE_BUDGET_BYTES", 1)          # groups of one track
+    streamed = _streamed(world, valid, centers, params, chunk=170)
+    assert np.nanmax(np.abs(streamed - whole)) < 1e-4

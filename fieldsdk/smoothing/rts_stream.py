@@ -37,8 +37,8 @@ __all__ = ["DEFAULT_LAG_S", "NOISE_BUDGET_BYTES", "RTSStream"]
 
 #: seconds of later frames the backward sweep sees before a frame is final
 DEFAULT_LAG_S = 8.0
-#: bytes of one group of tracks' whole-length series while their noise is estimated
-NOISE_BUDGET_BYTES = 96 * 2**20
+#: bytes of one group of tracks' whole-length series (and temporaries) while their noise is estimated
+NOISE_BUDGET_BYTES = 32 * 2**20
 
 
 class _LagPass:
@@ -105,14 +105,17 @@ class RTSStream:
         for a, b in _bounds(self.frames, chunk):
             self.keep |= self.valid.read(a, b).any(0)
         sd = np.full(self.N * 3, MIN_NOISE_SD)
-        group = max(1, int(NOISE_BUDGET_BYTES // max(1, self.frames * 3 * 8 * 4)))
+        # a group's whole-length series, its validity and noise_sd's temporaries (~4 copies)
+        group = max(1, int(NOISE_BUDGET_BYTES // max(1, self.frames * 3 * (8 * 5 + 1))))
         for g in range(0, self.N, group):
             cols = np.arange(g, min(self.N, g + group))
-            parts = [self._local(a, b, cols) for a, b in _bounds(self.frames, chunk)]
-            z = np.concatenate([p[0] for p in parts]).reshape(self.frames, -1)
-            v = np.repeat(np.concatenate([p[1] for p in parts]), 3, axis=1)
+            z = np.empty((self.frames, 3 * len(cols)))
+            v = np.empty((self.frames, 3 * len(cols)), bool)
+            for a, b in _bounds(self.frames, chunk):
+                za, va = self._local(a, b, cols)
+                z[a:b], v[a:b] = za.reshape(b - a, -1), np.repeat(va, 3, axis=1)
             sd[3 * cols[0]:3 * cols[-1] + 3] = noise_sd(z, v)
-            del parts, z, v
+            del z, v
         self.r = (sd * self.params.noise_scale) ** 2                       # (3N,) measurement variance
 
     def results(self, chunk: int) -> Iterator[tuple[int, np.ndarray]]:

@@ -5,9 +5,10 @@ sub-sequence ``[s - M, e + M)`` and cut back to ``[s, e)``. ``M`` is the sum of 
 contexts the stages declare (``context_frames``): 0 for the frame-wise ``ray-ground`` and
 the ``none`` refiner and smoother; the window (41) for the learned refiners' ``exact`` and
 ``stride`` windowings; the TCN's receptive half-width (62) for ``full``. The paper's
-windows start at each track's first valid frame, so for ``exact``/``stride`` a cheap first
-pass runs the initializer over the chunks to find every track's span, and each chunk then
-runs exactly the whole clip's windows that fall inside it (``init.extras['track_spans']``).
+windows (and the ``full`` rows) start at each track's first valid frame and end at its
+last, so a cheap first pass runs the initializer over the chunks to find every track's
+span, and each chunk then runs exactly the whole clip's windows that fall inside it, or the
+whole clip's row cut to the chunk (``init.extras['track_spans']``).
 Either way a chunked run equals a whole-clip run up to float summation order. A stage
 without a declared context (e.g. ``contact-aware``, whose statistics span the whole
 track) makes the whole clip one chunk, unless it streams itself (``Smoother.stream``: the

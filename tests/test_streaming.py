@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fieldsdk import Pipeline
+from fieldsdk import Observations, Pipeline
 from fieldsdk.io.fifa import read_sequence, sequence_frames, write_fifa_dir
 from fieldsdk.io.outputs import read_result_npz
 from fieldsdk.streaming import chunk_bounds, reader_of, run_streaming, stream_results, write_streamed_npz
@@ -35,6 +35,20 @@ def test_streamed_chunks_equal_the_whole_clip(seq, refiner, config):
     chunks = list(stream_results(pipe, reader_of(seq), seq.num_frames, chunk=70))
     assert len(chunks) == 5 and [s for s, _ in chunks] == [0, 70, 140, 210, 280]
     _same(run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70), whole)
+
+
+def test_full_windowing_streams_across_gaps_at_the_chunk_edges(seq):
+    """A track absent across a chunk's context edge: its row in the chunk must run through the
+    gap as the whole-clip row does (the clip's track spans), not start or end at it."""
+    o = seq.observations
+    boxes, kp = o.boxes.copy(), o.keypoints_2d.copy()
+    for p, (a, b) in enumerate([(70, 90), (195, 215), (20, 70)]):    # chunk 70, context 62: lo = 78, hi = 202
+        boxes[a:b, p] = np.nan
+        kp[a:b, p] = np.nan
+    gappy = seq.model_copy(update={"observations": Observations(
+        boxes=boxes, keypoints_2d=kp, pose_3d=o.pose_3d, joint_valid=o.joint_valid)})
+    pipe = Pipeline(refiner="tcn", refiner_config={"windowing": "full"}, smoother="none")
+    _same(run_streaming(pipe, reader_of(gappy), gappy.num_frames, chunk=70), pipe.process(gappy))
 
 
 def test_a_stage_without_declared_context_gets_the_whole_clip(seq):

@@ -96,8 +96,10 @@ class RefinerModel:
         if self.spec.arch == "transformer":
             raise ValueError("windowing 'full' needs a convolutional or frame-wise refiner (tcn, mlp); "
                              "the transformer's learned positions cover one 41-frame window: use 'stride'")
-        # one row per track over its span inside this chunk; shorter than a window: edge padded as in 'exact'
-        a, b = local[:, 0], local[:, 1]
+        # one row per track over its span (the whole clip's, cut to this chunk: a row must not
+        # start or end at a gap that the whole-clip row runs through); shorter than a window:
+        # edge padded as in 'exact'
+        a, b = np.clip(spans[:, 0] - offset, 0, T), np.clip(spans[:, 1] - offset, 0, T)
         has = b > a
         a, b, player = a[has], b[has], np.flatnonzero(has)
         ext = np.maximum(b - a, size)

@@ -110,8 +110,9 @@ class LearnedRefiner(Refiner):
 
     @property
     def needs_track_spans(self) -> bool:
-        """Windows start at each track's first valid frame: streaming passes the clip's spans."""
-        return self.config.windowing != "full"
+        """Windows (``exact``, ``stride``) and rows (``full``) start at each track's first valid
+        frame and end at its last: streaming passes the clip's spans."""
+        return True
 
     def describe(self) -> dict[str, Any]:
         out = super().describe()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import tempfile
 import warnings
@@ -18,6 +19,7 @@ from fieldsdk.core.errors import BadValueWarning, InputError
 from fieldsdk.core.validity import Invalid
 from fieldsdk.io import fifa
 from fieldsdk.synth.toy import toy_sequence
+from refiner_data import noisy_toy
 
 
 @pytest.fixture()
@@ -339,3 +341,21 @@ def test_real_boxes_raise_no_false_alarm(shared_data):
         flagged += int(np.count_nonzero(seq.observations.invalid))
         present += int(seq.observations.present.sum())
     assert flagged == 0 and present > 100_000
+
+
+def test_chunks_read_the_cameras_once_and_see_a_rewritten_file(tmp_path, monkeypatch):
+    fifa_io = fifa
+    seq = noisy_toy(2, frames=40, players=2, name="m")
+    fifa_io.write_fifa_dir(tmp_path, [seq])
+    calls = []
+    real = fifa_io.read_cameras
+    monkeypatch.setattr(fifa_io, "read_cameras", lambda *a, **k: calls.append(a) or real(*a, **k))
+    fifa_io._cached_cameras.cache_clear()
+    parts = [fifa_io.read_sequence(tmp_path, "m", frames=slice(a, a + 10)) for a in range(0, 40, 10)]
+    assert len(calls) == 1
+    np.testing.assert_array_equal(np.concatenate([p.cameras.R for p in parts]), seq.cameras.R)
+    moved = seq.model_copy(update={"cameras": seq.cameras.model_copy(update={"t": seq.cameras.t + 1.0})})
+    fifa_io.write_fifa_dir(tmp_path, [moved])
+    cam = tmp_path / "cameras" / "m.npz"
+    os.utime(cam, ns=(cam.stat().st_atime_ns, cam.stat().st_mtime_ns + 10**9))   # a new mtime, whatever the clock
+    np.testing.assert_allclose(fifa_io.read_sequence(tmp_path, "m", frames=slice(0, 5)).cameras.t, moved.cameras.t[:5])

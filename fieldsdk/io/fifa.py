@@ -16,12 +16,13 @@ The camera files are read by :func:`fieldsdk.calibration.fifa.read_cameras` (fir
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 
 from fieldsdk.calibration.fifa import LOAD_ERRORS, read_cameras
-from fieldsdk.core.data import Observations, Sequence
+from fieldsdk.core.data import Cameras, Observations, Sequence
 from fieldsdk.core.errors import InputError, load_error_message
 from fieldsdk.io.atomic import atomic_path
 
@@ -152,6 +153,23 @@ def sequence_frames(root: Path, name: str) -> int:
     return int(b.shape[0])
 
 
+def _match_cameras(path: Path, frames: int) -> Cameras:
+    """The cameras of a whole sequence, parsed and checked once for all the chunks read from it.
+
+    A streamed 90-minute match reads hundreds of chunks; each would otherwise load and check
+    every frame's camera again (and hold those arrays twice over while it did).
+    """
+    if not path.is_file():
+        return read_cameras(path, frames=frames)          # its error names the file
+    st = path.stat()
+    return _cached_cameras(str(path.resolve()), st.st_mtime_ns, st.st_size, frames)
+
+
+@functools.lru_cache(maxsize=2)
+def _cached_cameras(path: str, mtime_ns: int, size: int, frames: int) -> Cameras:
+    return read_cameras(Path(path), frames=frames)
+
+
 def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None = None) -> Sequence:
     """Load sequence ``name`` from a FIFA-layout directory ``root``.
 
@@ -170,9 +188,10 @@ def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None
     b = arrays["boxes"]
     if b.ndim != 3 or b.shape[-1] != 4 or b.shape[0] == 0:
         raise InputError(f"expected shape (T, N, 4) with T >= 1, got {tuple(b.shape)}", file=str(files["boxes"]))
-    cameras = read_cameras(cam_path, frames=b.shape[0])
-    if frames is not None:
-        cameras = cameras.slice(frames)
+    if frames is None:
+        cameras = read_cameras(cam_path, frames=b.shape[0])
+    else:
+        cameras = _match_cameras(cam_path, b.shape[0]).slice(frames)
         arrays = {d: a[frames] if a.ndim and a.shape[0] == b.shape[0] else a for d, a in arrays.items()}
     arrays = {d: np.array(a) for d, a in arrays.items()}        # a private, writable copy of just these frames
     b = arrays["boxes"]

@@ -79,6 +79,43 @@ class TestRayGround:
                                             Invalid.BEHIND_CAMERA}
         np.testing.assert_allclose(vec.root_cam, loop.root_cam, atol=1e-9, equal_nan=True)
 
+    @pytest.mark.parametrize("k1,k2", [(0.3, 0.6), (0.99, -1.06)])
+    def test_fast_path_equals_torch_form(self, k1, k2):
+        """ray_ground_sequence (numpy, flat) equals the batched torch ray_ground on a scene with
+        every awkward case: NaN/inf feet flagged valid, NaN u with finite v, ties in v, missing
+        3D of the chosen foot, pixels beyond the distortion fold, the degenerate cameras."""
+        rng = np.random.default_rng(1)
+        seq = toy_sequence(frames=40, players=12, k1=k1, k2=k2, seed=5)
+        o, c = seq.observations, seq.cameras
+        kp, jv, pose = o.keypoints_2d.copy(), o.joint_valid.copy(), o.pose_3d.copy()
+        feet = np.asarray(FOOT_JOINTS)
+        pick = lambda n: (rng.integers(0, 40, n), rng.integers(0, 12, n), rng.choice(feet, n))  # noqa: E731
+        kp[pick(60)] = np.nan                                   # flagged valid but NaN
+        f, p, j = pick(30)
+        kp[f, p, j, 0] = np.nan                                 # u NaN, v finite (maybe the lowest)
+        f, p, j = pick(30)
+        kp[f, p, j, 1] = kp[f, p, :, 1][:, feet].max(-1)        # ties with the lowest foot
+        jv[pick(200)] = False
+        jv[rng.integers(0, 40, 8), rng.integers(0, 12, 8)] = False    # no foot at all
+        pose[pick(40)] = np.nan                                 # the chosen joint's 3D may be NaN
+        f, p, _ = pick(10)
+        kp[f, p, feet[0]] = [960.0 + 3000.0 * 2, 2000.0]        # beyond the fold (k2 < 0), far out
+        # model_copy skips validation: flags stay set on NaN values, as at the tensor level
+        bad = seq.model_copy(update={"observations": o.model_copy(update=dict(
+            keypoints_2d=kp, pose_3d=pose, joint_valid=jv))})
+        for s in (bad, _degenerate_scene()):
+            o, c = s.observations, s.cameras
+            ref = ray_ground(*(torch.as_tensor(a) for a in (o.keypoints_2d, o.joint_valid, o.pose_3d, c.K, c.R,
+                                                            c.t, c.dist, o.present)))
+            est = ray_ground_sequence(s, chunk=97)
+            np.testing.assert_array_equal(est.code, ref[3].numpy())
+            np.testing.assert_array_equal(est.extras["foot_joint"], ref[2].numpy())
+            np.testing.assert_allclose(est.root_cam, ref[0].numpy(), rtol=1e-12, atol=1e-12, equal_nan=True)
+            np.testing.assert_allclose(est.extras["ground_cam"], ref[1].numpy(), rtol=1e-12, atol=1e-12,
+                                       equal_nan=True)
+        want = {0, Invalid.NON_FINITE, Invalid.NO_FOOT} | ({Invalid.UNDISTORT_FAILED} if k2 < 0 else set())
+        assert want <= set(np.unique(ray_ground_sequence(bad).code))
+
     def test_chunks_equal_whole(self):
         seq = toy_sequence(frames=13, players=5, k1=0.99, k2=2.0)
         a, b = ray_ground_sequence(seq, chunk=None), ray_ground_sequence(seq, chunk=7)
@@ -228,6 +265,38 @@ class TestBoxHeight:
         rg = _errors(ray_ground_sequence(noisy), seq)
         assert np.median(bh) < 0.5 and np.median(rg) > 1.5
         assert np.median(bh) < np.median(rg) / 4
+
+    @pytest.mark.parametrize("reference", ["keypoints", "box"])
+    def test_sequence_path_equals_torch_form(self, reference):
+        """box_height_sequence (numpy, joint-major, present player-frames only) equals the batched
+        torch box_height: NaN and unflagged keypoints, missing hips (box centre), too few joints,
+        absent players, a hip beyond the distortion fold."""
+        rng = np.random.default_rng(2)
+        seq = toy_sequence(frames=30, players=10, k1=0.5, k2=-1.06, seed=4, lift=0.2)
+        o = seq.observations
+        kp, jv, boxes = o.keypoints_2d.copy(), o.joint_valid.copy(), o.boxes.copy()
+        pick = lambda n: (rng.integers(0, 30, n), rng.integers(0, 10, n))   # noqa: E731
+        kp[(*pick(80), rng.integers(0, 25, 80))] = np.nan
+        jv[(*pick(200), rng.integers(0, 25, 200))] = False
+        f, p = pick(15)
+        jv[f, p, 9] = False                                    # no right hip: the box centre's ray
+        f, p = pick(6)
+        jv[f, p, 4:] = False                                   # too few joints for the spread
+        f, p = pick(4)
+        kp[f, p, 12] = [960.0 + 3000.0 * 2, 540.0]             # a hip beyond the fold
+        f, p = pick(10)
+        boxes[f, p] = np.nan                                   # absent
+        seq = _replace_obs(seq, boxes=boxes, keypoints_2d=kp, joint_valid=jv)
+        o, c = seq.observations, seq.cameras
+        ref, ref_code = box_height(*(torch.as_tensor(a) for a in (o.keypoints_2d, o.joint_valid, o.pose_3d, o.boxes)),
+                                   torch.as_tensor(c.K)[:, None], torch.as_tensor(c.dist)[:, None],
+                                   reference=reference, present=torch.as_tensor(o.present))
+        est = box_height_sequence(seq, reference=reference, chunk=53)
+        ref_code = ref_code.numpy()
+        np.testing.assert_array_equal(est.code, np.where(o.invalid != 0, o.invalid, ref_code))
+        assert {0, Invalid.ABSENT} | ({Invalid.NO_SCALE} if reference == "keypoints" else set()) <= set(
+            np.unique(est.code))
+        np.testing.assert_allclose(est.root_cam, ref.numpy(), rtol=1e-9, atol=1e-9, equal_nan=True)
 
     def test_chunks_equal_whole(self):
         seq = toy_sequence(frames=9, players=4, k1=0.99, k2=2.0)

@@ -10,7 +10,7 @@ from fieldsdk.cli import cli
 from fieldsdk.refiners.features import FeatureConfig, FeatureStats
 from fieldsdk.refiners.model import ModelSpec, RefinerModel, TargetStats
 from fieldsdk.registry import get_registry
-from fieldsdk.refiners.weights import default_weights_path, save_model
+from fieldsdk.refiners.weights import default_weights_path, load_model, save_model
 
 from refiner_data import noisy_toy, write_data_root
 
@@ -55,11 +55,13 @@ def test_wrong_weights_are_clear_errors(tmp_path):
 def test_registered_with_parameter_counts():
     reg = get_registry()
     assert {"none", "mlp", "tcn", "transformer"} <= set(reg.names("refiner"))
-    assert reg.get("refiner", "tcn").cls.summary_fields()["params"] == "1.278M"
-    assert reg.get("refiner", "transformer").cls.summary_fields()["params"] == "1.253M"
-    assert reg.get("refiner", "mlp").cls.summary_fields()["params"] == "0.194M"
     out = CliRunner().invoke(cli, ["refiners"])
-    assert out.exit_code == 0 and "1,278,275" in out.output and "194,051" in out.output
+    assert out.exit_code == 0
+    for arch in ("mlp", "tcn", "transformer"):
+        m = load_model(default_weights_path(arch), arch)
+        n = m.num_parameters()
+        assert reg.get("refiner", arch).cls.summary_fields()["params"] == f"{n / 1e6:.3f}M"
+        assert f"{n:,}" in out.output and f"{m.spec.features.size:>6}" in out.output
 
 
 @pytest.mark.parametrize("arch", ["mlp", "tcn", "transformer"])
@@ -107,11 +109,11 @@ def test_a_refiner_after_another_initializer_than_it_was_trained_on_warns(tmp_pa
 
 def test_the_paper_recipe_tcn_ships_as_a_named_variant():
     """The default tcn is the generalised one (issue 11); the paper-recipe weights stay by name."""
-    from fieldsdk.refiners.weights import load_model, shipped_variants
+    from fieldsdk.refiners.weights import shipped_variants
 
     assert "paper" in shipped_variants("tcn")
     default, paper = load_model(default_weights_path("tcn"), "tcn"), load_model(default_weights_path("tcn", "paper"), "tcn")
-    assert default.spec.features == paper.spec.features
+    assert paper.spec.features.pitch and not default.spec.features.pitch      # the feature-group study
     w = next(iter(default.net.state_dict()))
     assert not np.array_equal(default.net.state_dict()[w].numpy(), paper.net.state_dict()[w].numpy())
     stage = Pipeline(refiner="tcn", refiner_config={"variant": "paper"}).refiner_stage

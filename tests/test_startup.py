@@ -40,7 +40,10 @@ def test_import_fieldsdk_is_lazy_and_complete():
         fieldsdk.no_such_name
 
 
-def test_listed_parameter_counts_match_the_networks():
+def test_listed_parameter_counts_match_the_shipped_networks():
+    from fieldsdk.refiners.weights import default_weights_path, load_model
     for name in ("mlp", "tcn", "transformer"):
         cls = get_registry().get("refiner", name).cls
-        assert cls.parameters == count_parameters(build_net(name)), name
+        m = load_model(default_weights_path(name), name)
+        assert cls.parameters == count_parameters(m.net) == m.num_parameters(), name
+        assert count_parameters(build_net(name, in_features=m.spec.features.size)) == cls.parameters, name

@@ -158,7 +158,7 @@ def run_paper_study(plan: StudyPlan, *, progress: bool = True, log: Callable[[st
     evaluate("geometry", "none", None, "geometry only")
     for arch in ARCHS:
         if plan.main_weights == "shipped":
-            evaluate(arch, arch, str(default_weights_path(arch)), arch)
+            evaluate(arch, arch, str(paper_weights_path(arch)), arch)
             training[arch] = {**_shipped_record(arch)}
         elif f"{arch}_residual" in configs:
             evaluate(arch, arch, str(plan.runs_dir / f"{arch}_residual" / "model.safetensors"), arch)
@@ -172,11 +172,22 @@ def run_paper_study(plan: StudyPlan, *, progress: bool = True, log: Callable[[st
                         {"train_s": t_train - t_start, "evaluate_s": t_eval - t_train})
 
 
+def paper_weights_path(arch: str) -> Path:
+    """The shipped paper-recipe weights of ``arch``: its ``paper`` variant where one ships, else the default.
+
+    The default ``mlp``, ``tcn`` and ``transformer`` weights are the generalised ones (issue 11);
+    the paper's study measures the paper's recipe.
+    """
+    paper = default_weights_path(arch, "paper")
+    return paper if paper.is_file() else default_weights_path(arch)
+
+
 def _shipped_record(arch: str) -> dict[str, Any]:
-    m = load_model(default_weights_path(arch))
+    path = paper_weights_path(arch)
+    m = load_model(path)
     t = m.metadata.get("training", {})
     o = t.get("config", {}).get("optim", {})
-    return {"run": f"shipped ({default_weights_path(arch).name})", "reused": True, "shipped": True,
+    return {"run": f"shipped ({path.name})", "reused": True, "shipped": True,
             "epochs_run": t.get("epochs_run"), "steps": (o.get("steps_per_epoch") or 0) * (t.get("epochs_run") or 0),
             "batch_size": o.get("batch_size"), "best_epoch": t.get("epoch"),
             "val_root_error_cm": m.metadata.get("metrics", {}).get("val_root_error_cm"),

@@ -125,19 +125,19 @@ class LearnedRefiner(Refiner):
     def summary_fields(cls) -> dict[str, Any]:
         """Extra columns for ``fieldsdk plugins``: parameter count and the shipped weights.
 
-        Static metadata (checked against the networks by tests/test_startup.py), so that
-        listing plugins does not import torch.
+        Static metadata of the shipped weights (checked against them by tests/test_startup.py),
+        so that listing plugins does not import torch.
         """
         path = Path(fieldsdk.refiners.__file__).parent / "shipped" / f"{cls.arch}.safetensors"
         return {"params": f"{cls.parameters / 1e6:.3f}M", "weights": path.name if path.is_file() else "(none shipped)"}
 
 
 class MLPRefiner(LearnedRefiner):
-    """Frame-wise MLP residual refiner (370 -> 256 -> 256 -> 128 -> 3, no temporal context)."""
+    """Frame-wise MLP residual refiner (220 -> 256 -> 256 -> 128 -> 3, no temporal context)."""
 
     name = "mlp"
     arch = "mlp"
-    parameters = 194_051
+    parameters = 155_651
 
 
 class TCNRefiner(LearnedRefiner):
@@ -145,7 +145,7 @@ class TCNRefiner(LearnedRefiner):
 
     name = "tcn"
     arch = "tcn"
-    parameters = 1_278_275
+    parameters = 1_249_475
 
 
 class TransformerRefiner(LearnedRefiner):

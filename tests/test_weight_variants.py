@@ -22,3 +22,17 @@ def test_every_listed_variant_loads():
 def test_unknown_variant_is_a_clear_error():
     with pytest.raises(PluginError, match="no shipped weights variant 'nope'"):
         TCNRefiner({"variant": "nope"}).model
+
+
+@pytest.mark.parametrize("arch", ["mlp", "tcn", "transformer"])
+def test_the_paper_recipe_ships_beside_the_generalised_default(arch):
+    """Issue 11: the defaults are the generalised weights (no pitch landmarks); the paper's study
+    measures the paper-recipe weights, which keep every feature group."""
+    from fieldsdk.evaluation.paper_study import paper_weights_path
+    from fieldsdk.refiners.weights import load_model
+
+    assert "paper" in shipped_variants(arch)
+    assert paper_weights_path(arch) == default_weights_path(arch, "paper")
+    default = load_model(default_weights_path(arch), arch)
+    paper = load_model(paper_weights_path(arch), arch)
+    assert not default.spec.features.pitch and paper.spec.features.pitch

@@ -153,7 +153,7 @@ class TransformerRefiner(LearnedRefiner):
 
     name = "transformer"
     arch = "transformer"
-    parameters = 1_252_867
+    parameters = 1_214_467
 
 
 @hookimpl

@@ -74,7 +74,16 @@ def _check_families(kind: str, names: list[str]) -> list[str]:
     return names
 
 
-class TrainFamilies(_Strict):
+class _FamiliesPerKind(_Strict):
+    """A list of family names for each kind, each checked against the known ones."""
+
+    @field_validator(*KINDS, check_fields=False)
+    @classmethod
+    def _known(cls, v: list[str], info) -> list[str]:
+        return _check_families(info.field_name, v)
+
+
+class TrainFamilies(_FamiliesPerKind):
     """The families of each kind used in training (the ``randomise`` pools of the training set)."""
 
     family2d: list[str] = Field(default_factory=lambda: ["independent", "heatmap"])
@@ -83,13 +92,8 @@ class TrainFamilies(_Strict):
     camera: list[str] = Field(default_factory=lambda: ["operator"])
     motion: list[str] = Field(default_factory=lambda: ["procedural"])
 
-    @field_validator(*KINDS)
-    @classmethod
-    def _known(cls, v: list[str], info) -> list[str]:
-        return _check_families(info.field_name, v)
 
-
-class HeldOutFamilies(_Strict):
+class HeldOutFamilies(_FamiliesPerKind):
     """The families of each kind no training set sees."""
 
     family2d: list[str] = Field(default_factory=lambda: ["drift"])
@@ -97,11 +101,6 @@ class HeldOutFamilies(_Strict):
     box: list[str] = Field(default_factory=list)
     camera: list[str] = Field(default_factory=lambda: ["real"])
     motion: list[str] = Field(default_factory=lambda: ["mocap"])
-
-    @field_validator(*KINDS)
-    @classmethod
-    def _known(cls, v: list[str], info) -> list[str]:
-        return _check_families(info.field_name, v)
 
 
 class EvalSet(_Strict):

@@ -29,11 +29,12 @@ import torch
 from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.intervals import cluster_bootstrap_mean, paired_difference
 from fieldsdk.io.fifa import read_sequence, sequence_names
-from fieldsdk.refiners.features import sequence_features
+from fieldsdk.refiners.features import FeatureConfig, sequence_features
 from fieldsdk.refiners.weights import default_weights_path, load_model
 from fieldsdk.refiners.windows import overlap_average
 from fieldsdk.registry import get_registry
 from fieldsdk.training.adaptation import AdaptConfig, adapt, save_adapted
+from fieldsdk.training.init_weights import feature_columns
 
 
 class Evaluator:
@@ -55,8 +56,9 @@ class Evaluator:
         for s, init, raw, gt in self.items:
             root = init.root_cam.copy()
             if model is not None:
-                x = model.spec.feature_stats.apply(raw)
-                win = model.windows(init.valid)
+                # the cache holds every group; a model sees its own (e.g. no pitch landmarks)
+                x = model.spec.feature_stats.apply(raw[..., feature_columns(FeatureConfig(), model.spec.features)])
+                win, _ = model.windows(init.valid)
                 wm = init.valid[win.frames, win.player[:, None]]
                 y = model.predict_windows(torch.from_numpy(x[win.frames, win.player[:, None]]),
                                           torch.from_numpy(wm)).numpy()

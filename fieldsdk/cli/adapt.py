@@ -25,7 +25,13 @@ from fieldsdk.cli.common import parse_key_values
 @click.option("--quiet", is_flag=True, help="no progress bars")
 def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer: str,
           sequences: tuple[str, ...], sets: tuple[str, ...], quiet: bool) -> None:
-    """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory)."""
+    """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory).
+
+    Check the adapted weights on labelled clips of the same kind before relying on them:
+    on simulated clips with systematically biased keypoints or lifted poses (drifting 2D,
+    biased bone lengths) adapting the shipped TCN made it worse, and the label-free
+    criterion did not show it (docs/adaptation.md).
+    """
     from pydantic import ValidationError
 
     from fieldsdk.core.errors import InputError

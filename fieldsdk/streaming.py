@@ -94,21 +94,9 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
     if any(c is None for c in ctx) or frames <= chunk:
         yield 0, pipeline.process(read(slice(0, frames)), progress=report)
         return
-    ci = ctx[0]
-    margin = sum(ctx)          # each stage reads its context of the previous stage's output
-    bounds = chunk_bounds(frames, chunk)
-    spans = None
-    if getattr(ref_stage, "needs_track_spans", False):
-        spans = _spans(init_stage, read, frames, bounds, ci, progress)
     meta = pipeline.describe()
-    pipeline._check_trained_initializer()
-    for s, e in tqdm(bounds, desc="chunks", disable=not progress, leave=False):
-        lo, hi = max(0, s - margin), min(frames, e + margin)
-        sub = read(slice(lo, hi))
-        init = init_stage.initialize(sub)
-        if spans is not None:
-            init.extras.update(track_spans=spans, frame_offset=lo)
-        refined = ref_stage.refine(sub, init)
+    # each stage reads its context of the previous stage's output
+    for s, e, lo, sub, init, refined in _refined_chunks(pipeline, read, frames, chunk, sum(ctx), progress):
         smoothed = smo_stage.smooth(sub, refined)
         if report is not None:
             report(e, frames)
@@ -123,22 +111,10 @@ def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: 
                           margin: int, progress: bool, report) -> Iterator[tuple[int, Result]]:
     """Chunks through the initializer and refiner, each refined chunk observed by the streaming
     smoother and the initial estimate spilled to disk; then the smoother's blocks assembled."""
-    init_stage, ref_stage = pipeline.initializer_stage, pipeline.refiner_stage
-    bounds = chunk_bounds(frames, chunk)
-    spans = None
-    if getattr(ref_stage, "needs_track_spans", False):
-        spans = _spans(init_stage, read, frames, bounds, stage_context(init_stage), progress)
     meta = pipeline.describe()
-    pipeline._check_trained_initializer()
     init_root = init_code = None
     try:
-        for s, e in tqdm(bounds, desc="chunks", disable=not progress, leave=False):
-            lo, hi = max(0, s - margin), min(frames, e + margin)
-            sub = read(slice(lo, hi))
-            init = init_stage.initialize(sub)
-            if spans is not None:
-                init.extras.update(track_spans=spans, frame_offset=lo)
-            refined = ref_stage.refine(sub, init)
+        for s, e, lo, sub, init, refined in _refined_chunks(pipeline, read, frames, chunk, margin, progress):
             if init_root is None:
                 N = init.code.shape[1]
                 init_root, init_code = Spill((frames, N, 3), np.float64), Spill((frames, N), np.uint8)
@@ -158,6 +134,25 @@ def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: 
         for f in (init_root, init_code):
             if f is not None:
                 f.close()
+
+
+def _refined_chunks(pipeline: Pipeline, read: Reader, frames: int, chunk: int, margin: int, progress: bool):
+    """``(start, stop, lo, sub, init, refined)`` per chunk: ``sub`` the frames ``lo..`` read with
+    ``margin`` frames of context each side, initialised and refined (the track spans of the whole
+    clip passed on where the refiner needs them)."""
+    init_stage, ref_stage = pipeline.initializer_stage, pipeline.refiner_stage
+    bounds = chunk_bounds(frames, chunk)
+    spans = None
+    if getattr(ref_stage, "needs_track_spans", False):
+        spans = _spans(init_stage, read, frames, bounds, stage_context(init_stage), progress)
+    pipeline._check_trained_initializer()
+    for s, e in tqdm(bounds, desc="chunks", disable=not progress, leave=False):
+        lo, hi = max(0, s - margin), min(frames, e + margin)
+        sub = read(slice(lo, hi))
+        init = init_stage.initialize(sub)
+        if spans is not None:
+            init.extras.update(track_spans=spans, frame_offset=lo)
+        yield s, e, lo, sub, init, ref_stage.refine(sub, init)
 
 
 def _spans(init_stage, read: Reader, frames: int, bounds, ci: int, progress: bool) -> np.ndarray:

@@ -69,20 +69,27 @@ def cluster_bootstrap_mean(values, clusters, *, n_boot: int = N_BOOT, level: flo
     With one cluster the interval is degenerate (``low == high == estimate``): there is no
     between-cluster variation to resample, and the caller should say so.
     """
+    m = _mean_replicates(values, clusters, n_boot, seed)
+    if m is None:
+        return Interval(float("nan"), float("nan"), float("nan"), level)
+    est, reps = m
+    a = (1 - level) / 2
+    lo, hi = np.nanquantile(reps, [a, 1 - a])
+    return Interval(float(est), float(lo), float(hi), level)
+
+
+def _mean_replicates(values, clusters, n_boot: int, seed: int) -> tuple[float, np.ndarray] | None:
+    """The mean of the finite ``values`` and its ``(n_boot,)`` cluster-bootstrap replicates; None if none is finite."""
     values = np.asarray(values, dtype=float).ravel()
     clusters = np.asarray(clusters).ravel()
     if values.shape != clusters.shape:
         raise ValueError(f"values {values.shape} and clusters {clusters.shape} differ in shape")
     s, n = _cluster_sums(values, clusters)
     if n.sum() == 0:
-        return Interval(float("nan"), float("nan"), float("nan"), level)
-    est = float(s.sum() / n.sum())
+        return None
     w = _replicate_weights(len(s), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
-        reps = (w @ s) / (w @ n)
-    a = (1 - level) / 2
-    lo, hi = np.nanquantile(reps, [a, 1 - a])
-    return Interval(est, float(lo), float(hi), level)
+        return s.sum() / n.sum(), (w @ s) / (w @ n)
 
 
 def paired_difference(a, b, clusters, *, n_boot: int = N_BOOT, level: float = LEVEL,
@@ -215,19 +222,9 @@ def ratio_of_means(a, b, clusters, *, n_boot: int = N_BOOT, level: float = LEVEL
 
 def _independent_means(a, clusters_a, b, clusters_b, n_boot: int, seed: int):
     """Point means and bootstrap replicates of the means of two data sets, each resampled on its own."""
-    out = []
-    for i, (v, c) in enumerate(((a, clusters_a), (b, clusters_b))):
-        v = np.asarray(v, dtype=float).ravel()
-        c = np.asarray(c).ravel()
-        if v.shape != c.shape:
-            raise ValueError(f"values {v.shape} and clusters {c.shape} differ in shape")
-        s, n = _cluster_sums(v, c)
-        if n.sum() == 0:
-            return None
-        w = _replicate_weights(len(s), n_boot, seed + i)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out.append((s.sum() / n.sum(), (w @ s) / (w @ n)))
-    return out
+    ma = _mean_replicates(a, clusters_a, n_boot, seed)
+    mb = _mean_replicates(b, clusters_b, n_boot, seed + 1)
+    return None if ma is None or mb is None else [ma, mb]
 
 
 def independent_difference(a, clusters_a, b, clusters_b, *, n_boot: int = N_BOOT, level: float = LEVEL,

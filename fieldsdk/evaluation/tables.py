@@ -9,6 +9,7 @@ import math
 
 from fieldsdk.evaluation.intervals import Interval
 from fieldsdk.evaluation.metrics import METRICS
+from fieldsdk.io.outputs import json_safe
 
 FORMATS = ("table", "json", "csv")
 
@@ -81,17 +82,7 @@ def format_json(report, extra: dict | None = None) -> str:
     doc = report.to_dict()
     if extra:
         doc.update(extra)
-    return json.dumps(_clean(doc), indent=1)
-
-
-def _clean(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
+    return json.dumps(json_safe(doc), indent=1)
 
 
 def render(report, fmt: str, extra: dict | None = None) -> str:

@@ -45,22 +45,22 @@ def result_arrays(result: "Result") -> dict[str, np.ndarray]:
     }
 
 
-def _clean(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
     """JSON-safe copy: non-finite floats become None (JSON has no NaN)."""
     if isinstance(obj, float):
         return obj if np.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.generic):
-        return _clean(obj.item())
+        return json_safe(obj.item())
     return obj
 
 
 def result_metadata(result: "Result") -> dict[str, Any]:
     """Everything but the arrays: sequence, plugins and versions, reason codes, summary."""
-    return _clean({"format": RESULT_FORMAT, "version": RESULT_VERSION, "sequence": result.sequence,
+    return json_safe({"format": RESULT_FORMAT, "version": RESULT_VERSION, "sequence": result.sequence,
                    "fps": result.fps, "player_ids": result.player_ids, **result.metadata,
                    "invalid_reason_codes": {str(int(c)): c.name for c in Invalid},
                    "summary": result.summary()})

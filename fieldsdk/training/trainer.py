@@ -31,9 +31,10 @@ from fieldsdk.training.config import TrainConfig
 from fieldsdk.refiners.precision import resolve_bf16
 from fieldsdk.training.dataset import SplitData, build_split, load_split_sequences
 from fieldsdk.training.distributed import from_env, wrap
-
-DataRoots = str | Path | Sequence[str | Path]
 from fieldsdk.training.losses import anchored_root, refiner_loss
+
+#: one data root (train/ and val/ splits) or several, pooled
+DataRoots = str | Path | Sequence[str | Path]
 
 
 def _quiet(message: str) -> None:

@@ -140,3 +140,30 @@ def test_the_drawn_families_are_recorded(tmp_path):
     m = generate_dataset(tmp_path, n_sequences=1, frames=60, seed=1, split=False, config=cfg, progress=False)
     fam = m["splits"]["all"]["sequences"][0]["families"]
     assert fam["family2d"] == "drift" and fam["family3d"] == "orient-scale" and 0.6 <= fam["strength2d"] <= 1.6
+
+
+def test_systematic_2d_bias_is_a_per_track_offset_in_box_heights():
+    """bias2d_*: each track's keypoints sit off by its own offset (the same in every frame), the rest unchanged."""
+    plain = _clip(seed=4)
+    biased = _clip(seed=4, bias2d_body_rel=0.05)
+    fam = biased.families
+    assert 0.0 < fam["bias2d"] <= 1.0 and plain.families["bias2d"] == 0.0
+    d = biased.sequence.observations.keypoints_2d - plain.sequence.observations.keypoints_2d    # (T, N, 25, 2)
+    h = (biased.boxes_clean[..., 3] - biased.boxes_clean[..., 1])[..., None, None]
+    rel = d / h
+    per_track = np.nanmean(rel, axis=(0, 2))                                      # (N, 2)
+    np.testing.assert_allclose(np.nanstd(rel, axis=(0, 2)), 0.0, atol=1e-9)       # constant within a track
+    assert np.nanstd(per_track) > 0.005                                           # and differs between tracks
+    np.testing.assert_array_equal(biased.sequence.observations.pose_3d, plain.sequence.observations.pose_3d)
+    np.testing.assert_array_equal(biased.sequence.observations.joint_valid, plain.sequence.observations.joint_valid)
+
+
+@pytest.mark.filterwarnings("ignore:Mean of empty slice")
+def test_systematic_2d_bias_ramp_changes_linearly_through_the_clip():
+    plain = _clip(seed=4)
+    biased = _clip(seed=4, bias2d_ramp_rel=0.2)
+    d = biased.sequence.observations.keypoints_2d - plain.sequence.observations.keypoints_2d
+    h = (biased.boxes_clean[..., 3] - biased.boxes_clean[..., 1])[..., None, None]
+    rel = np.nanmean(d / h, axis=2)                                               # (T, N, 2)
+    second = np.diff(rel, n=2, axis=0)
+    assert np.nanmax(np.abs(second)) < 1e-9 and np.nanmax(np.abs(np.diff(rel, axis=0))) > 0

@@ -98,3 +98,22 @@ def test_airborne_windows_are_oversampled(tmp_path):
     msgs = []
     train(cfg, root, tmp_path / "run", progress=False, log=msgs.append)
     assert any("airborne windows sampled 4x" in m for m in msgs) == bool(tr.window_weights(4.0) is not None)
+
+
+def test_validation_on_other_roots_than_training(tmp_path):
+    """data.val_roots: the model is selected on those roots' val split; the training roots need none."""
+    import shutil
+    a = write_data_root(tmp_path / "a")
+    v = write_data_root(tmp_path / "v", sizes=(("train", 1), ("val", 2), ("test", 1)))
+    shutil.rmtree(tmp_path / "a" / "val")
+    plain = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 2})
+    with pytest.raises(Exception, match="val"):
+        prepare_data(plain, a, progress=False)
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 2, "data.val_roots": [str(v)]})
+    tr, va, _, _ = prepare_data(cfg, a, progress=False)
+    _, va_v, _, _ = prepare_data(plain, v, progress=False)
+    assert tr.description["root"] == str(a) and va.description["root"] == str(v)
+    assert va.description["player_frames"] == va_v.description["player_frames"]
+    s = train(cfg, a, tmp_path / "run", progress=False, log=lambda m: None)
+    assert np.isfinite(s["best_val_root_error_cm"])
+    assert s["metrics"]["val_player_frames"] == va_v.description["player_frames"]

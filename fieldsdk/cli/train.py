@@ -20,12 +20,15 @@ from fieldsdk.io.atomic import atomic_path
               help="run directory: checkpoints, history.json, model.safetensors")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="override a config field, e.g. --set optim.epochs=10 --set mode=direct")
+@click.option("--val-data", "val_data", multiple=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="select the model on this root's val split instead of DATA's (repeatable; e.g. an "
+                   "out-of-family validation set); DATA then needs no val split")
 @click.option("--resume", is_flag=True, help="continue from OUT/last.safetensors")
 @click.option("--install", type=click.Path(dir_okay=False, path_type=Path),
               help="also copy the selected model here (e.g. fieldsdk/refiners/shipped/tcn.safetensors)")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...], resume: bool, install: Path | None,
-          quiet: bool) -> None:
+def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...], val_data: tuple[Path, ...],
+          resume: bool, install: Path | None, quiet: bool) -> None:
     """Train a refiner on DATA (a root with train/ and val/ FIFA-layout directories with joints_3d_gt).
 
     Several roots pool their splits (e.g. clips on the operator camera and on real camera rigs).
@@ -35,7 +38,10 @@ def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...],
     from fieldsdk.training import load_config
     from fieldsdk.training import train as run_training
 
-    cfg = load_config(config, parse_key_values(sets, "--set"))
+    overrides = parse_key_values(sets, "--set")
+    if val_data:
+        overrides["data.val_roots"] = [str(p) for p in val_data]
+    cfg = load_config(config, overrides)
     summary = run_training(cfg, list(data), out, resume=resume, progress=not quiet, log=click.echo)
     click.echo(json.dumps(summary, indent=1))
     if install is not None:

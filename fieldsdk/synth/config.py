@@ -138,6 +138,12 @@ class NoiseConfig(_Cfg):
         ["tight", "padded"], min_length=1, description="box conventions that randomise draws from")
     strength: tuple[float, float] = Field(
         (0.6, 1.6), description="randomise: per-clip factor on the drawn family's error magnitudes (uniform)")
+    bias2d_body_rel: float = Field(0.0, ge=0, description=(
+        "augmentation (training data): sd of a per-track systematic 2D offset of every keypoint, fraction "
+        "of box height, times a per-clip factor drawn uniformly in [0, 1]; 0: off"))
+    bias2d_part_rel: float = Field(0.0, ge=0, description="augmentation: the same per track and body part")
+    bias2d_ramp_rel: float = Field(0.0, ge=0, description=(
+        "augmentation: sd of a per-track linear change of that offset over 10 s (fraction of box height)"))
 
 
 class SynthConfig(_Cfg):

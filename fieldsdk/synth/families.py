@@ -19,8 +19,12 @@ upstream output has its own families, chosen in :class:`~fieldsdk.synth.config.N
   ``padded`` (a per-clip padding on every side, a per-track offset and strong jitter).
 
 ``randomise`` draws a family per clip from the matching ``pool`` and a strength factor
-(domain randomisation); the defaults consume the noise stream exactly as before, so
-default data are unchanged.
+(domain randomisation). On top of any 2D family, training data can carry *systematic 2D
+biases* (``bias2d_*``, issue 11 part 2): a per-track offset of the whole body and of each
+body part, constant or changing linearly through the clip, its size drawn per clip — what
+a detector's systematic error looks like to a refiner, without copying a held-out family's
+temporal form. The defaults consume the noise stream exactly as before, so default data
+are unchanged.
 """
 
 from __future__ import annotations
@@ -57,11 +61,12 @@ class FamilyDraw:
     strength2d: float = 1.0
     strength3d: float = 1.0
     strength_box: float = 1.0
+    bias2d: float = 0.0
 
     @property
     def is_default(self) -> bool:
         return (self.family2d, self.family3d, self.box) == ("independent", "orient-scale", "tight") and \
-            (self.strength2d, self.strength3d, self.strength_box) == (1.0, 1.0, 1.0)
+            (self.strength2d, self.strength3d, self.strength_box, self.bias2d) == (1.0, 1.0, 1.0, 0.0)
 
 
 def draw_families(cfg: NoiseConfig, rng: np.random.Generator) -> FamilyDraw:
@@ -76,7 +81,26 @@ def draw_families(cfg: NoiseConfig, rng: np.random.Generator) -> FamilyDraw:
     f2, s2 = pick(cfg.family2d, tuple(cfg.pool2d))
     f3, s3 = pick(cfg.family3d, tuple(cfg.pool3d))
     fb, sb = pick(cfg.box, tuple(cfg.pool_box))
-    return FamilyDraw(f2, f3, fb, s2, s3, sb)
+    biased = cfg.bias2d_body_rel > 0 or cfg.bias2d_part_rel > 0 or cfg.bias2d_ramp_rel > 0
+    # the biases draw from a child stream, so a biased clip shares every other error with the unbiased one
+    return FamilyDraw(f2, f3, fb, s2, s3, sb, float(rng.spawn(1)[0].uniform(0.0, 1.0)) if biased else 0.0)
+
+
+def systematic_bias_2d(kp: np.ndarray, box_h: np.ndarray, cfg: NoiseConfig, fps: float,
+                       rng: np.random.Generator, factor: float) -> np.ndarray:
+    """Keypoints ``(T, N, 25, 2)`` plus per-track systematic offsets (``cfg.bias2d_*`` x ``factor``).
+
+    Per track: one offset of the whole body and one per body part (constant), plus a linear
+    change of the body offset through the clip (``bias2d_ramp_rel`` per 10 s), all in units
+    of the track's box height.
+    """
+    T, N, J, _ = kp.shape
+    h = np.nan_to_num(box_h, nan=100.0)[..., None, None]
+    body = rng.normal(0.0, cfg.bias2d_body_rel * factor, (1, N, 1, 2))
+    part = rng.normal(0.0, cfg.bias2d_part_rel * factor, (1, N, len(PARTS), 2))[:, :, _PART_OF]
+    slope = rng.normal(0.0, cfg.bias2d_ramp_rel * factor, (1, N, 1, 2)) / (10.0 * fps)
+    ramp = slope * (np.arange(T) - 0.5 * (T - 1))[:, None, None, None]
+    return kp + (body + part + ramp) * h
 
 
 def heatmap_keypoints(kp: np.ndarray, box_h: np.ndarray, cfg: NoiseConfig, fps: float,
@@ -183,14 +207,18 @@ def _scaled(cfg: NoiseConfig, fields: tuple[str, ...], s: float) -> NoiseConfig:
 
 
 def apply_keypoints(kp, box_h, cfg: NoiseConfig, draw: FamilyDraw, fps: float, rng):
-    """Noisy keypoints and missing mask of the clip's 2D family."""
+    """Noisy keypoints and missing mask of the clip's 2D family (with the systematic biases, if any)."""
     if draw.family2d == "independent":
-        return keypoint_noise(kp, box_h, _scaled(cfg, ("kp_sigma_px", "kp_sigma_rel"), draw.strength2d), fps, rng)
-    if draw.family2d == "heatmap":
-        return heatmap_keypoints(kp, box_h, cfg, fps, rng, draw.strength2d)
-    if draw.family2d == "drift":
-        return drift_keypoints(kp, box_h, cfg, fps, rng, draw.strength2d)
-    raise ValueError(f"unknown 2D keypoint family '{draw.family2d}' (one of {', '.join(FAMILIES_2D)})")
+        out = keypoint_noise(kp, box_h, _scaled(cfg, ("kp_sigma_px", "kp_sigma_rel"), draw.strength2d), fps, rng)
+    elif draw.family2d == "heatmap":
+        out = heatmap_keypoints(kp, box_h, cfg, fps, rng, draw.strength2d)
+    elif draw.family2d == "drift":
+        out = drift_keypoints(kp, box_h, cfg, fps, rng, draw.strength2d)
+    else:
+        raise ValueError(f"unknown 2D keypoint family '{draw.family2d}' (one of {', '.join(FAMILIES_2D)})")
+    if draw.bias2d > 0:
+        return systematic_bias_2d(out[0], box_h, cfg, fps, rng.spawn(1)[0], draw.bias2d), out[1]
+    return out
 
 
 def apply_pose(pose, cfg: NoiseConfig, draw: FamilyDraw, fps: float, rng):

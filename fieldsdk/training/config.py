@@ -60,6 +60,10 @@ class DataConfig(_Strict):
     val: str = "val"
     max_sequences: int | None = Field(None, ge=1, description="use at most this many training sequences (per data root)")
     max_val_sequences: int | None = Field(None, ge=1)
+    val_roots: list[str] = Field(default_factory=list, description=(
+        "validate (select the model) on these roots' val split instead of the training roots' own: e.g. "
+        "clips of families, rigs or strengths no training root has (an out-of-family validation split); "
+        "the training roots then need no val split"))
     frame_stride: int = Field(1, ge=1, description="use every k-th training window (thins the data)")
     airborne_weight: float = Field(1.0, ge=1.0, description=(
         "sample training windows with an airborne frame (lowest true foot > 20 cm) this many times more "

@@ -176,10 +176,12 @@ def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
     init = initial_model(cfg)
     stats = {} if init is None else {"feature_stats": init.spec.feature_stats, "target_stats": init.spec.target_stats}
     train, fstats, tstats = build_split(tr_seqs, window_stride=cfg.data.frame_stride, name="train", **stats, **kw)
-    va_seqs = _split_sequences(data_root, cfg.data.val, cfg.data.max_val_sequences)
+    va_seqs = _split_sequences(cfg.data.val_roots or data_root, cfg.data.val, cfg.data.max_val_sequences)
     val, _, _ = build_split(va_seqs, feature_stats=fstats, target_stats=tstats, name="val", **kw)
     roots = [str(r) for r in data_roots(data_root)]
     train.description["root"] = val.description["root"] = roots[0] if len(roots) == 1 else roots
+    if cfg.data.val_roots:
+        val.description["root"] = cfg.data.val_roots[0] if len(cfg.data.val_roots) == 1 else list(cfg.data.val_roots)
     return train, val, fstats, tstats
 
 

@@ -18,7 +18,20 @@ import torch
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.validity import Invalid
 
-__all__ = ["ground_hit", "ground_rows", "undistort_radius"]
+__all__ = ["fold_radius", "ground_hit", "ground_rows", "undistort_radius"]
+
+
+def fold_radius(k1: np.ndarray, k2: np.ndarray) -> np.ndarray:
+    """:func:`~fieldsdk.core.geometry.distortion_fold_radius` in numpy, the same operations: ``(C,)`` from ``(C,)``."""
+    a, b = 5.0 * k2, 3.0 * k1
+    disc = b * b - 4.0 * a
+    sq = np.sqrt(np.maximum(disc, 0))
+    q = -0.5 * (b + np.where(b < 0, -sq, sq))          # stable roots q / a and 1 / q of a s^2 + b s + 1
+    s1 = np.where(a != 0, q / np.where(a != 0, a, 1.0), np.inf)
+    s2 = np.where(q != 0, 1.0 / np.where(q != 0, q, 1.0), np.inf)
+    s1 = np.where((s1 > 0) & (disc >= 0), s1, np.inf)
+    s2 = np.where((s2 > 0) & (disc >= 0), s2, np.inf)
+    return np.sqrt(np.minimum(s1, s2))
 
 
 def undistort_radius(rd: np.ndarray, k1: np.ndarray, k2: np.ndarray, fold: np.ndarray,
@@ -28,25 +41,55 @@ def undistort_radius(rd: np.ndarray, k1: np.ndarray, k2: np.ndarray, fold: np.nd
     ``rd`` finite and ``>= 0``; ``k1, k2`` each point's distortion and ``fold`` its
     :func:`~fieldsdk.core.geometry.distortion_fold_radius`, all ``(M,)``. ``ok`` is False
     where the pixel lies beyond the model's fold (no preimage on the monotonic branch);
-    ``r`` is 0 there.
+    ``r`` is 0 there. Newton runs on all points until every step is below
+    ``tol (1 + |r|)`` (at least two steps); the updates run in place, in the order of the
+    written formulas (so the rounding is theirs), and the stopping test first looks at the
+    largest step alone (below ``tol`` it stops; above ``tol (1 + max |r|)`` it goes on;
+    only in between does it compare point by point).
     """
     eps = np.finfo(rd.dtype).eps
     tol = max(tol, 4 * eps)
     a1, a2 = 3 * k1, 5 * k2
-    # Newton from one fixed-point step (as geo.undistort_normalized)
-    rd2 = rd * rd
-    r = rd / (1 + rd2 * (k1 + k2 * rd2))
+    # Newton from one fixed-point step (as geo.undistort_normalized): r = rd / (1 + rd2 (k1 + k2 rd2))
+    r2 = rd * rd
+    f = k2 * r2
+    f += k1
+    f *= r2
+    f += 1
+    r = rd / f
+    df = np.empty_like(r)
     for i in range(iters):
-        r2 = r * r
-        step = (r * (1 + r2 * (k1 + k2 * r2)) - rd) / (1 + r2 * (a1 + a2 * r2))
-        r = r - step
-        # NaN steps count as done (caught by the check below)
-        if i >= 1 and not (np.abs(step) > tol * (1 + np.abs(r))).any():
+        np.multiply(r, r, out=r2)
+        np.multiply(k2, r2, out=f)                     # f = r (1 + r2 (k1 + k2 r2)) - rd
+        f += k1
+        f *= r2
+        f += 1
+        f *= r
+        f -= rd
+        np.multiply(a2, r2, out=df)                    # df = 1 + r2 (a1 + a2 r2)
+        df += a1
+        df *= r2
+        df += 1
+        f /= df                                        # the step
+        r -= f
+        if i >= 1 and _converged(f, r, tol, df, r2):
             break
-    r2 = r * r
-    f = r * (1 + r2 * (k1 + k2 * r2)) - rd
-    df = 1 + r2 * (a1 + a2 * r2)
-    ok = (r >= 0) & (r < fold) & (df > 0) & (np.abs(f) <= 64 * eps * (1 + rd))
+    np.multiply(r, r, out=r2)
+    np.multiply(k2, r2, out=f)
+    f += k1
+    f *= r2
+    f += 1
+    f *= r
+    f -= rd
+    np.multiply(a2, r2, out=df)
+    df += a1
+    df *= r2
+    df += 1
+    ok = r >= 0
+    ok &= r < fold
+    ok &= df > 0
+    np.abs(f, out=f)
+    ok &= f <= 64 * eps * (1 + rd)
     retry = np.flatnonzero(~ok)
     if retry.size:                    # off the branch: the bracketed solver of geo
         xy = torch.from_numpy(np.stack((rd[retry], np.zeros(retry.size, rd.dtype)), -1))[:, None, :]
@@ -55,6 +98,25 @@ def undistort_radius(rd: np.ndarray, k1: np.ndarray, k2: np.ndarray, fold: np.nd
         ok[retry] = ok_b[:, 0].numpy()
         r[retry] = np.where(ok[retry], xy_u[:, 0, 0].numpy(), 0.0)
     return np.where(ok, r, 0.0), ok
+
+
+def _converged(step: np.ndarray, r: np.ndarray, tol: float, work: np.ndarray, work2: np.ndarray) -> bool:
+    """``not (|step| > tol (1 + |r|)).any()`` (NaN steps count as done), mostly from the largest step alone.
+
+    ``work``, ``work2`` are scratch arrays of the same shape.
+    """
+    if not step.size:
+        return True
+    np.abs(step, out=work)
+    largest = np.fmax.reduce(work)                     # NaN only where every step is NaN
+    if not largest > tol:
+        return True
+    np.abs(r, out=work2)
+    if largest > tol * (1 + np.fmax.reduce(work2)) * (1 + 1e-6):
+        return False
+    work2 += 1
+    work2 *= tol
+    return not (work > work2).any()
 
 
 def ground_rows(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -74,17 +136,15 @@ def ground_hit(x: np.ndarray, y: np.ndarray, rows: np.ndarray,
     ``x, y`` ``(M,)`` undistorted normalised coordinates; ``rows`` ``(10, M)`` each point's
     camera as :func:`ground_rows`. The hit in camera axes is ``lam * (x, y, 1)``. ``code``
     ``(M,)`` uint8 is ``NON_FINITE``, ``RAY_PARALLEL`` (``|d_z| < PARALLEL_EPS |d|``) or
-    ``BEHIND_CAMERA`` as in :func:`fieldsdk.core.geometry.intersect_ground`; ``lam`` is NaN there.
+    ``BEHIND_CAMERA`` as in :func:`fieldsdk.core.geometry.intersect_ground`; ``lam`` is
+    meaningful only where ``code == 0`` (call under ``np.errstate(all="ignore")`` where
+    rays may be degenerate).
     """
     dx, dy, dz = (rows[3 * i] * x + rows[3 * i + 1] * y + rows[3 * i + 2] for i in range(3))
     norm2 = dx * dx + dy * dy + dz * dz
     finite = np.isfinite(x + y + norm2)
-    parallel = finite & (dz * dz < geo.PARALLEL_EPS ** 2 * norm2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = (height - rows[9]) / np.where(parallel | ~finite, 1.0, dz)
-    behind = finite & ~parallel & ~(lam > 0)
-    code = np.zeros(x.shape, np.uint8)
-    code[~finite] = Invalid.NON_FINITE
-    code[parallel] = Invalid.RAY_PARALLEL
-    code[behind] = Invalid.BEHIND_CAMERA
-    return np.where(code == 0, lam, np.nan), code
+    parallel = dz * dz < geo.PARALLEL_EPS ** 2 * norm2
+    lam = (height - rows[9]) / dz
+    code = np.where(lam > 0, np.uint8(0), np.uint8(Invalid.BEHIND_CAMERA))
+    code = np.where(parallel, np.uint8(Invalid.RAY_PARALLEL), code)
+    return lam, np.where(finite, code, np.uint8(Invalid.NON_FINITE))

@@ -87,12 +87,7 @@ def ray_ground(
 #: bit weights of the 8 foot rows (the first the highest) and, per byte, the row of its highest set bit
 _BITS = (2.0 ** np.arange(len(FOOT_JOINTS) - 1, -1, -1)).astype(np.float32)
 _FIRST_SET = np.array([0] + [len(FOOT_JOINTS) - b.bit_length() for b in range(1, 256)], np.intp)
-
-
-@functools.lru_cache(maxsize=8)
-def _foot_index(M: int, width: int) -> np.ndarray:
-    """Flat indices ``(8, M)`` of the foot joints in ``M`` rows of 25 joints x ``width`` values (cached)."""
-    return np.arange(M)[None, :] * (25 * width) + np.asarray(FOOT_JOINTS)[:, None] * width
+_FEET = np.asarray(FOOT_JOINTS)
 
 
 def lowest_foot_flat(keypoints_2d: np.ndarray, joint_valid: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -101,80 +96,108 @@ def lowest_foot_flat(keypoints_2d: np.ndarray, joint_valid: np.ndarray) -> tuple
     ``keypoints_2d`` ``(M, 50)`` (25 joints x (u, v)), ``joint_valid`` ``(M, 25)``. The same
     choice as :func:`~fieldsdk.initializers.common.lowest_foot_joint` (max ``v`` among the
     flagged feet with finite ``(u, v)``, the first of the ties; ``FOOT_JOINTS[0]`` where
-    none). The feet's ``v`` and flags are gathered joint-major ``(8, M)``, so that the
-    maximum is a reduction over the outer axis (over a short last axis it is many times
-    slower). Non-finite values are only looked at where the maximum is one (NaN propagates):
-    those rows are redone carefully. ``flagged``: any foot flagged in ``joint_valid``;
-    ``u, v`` the chosen keypoint (meaningful where ``found``).
+    none). The feet's ``v`` go joint-major ``(8, M)``, each times 1 where flagged and NaN
+    where not (exact: ``v * 1 == v``), so that a NaN-ignoring maximum over the outer axis
+    sees only flagged, non-NaN values (a reduction over a short last axis is many times
+    slower). Where that maximum is not finite, or the chosen foot's ``u`` is not, the row is
+    redone carefully. ``flagged``: any foot flagged in ``joint_valid``; ``u, v`` the chosen
+    keypoint (meaningful where ``found``).
     """
     M = len(keypoints_2d)
-    kflat = keypoints_2d.reshape(-1)
-    v = kflat.take(_foot_index(M, 2) + 1)
-    flags = joint_valid.reshape(-1).take(_foot_index(M, 1))
-    np.copyto(v, -np.inf, where=~flags)
-    best = v.max(0)
+    v_all = keypoints_2d.reshape(M, 25, 2)[:, :, 1]
+    flags = np.ascontiguousarray(joint_valid[:, _FEET].T)
+    weight = flags.astype(keypoints_2d.dtype)
+    with np.errstate(invalid="ignore"):
+        np.divide(weight, weight, out=weight)           # 1 where flagged, 0/0 = NaN where not
+    v = np.empty((len(FOOT_JOINTS), M), keypoints_2d.dtype)
+    for i, j in enumerate(FOOT_JOINTS):
+        np.multiply(v_all[:, j], weight[i], out=v[i])
+    best = np.fmax.reduce(v, axis=0)                    # NaN where no flagged foot has a non-NaN v
     # the first foot at the maximum: its row's bit is the highest of the 8 set bits (exact in float32)
     at_max = _FIRST_SET.take((_BITS @ (v == best).astype(np.float32)).astype(np.intp))
-    joint = np.asarray(FOOT_JOINTS)[at_max]
-    u = kflat.take(_foot_index(M, 2)[0] - 2 * FOOT_JOINTS[0] + 2 * joint)
-    found = np.isfinite(u + best)
+    joint = _FEET.take(at_max)
+    u = keypoints_2d.reshape(-1).take(_row_starts(M, 50) + 2 * joint)
+    with np.errstate(invalid="ignore"):
+        found = np.isfinite(u + best)
     flagged = flags.any(0)
-    feet = list(FOOT_JOINTS)
-    # where nothing is flagged, best is -inf and joint the first foot: right as it is
+    # where nothing is flagged, best is NaN and joint the first foot: right as it is
     odd = np.flatnonzero(~found & flagged)
-    if odd.size:                      # a NaN/inf foot was the maximum: the careful choice
-        uv = keypoints_2d[odd].reshape(-1, 25, 2)[:, feet]
-        ok = joint_valid[odd][:, feet] & np.isfinite(uv.sum(-1))
+    if odd.size:                      # an inf foot was the maximum, or the chosen u is not finite: the careful choice
+        uv = keypoints_2d[odd].reshape(-1, 25, 2)[:, _FEET]
+        ok = joint_valid[odd][:, _FEET] & np.isfinite(uv.sum(-1))
         pick = np.where(ok, uv[..., 1], -np.inf).argmax(-1)
-        joint[odd] = np.asarray(FOOT_JOINTS)[pick]
+        joint[odd] = _FEET[pick]
         found[odd] = ok.any(-1)
         u[odd], best[odd] = uv[np.arange(len(odd)), pick].T
     return joint, found, flagged, u, best
 
 
+@functools.lru_cache(maxsize=8)
+def _row_starts(M: int, width: int) -> np.ndarray:
+    """``0, width, 2 width, ...`` (``M`` of them): where the rows of a flat ``(M, width)`` array start (cached)."""
+    return np.arange(0, M * width, width)
+
+
+def camera_rows(cameras, dtype) -> np.ndarray:
+    """The per-frame camera scalars :func:`_ray_ground_into` reads, as rows ``(17, T)`` of ``dtype``.
+
+    Rows: ``fx, fy, cx, cy, k1, k2``, the distortion's fold radius
+    (:func:`~fieldsdk.core.flat_geometry.fold_radius`), then the 10 rows of
+    :func:`~fieldsdk.core.flat_geometry.ground_rows`.
+    """
+    K, R, t, dist = (np.asarray(a, dtype) for a in (cameras.K, cameras.R, cameras.t, cameras.dist))
+    intrinsics = np.stack((K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], dist[:, 0], dist[:, 1],
+                           fg.fold_radius(dist[:, 0], dist[:, 1])))
+    return np.concatenate((intrinsics, fg.ground_rows(R, t)))
+
+
 def _ray_ground_into(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, present: np.ndarray,
-                     intrinsics: np.ndarray, extrinsics: np.ndarray, dtype, root: np.ndarray,
-                     ground: np.ndarray, joint: np.ndarray, code: np.ndarray) -> None:
+                     cams: np.ndarray, root: np.ndarray, ground: np.ndarray, joint: np.ndarray,
+                     code: np.ndarray) -> None:
     """:func:`ray_ground` on flat numpy arrays of ``M = F x N`` player-frames, written into the outputs.
 
-    ``kp`` ``(M, 50)``, ``jv`` ``(M, 25)``, ``pose`` ``(M, 75)``, ``present`` ``(M,)``; the
-    ``F`` frames' cameras as rows: ``intrinsics`` ``(7, F)`` (fx, fy, cx, cy, k1, k2, the
-    distortion's fold radius) and ``extrinsics`` ``(10, F)``
-    (:func:`~fieldsdk.core.flat_geometry.ground_rows`); outputs ``root``, ``ground`` ``(M, 3)``
-    NaN, ``joint``, ``code`` ``(M,)``. Only present player-frames with a foot go through
-    the geometry, each with its frame's camera gathered.
+    ``kp`` ``(M, 50)``, ``jv`` ``(M, 25)``, ``pose`` ``(M, 75)``, ``present`` ``(M,)``;
+    ``cams`` ``(17, M)`` each player-frame's camera (:func:`camera_rows`, repeated per
+    player; its dtype that of the geometry); outputs ``root``, ``ground`` ``(M, 3)``,
+    ``joint``, ``code`` ``(M,)``, every row written (NaN where invalid). All rows go through
+    the geometry, each step one pass over contiguous rows (no gathers, no compaction); rows
+    without a present, found foot get ``rd = 0`` (so that they cannot hold back Newton's
+    stopping test) and their answers are discarded by the codes. Call under
+    ``np.errstate(all="ignore")``: those rows may compute with NaN.
     """
-    N = len(present) // intrinsics.shape[1]
+    M = len(present)
     joint[:], found, flagged, u, v = lowest_foot_flat(kp, jv)
-    code[:] = np.where(found, 0, np.where(flagged, np.uint8(Invalid.NON_FINITE), np.uint8(Invalid.NO_FOOT)))
-    code[~present] = Invalid.ABSENT
-    go = np.flatnonzero(present & found)
-    if not go.size:
-        return
-    frame = go // N
-    fx, fy, cx, cy, k1, k2, fold = intrinsics.take(frame, axis=1)
-    xd = (u[go].astype(dtype, copy=False) - cx) / fx
-    yd = (v[go].astype(dtype, copy=False) - cy) / fy
-    rd = np.sqrt(xd * xd + yd * yd)
+    go = present & found
+    fx, fy, cx, cy, k1, k2, fold = cams[:7]
+    rows = cams[7:]
+    dtype = cams.dtype
+    xd = u.astype(dtype, copy=False) - cx
+    xd /= fx
+    yd = v.astype(dtype, copy=False) - cy
+    yd /= fy
+    rd = xd * xd
+    rd += yd * yd
+    np.sqrt(rd, out=rd)
+    rd = np.where(go, rd, 0.0)
     r, ok = fg.undistort_radius(rd, k1, k2, fold)
     small = rd <= np.finfo(dtype).tiny
-    scale = np.where(small, 1.0, r / np.where(small, 1.0, rd)).astype(dtype, copy=False)
+    scale = np.where(small, 1.0, r / np.where(small, 1.0, rd))
     x, y = xd * scale, yd * scale
-    lam, hit = fg.ground_hit(x, y, extrinsics.take(frame, axis=1))
-    at = go * 75 + 3 * joint[go]
+    lam, hit = fg.ground_hit(x, y, rows)
+    at = _row_starts(M, 75) + 3 * joint
     pflat = pose.reshape(-1)
     q = (lam * x, lam * y, lam)
     rc = tuple(q[i] - pflat.take(at + i) for i in range(3))
-    c = np.where(ok, hit, np.uint8(Invalid.UNDISTORT_FAILED))
-    c[(c == 0) & ~np.isfinite(rc[0] + rc[1] + rc[2])] = Invalid.NON_FINITE
-    code[go] = c
-    at = go[c == 0] * 3
-    good = c == 0
-    rflat, gflat = root.reshape(-1), ground.reshape(-1)
+    # the codes in the torch form's order: the first that applies wins
+    c = np.where(np.isfinite(rc[0] + rc[1] + rc[2]), np.uint8(0), np.uint8(Invalid.NON_FINITE))
+    c = np.where(hit == 0, c, hit)
+    c = np.where(ok, c, np.uint8(Invalid.UNDISTORT_FAILED))
+    c = np.where(found, c, np.where(flagged, np.uint8(Invalid.NON_FINITE), np.uint8(Invalid.NO_FOOT)))
+    np.copyto(code, np.where(present, c, np.uint8(Invalid.ABSENT)))
+    keep = np.where(code == 0, 1.0, np.nan)             # x 1 keeps a value exactly, x NaN voids it
     for i in range(3):
-        rflat[at + i] = rc[i][good]
-        gflat[at + i] = q[i][good]
-
+        np.multiply(rc[i], keep, out=root[:, i])
+        np.multiply(q[i], keep, out=ground[:, i])
 
 
 def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,
@@ -184,25 +207,21 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
     The same results, computed in numpy on flat arrays (no gradients; ``dtype`` the float
     type of the geometry). ``progress(done, total)`` (frames) is called after each chunk.
     """
-    o, c = seq.observations, seq.cameras
-    np_dtype = torch.empty((), dtype=dtype).numpy().dtype
-    K, R, t, dist = (np.asarray(a, np_dtype) for a in (c.K, c.R, c.t, c.dist))
-    fold = geo.distortion_fold_radius(torch.from_numpy(dist)).numpy()
-    # per-frame scalars as rows, gathered per player-frame in one take
-    intrinsics = np.stack((K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], dist[:, 0], dist[:, 1], fold))
-    extrinsics = fg.ground_rows(R, t)
+    o = seq.observations
+    cams = camera_rows(seq.cameras, torch.empty((), dtype=dtype).numpy().dtype)
     T, N = o.shape
-    root = np.full((T, N, 3), np.nan)
-    ground = np.full((T, N, 3), np.nan)
-    joint = np.zeros((T, N), dtype=np.int64)
-    code = np.zeros((T, N), dtype=np.uint8)
+    root = np.empty((T, N, 3))
+    ground = np.empty((T, N, 3))
+    joint = np.empty((T, N), dtype=np.int64)
+    code = np.empty((T, N), dtype=np.uint8)
     for f in frame_chunks(T, N, chunk):
         M = (f.stop - f.start) * N
-        b = o.boxes[f]
-        present = np.isfinite(b[..., 0] + b[..., 1] + b[..., 2] + b[..., 3]).reshape(-1)   # Observations.present
-        _ray_ground_into(o.keypoints_2d[f].reshape(M, -1), o.joint_valid[f].reshape(M, -1),
-                         o.pose_3d[f].reshape(M, -1), present, intrinsics[:, f], extrinsics[:, f], np_dtype,
-                         root[f].reshape(M, 3), ground[f].reshape(M, 3), joint[f].reshape(M), code[f].reshape(M))
+        b = o.boxes[f].reshape(M, 4)
+        present = np.isfinite(b[:, 0] + b[:, 1] + b[:, 2] + b[:, 3])       # Observations.present
+        with np.errstate(all="ignore"):
+            _ray_ground_into(o.keypoints_2d[f].reshape(M, -1), o.joint_valid[f].reshape(M, -1),
+                             o.pose_3d[f].reshape(M, -1), present, np.repeat(cams[:, f], N, axis=1),
+                             root[f].reshape(M, 3), ground[f].reshape(M, 3), joint[f].reshape(M), code[f].reshape(M))
         if progress is not None:
             progress(f.stop, T)
     return RootEstimate(root, with_observation_codes(seq, code), {"ground_cam": ground, "foot_joint": joint})

@@ -71,38 +71,28 @@ class TestRayGround:
         seq = toy_sequence(frames=10, players=6, lift=0.4)
         assert _errors(ray_ground_sequence(seq), seq).min() > 1.0
 
-    def test_vectorised_equals_per_player_frame_loop(self):
-        seq = _degenerate_scene()
+    @pytest.mark.parametrize("scene", ["degenerate", "awkward", "awkward_fold"])
+    def test_vectorised_equals_per_player_frame_loop(self, scene):
+        """The benchmark's baseline does the same maths and returns the same estimate."""
+        seq = {"degenerate": _degenerate_scene, "awkward": lambda: _awkward_scene(0.3, 0.6),
+               "awkward_fold": lambda: _awkward_scene(0.99, -1.06)}[scene]()
         vec, loop = ray_ground_sequence(seq), ray_ground_loop(seq)
         np.testing.assert_array_equal(vec.code, loop.code)
-        assert set(np.unique(vec.code)) >= {0, Invalid.ABSENT, Invalid.NO_FOOT, Invalid.RAY_PARALLEL,
-                                            Invalid.BEHIND_CAMERA}
+        want = ({0, Invalid.ABSENT, Invalid.NO_FOOT, Invalid.RAY_PARALLEL, Invalid.BEHIND_CAMERA}
+                if scene == "degenerate" else {0, Invalid.NON_FINITE, Invalid.NO_FOOT})
+        assert set(np.unique(vec.code)) >= want
+        if scene != "degenerate":
+            assert vec.code[7, 3] == Invalid.NON_FINITE       # flagged feet, none finite
         np.testing.assert_allclose(vec.root_cam, loop.root_cam, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(vec.extras["ground_cam"], loop.extras["ground_cam"], atol=1e-9, equal_nan=True)
+        found = vec.code == 0
+        np.testing.assert_array_equal(vec.extras["foot_joint"][found], loop.extras["foot_joint"][found])
 
     @pytest.mark.parametrize("k1,k2", [(0.3, 0.6), (0.99, -1.06)])
     def test_fast_path_equals_torch_form(self, k1, k2):
-        """ray_ground_sequence (numpy, flat) equals the batched torch ray_ground on a scene with
-        every awkward case: NaN/inf feet flagged valid, NaN u with finite v, ties in v, missing
-        3D of the chosen foot, pixels beyond the distortion fold, the degenerate cameras."""
-        rng = np.random.default_rng(1)
-        seq = toy_sequence(frames=40, players=12, k1=k1, k2=k2, seed=5)
-        o, c = seq.observations, seq.cameras
-        kp, jv, pose = o.keypoints_2d.copy(), o.joint_valid.copy(), o.pose_3d.copy()
-        feet = np.asarray(FOOT_JOINTS)
-        pick = lambda n: (rng.integers(0, 40, n), rng.integers(0, 12, n), rng.choice(feet, n))  # noqa: E731
-        kp[pick(60)] = np.nan                                   # flagged valid but NaN
-        f, p, j = pick(30)
-        kp[f, p, j, 0] = np.nan                                 # u NaN, v finite (maybe the lowest)
-        f, p, j = pick(30)
-        kp[f, p, j, 1] = kp[f, p, :, 1][:, feet].max(-1)        # ties with the lowest foot
-        jv[pick(200)] = False
-        jv[rng.integers(0, 40, 8), rng.integers(0, 12, 8)] = False    # no foot at all
-        pose[pick(40)] = np.nan                                 # the chosen joint's 3D may be NaN
-        f, p, _ = pick(10)
-        kp[f, p, feet[0]] = [960.0 + 3000.0 * 2, 2000.0]        # beyond the fold (k2 < 0), far out
-        # model_copy skips validation: flags stay set on NaN values, as at the tensor level
-        bad = seq.model_copy(update={"observations": o.model_copy(update=dict(
-            keypoints_2d=kp, pose_3d=pose, joint_valid=jv))})
+        """ray_ground_sequence (numpy, flat) equals the batched torch ray_ground on the awkward
+        scene and on the degenerate cameras."""
+        bad = _awkward_scene(k1, k2)
         for s in (bad, _degenerate_scene()):
             o, c = s.observations, s.cameras
             ref = ray_ground(*(torch.as_tensor(a) for a in (o.keypoints_2d, o.joint_valid, o.pose_3d, c.K, c.R,
@@ -137,6 +127,39 @@ class TestRayGround:
         torch.nansum(root).backward()
         assert torch.isfinite(K.grad).all() and torch.isfinite(dist.grad).all()
         assert torch.isfinite(kp.grad).all() and kp.grad.abs().sum() > 0
+
+
+def _awkward_scene(k1: float, k2: float) -> Sequence:
+    """A toy scene with every awkward case of the foot choice and the geometry.
+
+    NaN feet flagged valid (all of one player's), NaN u with finite v, +-inf v flagged
+    valid, ties in v with the lowest foot, feet not flagged, players without any flagged
+    foot, missing 3D of the
+    chosen foot, pixels beyond the distortion fold (when ``k2 < 0``), far out.
+    """
+    rng = np.random.default_rng(1)
+    seq = toy_sequence(frames=40, players=12, k1=k1, k2=k2, seed=5)
+    o = seq.observations
+    kp, jv, pose = o.keypoints_2d.copy(), o.joint_valid.copy(), o.pose_3d.copy()
+    feet = np.asarray(FOOT_JOINTS)
+    pick = lambda n: (rng.integers(0, 40, n), rng.integers(0, 12, n), rng.choice(feet, n))  # noqa: E731
+    kp[pick(60)] = np.nan                                   # flagged valid but NaN
+    f, p, j = pick(30)
+    kp[f, p, j, 0] = np.nan                                 # u NaN, v finite (maybe the lowest)
+    f, p, j = pick(30)
+    kp[f, p, j, 1] = kp[f, p, :, 1][:, feet].max(-1)        # ties with the lowest foot
+    for value in (np.inf, -np.inf):                         # infinite v flagged valid
+        f, p, j = pick(10)
+        kp[f, p, j, 1] = value
+    jv[pick(200)] = False
+    jv[rng.integers(0, 40, 8), rng.integers(0, 12, 8)] = False    # no foot at all
+    kp[7, 3, feet], jv[7, 3, feet] = np.nan, True           # every foot flagged, none finite: NON_FINITE
+    pose[pick(40)] = np.nan                                 # the chosen joint's 3D may be NaN
+    f, p, _ = pick(10)
+    kp[f, p, feet[0]] = [960.0 + 3000.0 * 2, 2000.0]        # beyond the fold (k2 < 0), far out
+    # model_copy skips validation: flags stay set on NaN values, as at the tensor level
+    return seq.model_copy(update={"observations": o.model_copy(update=dict(
+        keypoints_2d=kp, pose_3d=pose, joint_valid=jv))})
 
 
 def _degenerate_scene() -> Sequence:

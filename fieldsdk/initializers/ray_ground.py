@@ -159,11 +159,13 @@ def _ray_ground_into(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, present: 
     ``kp`` ``(M, 50)``, ``jv`` ``(M, 25)``, ``pose`` ``(M, 75)``, ``present`` ``(M,)``;
     ``cams`` ``(17, M)`` each player-frame's camera (:func:`camera_rows`, repeated per
     player; its dtype that of the geometry); outputs ``root``, ``ground`` ``(M, 3)``,
-    ``joint``, ``code`` ``(M,)``, every row written (NaN where invalid). All rows go through
-    the geometry, each step one pass over contiguous rows (no gathers, no compaction); rows
-    without a present, found foot get ``rd = 0`` (so that they cannot hold back Newton's
-    stopping test) and their answers are discarded by the codes. Call under
-    ``np.errstate(all="ignore")``: those rows may compute with NaN.
+    ``joint``, ``code`` ``(M,)``, every row written (NaN where invalid). Every row goes
+    through the geometry, each step one numpy pass over contiguous rows (picking out the
+    valid rows and gathering their cameras cost more than the passes they save); the only
+    gathers are the chosen foot's ``u`` and 3D. Rows without a present, found foot get
+    ``rd = 0``, so that they cannot hold back Newton's stopping test, and their answers are
+    discarded by the codes. Call under ``np.errstate(all="ignore")``: those rows may
+    compute with NaN.
     """
     M = len(present)
     joint[:], found, flagged, u, v = lowest_foot_flat(kp, jv)
@@ -184,17 +186,23 @@ def _ray_ground_into(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, present: 
     scale = np.where(small, 1.0, r / np.where(small, 1.0, rd))
     x, y = xd * scale, yd * scale
     lam, hit = fg.ground_hit(x, y, rows)
-    at = _row_starts(M, 75) + 3 * joint
+    at = _row_starts(M, 75) + 3 * joint                 # the chosen joint's x in the flat pose; y, z follow
     pflat = pose.reshape(-1)
     q = (lam * x, lam * y, lam)
-    rc = tuple(q[i] - pflat.take(at + i) for i in range(3))
-    # the codes in the torch form's order: the first that applies wins
-    c = np.where(np.isfinite(rc[0] + rc[1] + rc[2]), np.uint8(0), np.uint8(Invalid.NON_FINITE))
-    c = np.where(hit == 0, c, hit)
-    c = np.where(ok, c, np.uint8(Invalid.UNDISTORT_FAILED))
-    c = np.where(found, c, np.where(flagged, np.uint8(Invalid.NON_FINITE), np.uint8(Invalid.NO_FOOT)))
-    np.copyto(code, np.where(present, c, np.uint8(Invalid.ABSENT)))
-    keep = np.where(code == 0, 1.0, np.nan)             # x 1 keeps a value exactly, x NaN voids it
+    rc = tuple(q[i] - pflat[i:].take(at) for i in range(3))
+    rc_finite = np.isfinite(rc[0] + rc[1] + rc[2])
+    good = go & ok
+    good &= hit == 0
+    good &= rc_finite
+    code[:] = 0
+    bad = np.flatnonzero(~good)
+    if bad.size:                      # the codes in the torch form's order: the first that applies wins
+        c = np.where(rc_finite[bad], np.uint8(0), np.uint8(Invalid.NON_FINITE))
+        c = np.where(hit[bad] == 0, c, hit[bad])
+        c = np.where(ok[bad], c, np.uint8(Invalid.UNDISTORT_FAILED))
+        c = np.where(found[bad], c, np.where(flagged[bad], np.uint8(Invalid.NON_FINITE), np.uint8(Invalid.NO_FOOT)))
+        code[bad] = np.where(present[bad], c, np.uint8(Invalid.ABSENT))
+    keep = np.where(good, 1.0, np.nan)                  # x 1 keeps a value exactly, x NaN voids it
     for i in range(3):
         np.multiply(rc[i], keep, out=root[:, i])
         np.multiply(q[i], keep, out=ground[:, i])

@@ -7,8 +7,8 @@ Rows (all inputs **simulated**, ``fieldsdk.synth``; 22 players):
 * matmul peak: best of a few 2048² float32 ``torch.mm`` at the thread count used;
 * threads: ray-ground and the TCN (``full``) at 1 and 2 torch threads;
 * ``ray-ground`` (vectorised) vs :func:`fieldsdk.initializers.reference.ray_ground_loop`
-  (the same maths and the same outputs, one player-frame at a time in Python; each the best
-  of 5 timings), and ``box-height`` (both references);
+  (the same maths and the same outputs, one player-frame at a time in Python; timed in
+  turns, each the best of 5), and ``box-height`` (both references);
 * each learned refiner and windowing: player-frames/s and video frames/s (22 players) of
   ``RefinerModel.refine`` (features included) and of the network alone, FLOPs per
   player-frame counted by ``torch.utils.flop_counter`` and achieved FLOP/s over the peak;
@@ -183,19 +183,22 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if want & {"peak", "refiners"}:
         row("matmul peak (torch.mm fp32)", f"{peak / 1e9:.1f} GFLOP/s", f"{args.threads} threads")
 
-    # ray-ground vs the Python loop (each the best of the same number of timings, so that a
-    # preempted run of either cannot move the ratio)
+    # ray-ground vs the Python loop: timed in turns, each the best of as many timings, so that
+    # both see the same share of a machine other jobs use (a preempted run cannot move the ratio)
     init = ray_ground_sequence(clip)
     if "ray" in want:
         small = clip.slice(slice(0, 50 if args.quick else 200))
         tries = 2 if args.quick else 5
-        t_loop, _ = best_of(tries, lambda: ray_ground_loop(small))
+        t_loop = t_vec = float("inf")
+        for _ in range(tries):
+            t_loop = min(t_loop, best_of(1, lambda: ray_ground_loop(small))[0])
+            t, init = best_of(1, lambda: ray_ground_sequence(clip))
+            t_vec = min(t_vec, t)
         loop_rate = small.observations.shape[0] * N / t_loop
-        t_vec, init = best_of(tries, lambda: ray_ground_sequence(clip))
         rate = pf / t_vec
         row("ray-ground, Python loop", f"{loop_rate:,.0f} player-frames/s", f"best of {tries}")
         row("ray-ground, vectorised", f"{rate:,.0f} player-frames/s",
-            f"{rate / loop_rate:,.0f}x the loop (best of {tries})")
+            f"{rate / loop_rate:,.0f}x the loop (best of {tries}, in turns with it)")
         for ref in ("keypoints", "box"):
             t_bh, _ = best_of(repeat, lambda: box_height_sequence(clip, reference=ref))
             row(f"box-height ({ref} reference)", f"{pf / t_bh:,.0f} player-frames/s",

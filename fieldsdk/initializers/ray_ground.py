@@ -101,14 +101,13 @@ def lowest_foot_flat(keypoints_2d: np.ndarray, joint_valid: np.ndarray) -> tuple
     sees only flagged, non-NaN values (a reduction over a short last axis is many times
     slower). Where that maximum is not finite, or the chosen foot's ``u`` is not, the row is
     redone carefully. ``flagged``: any foot flagged in ``joint_valid``; ``u, v`` the chosen
-    keypoint (meaningful where ``found``).
+    keypoint (meaningful where ``found``). Call under ``np.errstate(invalid="ignore")``.
     """
     M = len(keypoints_2d)
     v_all = keypoints_2d.reshape(M, 25, 2)[:, :, 1]
     flags = np.ascontiguousarray(joint_valid[:, _FEET].T)
     weight = flags.astype(keypoints_2d.dtype)
-    with np.errstate(invalid="ignore"):
-        np.divide(weight, weight, out=weight)           # 1 where flagged, 0/0 = NaN where not
+    np.divide(weight, weight, out=weight)               # 1 where flagged, 0/0 = NaN where not
     v = np.empty((len(FOOT_JOINTS), M), keypoints_2d.dtype)
     for i, j in enumerate(FOOT_JOINTS):
         np.multiply(v_all[:, j], weight[i], out=v[i])
@@ -117,8 +116,7 @@ def lowest_foot_flat(keypoints_2d: np.ndarray, joint_valid: np.ndarray) -> tuple
     at_max = _FIRST_SET.take((_BITS @ (v == best).astype(np.float32)).astype(np.intp))
     joint = _FEET.take(at_max)
     u = keypoints_2d.reshape(-1).take(_row_starts(M, 50) + 2 * joint)
-    with np.errstate(invalid="ignore"):
-        found = np.isfinite(u + best)
+    found = np.isfinite(u + best)
     flagged = flags.any(0)
     # where nothing is flagged, best is NaN and joint the first foot: right as it is
     odd = np.flatnonzero(~found & flagged)

@@ -125,6 +125,14 @@ def test_a_complete_set_is_reused_and_other_settings_regenerate(tmp_path):
     assert {f: f.stat().st_mtime_ns for f in path.rglob("*.npy")} == stamp and "reused" in logs[-1]
     manifest = json.loads((path / "synth_manifest.json").read_text())
     assert manifest["splits"]["all"]["dir"] == str(path) and not (tmp_path / "drift.partial").exists()
+    # a set made before a config field existed (its default reproduces it) is reused; an unknown field is not
+    older = json.loads(json.dumps(manifest))
+    del older["config"]["noise"]["bias2d_body_rel"]
+    (path / "synth_manifest.json").write_text(json.dumps(older))
+    assert ensure_dataset(path, cfg, 2, 40, 5, progress=False, log=logs.append) is True
+    older["config"]["noise"]["no_such_field"] = 1
+    (path / "synth_manifest.json").write_text(json.dumps(older))
+    assert ensure_dataset(path, cfg, 2, 40, 5, progress=False, log=logs.append) is False
     assert ensure_dataset(path, cfg, 2, 40, 6, progress=False, log=logs.append) is False     # another seed
     assert "other settings" in logs[-1]
     assert json.loads((path / "synth_manifest.json").read_text())["seed"] == 6

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import torch
+from pydantic import ValidationError
 
 from fieldsdk.core.errors import FieldsdkError, InputError
 from fieldsdk.evaluation.cross_family.protocol import (KINDS, EvalSet, Protocol, RealData, default_protocol,
@@ -154,7 +155,15 @@ def complete_dataset(path: Path, settings: dict[str, Any]) -> bool:
         m = json.loads(manifest.read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    return all(m.get(k) == v for k, v in settings.items())
+    made = dict(m)
+    if isinstance(m.get("config"), dict):
+        # a set made before a config field was added has that field at its default, which reproduces
+        # it (new fields default to "as before"): compare the completed config, not the raw record
+        try:
+            made["config"] = json.loads(SynthConfig.model_validate(m["config"]).model_dump_json())
+        except ValidationError:
+            return False
+    return all(made.get(k) == v for k, v in settings.items())
 
 
 def ensure_dataset(path: Path, cfg: SynthConfig, n: int, frames: int, seed: int, *, split: bool = False,

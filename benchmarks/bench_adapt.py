@@ -33,7 +33,7 @@ from fieldsdk.refiners.features import FeatureConfig, sequence_features
 from fieldsdk.refiners.weights import default_weights_path, load_model
 from fieldsdk.refiners.windows import overlap_average
 from fieldsdk.registry import get_registry
-from fieldsdk.training.adaptation import AdaptConfig, adapt, save_adapted
+from fieldsdk.training.adaptation import LABEL_FREE, AdaptConfig, adapt, save_adapted
 from fieldsdk.training.init_weights import feature_columns
 
 
@@ -164,21 +164,34 @@ def main(argv=None) -> int:
     crit = np.array([r["criterion"] for r in h])
     true = np.array([r["true_A_cm"] for r in h])
     corr = {}
+    rank = lambda v: np.argsort(np.argsort(v))   # noqa: E731
     if len(h) > 2 and crit.std() > 0 and true.std() > 0:
-        rank = lambda v: np.argsort(np.argsort(v))
         corr = {"pearson": float(np.corrcoef(crit, true)[0, 1]),
                 "spearman": float(np.corrcoef(rank(crit), rank(true))[0, 1]), "points": len(h)}
-    print(f"\nstep  criterion  true root error A / B (cm, first {args.trajectory_frames} frames of each clip)")
+    signals = ["criterion", *LABEL_FREE]
+    per_term = {}
+    if len(h) > 2 and true.std() > 0:
+        for k in signals:
+            v = np.array([r[k] for r in h])
+            if v.std() > 0:
+                per_term[k] = {"pearson": float(np.corrcoef(v, true)[0, 1]),
+                               "spearman": float(np.corrcoef(rank(v), rank(true))[0, 1])}
+    print(f"\nstep  {'  '.join(f'{k[:10]:>10}' for k in signals)}  true root error A / B (cm, first "
+          f"{args.trajectory_frames} frames of each clip)")
     for r in h:
-        print(f"{r['step']:>4}  {r['criterion']:.5f}  {r['true_A_cm']:.2f} / {r['true_B_cm']:.2f}")
+        print(f"{r['step']:>4}  {'  '.join(f'{r[k]:>10.5f}' for k in signals)}  "
+              f"{r['true_A_cm']:.2f} / {r['true_B_cm']:.2f}")
     print(f"criterion vs true error on the adapted clips: {corr}")
+    for k, c in per_term.items():
+        print(f"  {k:>14} vs true error: Pearson {c['pearson']:+.2f}, Spearman {c['spearman']:+.2f}")
     if h:
         print(f"best step {summary['best_step']} of {summary['steps_run']}; prepare {summary['prepare_s']:.0f} s, "
               f"adapt {summary['train_s']:.0f} s (with the study's ground-truth evaluations), "
               f"{summary['player_frames']} player-frames, {summary['windows']} windows; wall {wall:.0f} s")
+        print(f"guard: {'adopted' if summary['adopted'] else 'NOT adopted (the source weights)'}: {summary['guard']}")
     if args.json:
         args.json.write_text(json.dumps({"simulated": True, "data": str(args.data), "rows": rows,
-                                         "history": h, "correlation": corr, "config": cfg.model_dump(mode="json"),
+                                         "history": h, "correlation": corr, "per_term": per_term, "config": cfg.model_dump(mode="json"),
                                          "summary": {k: v for k, v in summary.items() if k != "history"}},
                                         indent=1))
     return 0

@@ -16,8 +16,9 @@ from fieldsdk.refiners.model import ModelSpec, RefinerModel, TargetStats
 from fieldsdk.refiners.weights import load_model, save_model
 from fieldsdk.synth.toy import toy_sequence
 from fieldsdk.training import adaptation_losses as L
-from fieldsdk.training.adaptation import AdaptConfig, adapt, adapt_refiner, read_adaptation
-from fieldsdk.training.adaptation_data import clip_digest, rest_feet
+from fieldsdk.core import geometry as geo
+from fieldsdk.training.adaptation import AdaptConfig, adapt, adapt_refiner, data_term_guard, read_adaptation
+from fieldsdk.training.adaptation_data import box_ground_points, clip_digest, rest_feet
 
 from refiner_data import noisy_toy
 
@@ -99,6 +100,44 @@ def test_window_consistency_and_trust_region():
     assert float(L.l2_sp(p, [torch.zeros(3)])) == 3.0
 
 
+def test_hips_only_reprojection_ignores_biased_bone_lengths():
+    b = _static_window()
+    long = b["pose3d"] * 1.1                                       # every bone 10 % too long
+    args = (b["kp2d"], b["jvalid"], b["K"], b["dist"], b["mask"])
+    full = float(L.reprojection(b["root"], long, *args))
+    hips = float(L.reprojection(b["root"], long, *args, joints_used=L.HIPS))
+    assert full > 0.05 and hips < 0.01 * full, (full, hips)
+    # ...but the hips still see a wrong root
+    moved = b["root"] + torch.tensor([0.3, 0.0, 0.0])
+    assert float(L.reprojection(moved, long, *args, joints_used=L.HIPS)) > 0.05
+
+
+def test_box_ground_point_lies_under_the_box_and_the_term_measures_horizontal_distance():
+    seq = toy_sequence(frames=3, players=2, seed=2)
+    q, ok = box_ground_points(seq)
+    assert ok.all() and np.allclose(q[..., 2], 0.0, atol=1e-6)
+    c, bx = seq.cameras, seq.observations.boxes
+    uv = geo.project_world(torch.from_numpy(q).double(), *(torch.from_numpy(a).double() for a in (c.K, c.R, c.t, c.dist)))
+    np.testing.assert_allclose(uv.numpy(), np.stack((0.5 * (bx[..., 0] + bx[..., 2]), bx[..., 3]), -1), atol=1e-3)
+    root_w = torch.tensor([[[1.0, 2.0, 0.9], [1.0, 2.0, 0.9]]])        # (B=1, L=2, 3) world
+    R, t = torch.eye(3).expand(1, 2, 3, 3), torch.zeros(1, 2, 3)           # camera axes = pitch axes here
+    m, gv = torch.ones(1, 2, dtype=torch.bool), torch.ones(1, 2, dtype=torch.bool)
+    under = root_w * torch.tensor([1.0, 1.0, 0.0])
+    assert float(L.box_ground(root_w, under, gv, R, t, m)) == 0.0            # height does not count
+    assert float(L.box_ground(root_w, under + torch.tensor([0.3, 0.4, 0.0]), gv, R, t, m)) == pytest.approx(0.25)
+    assert float(L.box_ground(root_w, under + 5.0, ~gv, R, t, m)) == 0.0     # no box point: no term
+
+
+def test_data_term_guard_keeps_adapted_weights_only_where_the_data_term_fell():
+    src = {"step": 0, "reprojection": 0.20}
+    cfg = AdaptConfig()
+    assert data_term_guard(src, {"step": 100, "reprojection": 0.15}, cfg)[0]           # -25 %
+    kept, why = data_term_guard(src, {"step": 100, "reprojection": 0.19}, cfg)         # -5 %
+    assert not kept and "fell by only 5.0% at step 100" in why and "under the 15%" in why
+    assert not data_term_guard(src, src, cfg)[0]                                        # the source scored best
+    assert data_term_guard(src, {"step": 100, "reprojection": 0.21}, AdaptConfig(guard="none"))[0]
+
+
 def test_rest_feet_finds_the_standing_feet_of_the_exact_toy():
     seq = toy_sequence(frames=30, players=2, seed=3)
     gt_cam = np.einsum("tij,tnkj->tnki", seq.cameras.R, seq.joints_world_gt) + seq.cameras.t[:, None, None]
@@ -127,7 +166,7 @@ def _roots(model, seq):
     return model.refine(seq, init).root_cam
 
 
-FAST = dict(steps=12, batch_size=8, chunk=2, eval_every=4, patience=100, min_player_frames=50, lr=3e-3)
+FAST = dict(steps=12, batch_size=8, chunk=2, eval_every=4, patience=100, min_player_frames=50, lr=3e-3, guard="none")
 
 
 def test_trust_region_keeps_the_output_near_the_source(tmp_path):
@@ -146,6 +185,24 @@ def test_trust_region_keeps_the_output_near_the_source(tmp_path):
     assert d_held < 0.015 and d_free > 2 * d_held, (d_held, d_free)   # held within ~the 1 cm radius
     # the source model object is not changed by adaptation
     np.testing.assert_array_equal(_roots(src, seqs[0]), r0)
+
+
+def test_the_guard_returns_the_source_weights_with_a_message_when_the_data_term_did_not_fall(tmp_path):
+    src = load_model(_tiny(tmp_path))
+    seqs = [noisy_toy(s, frames=50, players=2, name=f"c{s}") for s in (0, 1)]
+    fast = {**FAST, "lr": 3e-2, "select": "last", "eval_every": 12}
+    msgs = []
+    out, summary = adapt(src, seqs, AdaptConfig(**{**fast, "guard": "data-term", "min_data_gain": 0.99}),
+                         progress=False, log=msgs.append)
+    assert summary["adopted"] is False and "fell by only" in summary["guard"]
+    assert any(m.startswith("adaptation NOT adopted") and "source weights are returned unchanged" in m for m in msgs)
+    np.testing.assert_array_equal(_roots(out, seqs[0]), _roots(src, seqs[0]))
+    kept, s2 = adapt(src, seqs, AdaptConfig(**{**fast, "guard": "data-term", "min_data_gain": 0.0}),
+                     progress=False, log=lambda m: None)
+    gain = 1 - s2["history"][-1]["reprojection"] / s2["history"][0]["reprojection"]
+    assert s2["adopted"] is (gain >= 0.0)
+    if s2["adopted"]:
+        assert not np.allclose(_roots(kept, seqs[0]), _roots(src, seqs[0]))
 
 
 def test_refuses_a_too_short_or_poorly_observed_clip(tmp_path):
@@ -179,6 +236,7 @@ def test_adapted_weights_record_source_clips_and_settings_and_run(tmp_path):
     assert meta["clips"] == [{"name": "clip0", "source": loaded.source, "sha256": clip_digest(loaded)}]
     assert meta["settings"]["steps"] == 8 and meta["settings"]["lr"] == 0.003
     assert meta["initializer"] == "ray-ground" and 0 <= meta["best_step"] <= 8
+    assert isinstance(meta["adopted"], bool) and meta["guard"]
     assert read_adaptation(weights) is None
     # ordinary weights: the run uses them
     npz = tmp_path / "poses.npz"

@@ -42,9 +42,10 @@ from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_cli
 from fieldsdk.training.losses import anchored_root
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
-           "criterion", "label_free_terms", "prepare_clips", "check_clip", "read_adaptation"]
+           "criterion", "label_free_terms", "data_term_guard", "prepare_clips", "check_clip", "read_adaptation"]
 
-LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency")
+LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency", "box_ground")
+REPROJECTION_JOINTS = {"all": None, "hips": L.HIPS}
 
 
 def objective(model: RefinerModel, b: dict[str, torch.Tensor], cfg: AdaptConfig, fps: float,
@@ -60,10 +61,12 @@ def objective(model: RefinerModel, b: dict[str, torch.Tensor], cfg: AdaptConfig,
     root = anchored_root(pred, b["init"], torch.tensor(ts.mean), torch.tensor(ts.std), model.spec.mode == "residual")
     m = b["in_mask"] & b["unique"]
     terms = {
-        "reprojection": L.reprojection(root, b["pose3d"], b["kp2d"], b["jvalid"], b["K"], b["dist"], m),
+        "reprojection": L.reprojection(root, b["pose3d"], b["kp2d"], b["jvalid"], b["K"], b["dist"], m,
+                                       joints_used=REPROJECTION_JOINTS[cfg.reprojection_joints]),
         "smoothness": L.smoothness(L.to_world(root, b["R"], b["t"]), m, fps, cfg.v_max, cfg.a_max),
         "contact": L.contact(root, b["pose3d"], b["foot"], b["rest"], b["R"], b["t"], m),
         "consistency": L.window_consistency(root, b["flat"], m),
+        "box_ground": L.box_ground(root, b["ground"], b["gvalid"], b["R"], b["t"], m),
     }
     if guards:
         terms["trust"] = L.trust_region(root, b["source_root"], m, cfg.trust_radius_m)
@@ -93,6 +96,27 @@ def criterion(terms: dict[str, float], scales: dict[str, float], cfg: AdaptConfi
     """
     w = cfg.criterion_weights
     return float(sum(w.get(k, 0.0) * terms[k] / scales[k] for k in LABEL_FREE))
+
+
+def data_term_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, str]:
+    """Whether to keep the chosen evaluation's weights, and why (the ``guard`` setting).
+
+    The label-free priors (smoothness, feet at rest, window agreement) can be satisfied by
+    moving the roots the wrong way when the 2D keypoints or the lifted poses are biased; on
+    the simulator's held-out families the criterion then fell while the true error rose.
+    The ``data-term`` guard keeps adapted weights only where the data term itself — the
+    reprojection on held-out tracks — fell by at least ``min_data_gain``.
+    """
+    if chosen["step"] == 0:
+        return False, "the source model scored best on the label-free criterion"
+    gain = 1.0 - chosen["reprojection"] / max(source["reprojection"], 1e-12)
+    if cfg.guard == "none":
+        return True, f"guard off; held-out data term fell by {gain:.1%}"
+    if gain >= cfg.min_data_gain:
+        return True, f"held-out data term fell by {gain:.1%} (at least {cfg.min_data_gain:.0%})"
+    return False, (f"the held-out data term (reprojection) fell by only {gain:.1%} at step {chosen['step']}, "
+                   f"under the {cfg.min_data_gain:.0%} the guard requires: the fall of the criterion came from "
+                   f"the priors, which biased keypoints or poses can satisfy by moving the roots the wrong way")
 
 
 def _chunks(windows: np.ndarray, tracks: np.ndarray, size: int) -> list[np.ndarray]:
@@ -199,13 +223,20 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
         best, best_step = history[-1]["criterion"], history[-1]["step"]
     else:
         model.net.load_state_dict(best_state)
+    chosen = next(r for r in history if r["step"] == best_step)
+    adopted, reason = data_term_guard(history[0], chosen, cfg)
+    if not adopted:
+        model.net.load_state_dict(source.net.state_dict())
     model.net.eval()
     summary = {"best_step": best_step, "criterion": best, "criterion_source": history[0]["criterion"],
+               "adopted": adopted, "guard": reason,
                "steps_run": steps_run, "history": history, "prepare_s": prep_s, "train_s": train_s,
                "player_frames": int(data.arrays["in_mask"].sum()), "windows": int(len(tracks)),
                "held_out_windows": int(len(hold_w)), "initializer": init_name}
     log(f"adapted on {len(seqs)} clips ({summary['player_frames']} player-frames): best step {best_step}, "
         f"criterion {history[0]['criterion']:.5f} -> {best:.5f} ({prep_s:.0f} s preparing, {train_s:.0f} s adapting)")
+    log(f"adaptation adopted: {reason}" if adopted else
+        f"adaptation NOT adopted: {reason}; the source weights are returned unchanged")
     return model, summary
 
 
@@ -219,6 +250,7 @@ def save_adapted(path: str | Path, model: RefinerModel, source_path: str | Path,
                   for s in seqs],
         "settings": cfg.model_dump(mode="json"), "initializer": summary["initializer"],
         "best_step": summary["best_step"], "steps_run": summary["steps_run"],
+        "adopted": summary["adopted"], "guard": summary["guard"],
         "criterion": {"source": summary["criterion_source"], "adapted": summary["criterion"]},
         "history": summary["history"],
     }

@@ -19,13 +19,15 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 from tqdm.auto import tqdm
 
+from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.windows import overlap_average
 from fieldsdk.training.adaptation_losses import FEET
 
-FIELDS = ("x", "in_mask", "init", "pose3d", "kp2d", "jvalid", "K", "dist", "R", "t", "foot", "rest")
+FIELDS = ("x", "in_mask", "init", "pose3d", "kp2d", "jvalid", "K", "dist", "R", "t", "foot", "rest", "ground",
+          "gvalid")
 
 
 class AdaptConfig(BaseModel):
@@ -42,6 +44,10 @@ class AdaptConfig(BaseModel):
     smoothness: float = Field(1.0, ge=0, description="weight of the root speed/acceleration term")
     contact: float = Field(1.0, ge=0, description="weight of the feet-at-rest term")
     consistency: float = Field(1.0, ge=0, description="weight of the overlapping-window term")
+    box_ground: float = Field(0.0, ge=0, description=(
+        "weight of the root's horizontal distance to the pitch point under the box's bottom centre"))
+    reprojection_joints: Literal["all", "hips"] = Field("all", description=(
+        "joints the reprojection term reads: the whole anchored skeleton, or the hips only (free of bone lengths)"))
     trust: float = Field(1.0, ge=0, description="weight of the trust region on the output change")
     trust_radius_m: float = Field(0.3, gt=0, description="free output change vs the source model, metres")
     l2sp: float = Field(1.0, ge=0, description="weight of the squared weight distance to the source")
@@ -59,6 +65,12 @@ class AdaptConfig(BaseModel):
     patience: int = Field(4, ge=1, description="evaluations without a better criterion before stopping")
     select: Literal["criterion", "last"] = Field("criterion", description=(
         "keep the weights with the best criterion (early stopping), or the last step's (studies of the guards)"))
+    guard: Literal["data-term", "none"] = Field("data-term", description=(
+        "keep the selected weights only if the data term (reprojection on the held-out tracks) fell by at least "
+        "min_data_gain vs the source model, else return the source weights ('data-term'); or keep them "
+        "whatever it did ('none', the behaviour before; studies)"))
+    min_data_gain: float = Field(0.15, ge=0, lt=1, description=(
+        "relative fall of the held-out data term the 'data-term' guard requires (0.15: 15 %)"))
     holdout: float = Field(0.2, gt=0, lt=1, description="share of tracks held out for the criterion")
     max_holdout_windows: int = Field(1024, ge=1)
     max_frames: int | None = Field(None, ge=1, description=(
@@ -151,6 +163,19 @@ def rest_feet(seq: Sequence, root_cam: np.ndarray, cfg: AdaptConfig) -> tuple[np
     return joint, rest & np.isfinite(fw).all(-1)
 
 
+def box_ground_points(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    """The pitch point ``(T, N, 3)`` under each box's bottom centre (ray through it meets z = 0), and where it exists."""
+    b, c = seq.observations.boxes, seq.cameras
+    uv = np.stack((0.5 * (b[..., 0] + b[..., 2]), b[..., 3]), -1)
+    with torch.no_grad():
+        rays, ok = geo.pixel_rays(torch.from_numpy(uv).double(), torch.from_numpy(c.K).double(),
+                                  torch.from_numpy(c.dist).double())
+        q, _, code = geo.intersect_ground(rays, torch.from_numpy(c.R).double(), torch.from_numpy(c.t).double())
+    q = q.numpy()
+    ok = ok.numpy() & (code.numpy() == 0) & np.isfinite(q).all(-1)
+    return np.where(ok[..., None], q, 0.0), ok
+
+
 def sample_segments(seq: Sequence, cfg: AdaptConfig) -> list[Sequence]:
     """The clip itself, or evenly spaced ``segment_frames`` segments of it totalling ``max_frames`` at most."""
     T = seq.num_frames
@@ -184,6 +209,7 @@ def prepare_clips(model: RefinerModel, seqs: list[Sequence], initializer, cfg: A
         base = np.nan_to_num(init.root_cam)[w.frames, w.player[:, None]] if residual else 0.0
         src_roots.append((base + y * std + mean).astype(np.float32))            # (W, L, 3) per window
         jv = o.joint_valid
+        ground, gvalid = box_ground_points(seq)
 
         def flat(a):
             return np.ascontiguousarray(a.reshape(T * N, *a.shape[2:]))
@@ -196,7 +222,8 @@ def prepare_clips(model: RefinerModel, seqs: list[Sequence], initializer, cfg: A
             "pose3d": flat(np.where(jv[..., None], o.pose_3d, 0.0)).astype(np.float32),
             "kp2d": flat(np.where(jv[..., None], o.keypoints_2d, 0.0)).astype(np.float32), "jvalid": flat(jv),
             "K": per_frame(c.K), "dist": per_frame(c.dist), "R": per_frame(c.R), "t": per_frame(c.t),
-            "foot": flat(joint), "rest": flat(rest)})
+            "foot": flat(joint), "rest": flat(rest), "ground": flat(ground).astype(np.float32),
+            "gvalid": flat(gvalid & init.valid)})
         wins.append(offset + w.frames * N + w.player[:, None])
         uniq.append(w.unique)
         _, tr = np.unique(w.player, return_inverse=True)

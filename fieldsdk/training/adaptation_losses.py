@@ -32,6 +32,8 @@ from fieldsdk.training.losses import masked_mean
 
 #: foot joints per side (right, left): ankle, big toe, small toe, heel
 FEET = ((11, 22, 23, 24), (14, 19, 20, 21))
+#: the pelvis joints (mid, right, left hip): where the root itself is seen
+HIPS = (8, 9, 12)
 
 
 def to_world(X_cam: Tensor, R: Tensor, t: Tensor) -> Tensor:
@@ -45,8 +47,15 @@ def cauchy(err: Tensor, scale: float) -> Tensor:
 
 
 def reprojection(root: Tensor, pose3d: Tensor, kp2d: Tensor, jvalid: Tensor, K: Tensor, dist: Tensor,
-                 mask: Tensor, scale_px: float = 10.0) -> Tensor:
-    """Robust reprojection error of ``root (B, L, 3) + pose3d (B, L, 25, 3)`` vs ``kp2d (B, L, 25, 2)``."""
+                 mask: Tensor, scale_px: float = 10.0, joints_used: tuple[int, ...] | None = None) -> Tensor:
+    """Robust reprojection error of ``root (B, L, 3) + pose3d (B, L, 25, 3)`` vs ``kp2d (B, L, 25, 2)``.
+
+    ``joints_used`` restricts it to some joints (e.g. :data:`HIPS`: the root's own pixel,
+    nearly free of the relative pose's bone lengths).
+    """
+    if joints_used is not None:
+        j = list(joints_used)
+        pose3d, kp2d, jvalid = pose3d[..., j, :], kp2d[..., j, :], jvalid[..., j]
     joints = root[..., None, :] + pose3d
     front = joints[..., 2] > 0.5
     safe = torch.where(front[..., None], joints, torch.ones_like(joints))
@@ -100,6 +109,18 @@ def window_consistency(root: Tensor, flat: Tensor, mask: Tensor, unit_m: float =
     shared = cnt[inv] > 1
     d = torch.linalg.vector_norm(r - mean[inv], dim=-1) / unit_m
     return masked_mean(d, shared)
+
+
+def box_ground(root: Tensor, ground: Tensor, gvalid: Tensor, R: Tensor, t: Tensor, mask: Tensor,
+               unit_m: float = 1.0) -> Tensor:
+    """Horizontal distance of the world root to ``ground (B, L, 3)``, the pitch point under the box's bottom centre.
+
+    Evidence the other terms do not read: the detector's box, not the 2D keypoints or the
+    lifted pose. Smooth L1 in units of ``unit_m`` (robust to a box cut by occlusion).
+    """
+    w = to_world(root, R, t)
+    d = torch.linalg.vector_norm(w[..., :2] - ground[..., :2], dim=-1) / unit_m
+    return masked_mean(F.smooth_l1_loss(d, torch.zeros_like(d), reduction="none", beta=0.5), gvalid & mask)
 
 
 def trust_region(root: Tensor, root_source: Tensor, mask: Tensor, radius: float = 0.3) -> Tensor:

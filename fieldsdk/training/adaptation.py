@@ -10,6 +10,9 @@ sliding, and agreement of overlapping windows. Guards against collapse:
 * **early stopping** on a label-free criterion — the same objective, without the guards,
   on windows of held-out tracks (never trained on) — evaluated every ``eval_every``
   steps; the best evaluation wins, and that may be the source model itself (step 0);
+* the **data-term guard** (``guard="data-term"``, default): the selected weights are kept
+  only if the reprojection on the held-out tracks fell by at least ``min_data_gain``; else
+  the source weights are returned, with a message saying so (:func:`data_term_guard`);
 * **refusal** (:class:`~fieldsdk.core.errors.InputError`, one line naming the clip) of
   a clip shorter than ``min_frames``, with fewer than ``min_player_frames`` player-frames
   the initializer answers, or whose observed 2D joints are under ``min_joint_share``.
@@ -66,8 +69,9 @@ def objective(model: RefinerModel, b: dict[str, torch.Tensor], cfg: AdaptConfig,
         "smoothness": L.smoothness(L.to_world(root, b["R"], b["t"]), m, fps, cfg.v_max, cfg.a_max),
         "contact": L.contact(root, b["pose3d"], b["foot"], b["rest"], b["R"], b["t"], m),
         "consistency": L.window_consistency(root, b["flat"], m),
-        "box_ground": L.box_ground(root, b["ground"], b["gvalid"], b["R"], b["t"], m),
     }
+    if cfg.box_ground > 0 or not guards:    # a training term only when weighted; always evaluated
+        terms["box_ground"] = L.box_ground(root, b["ground"], b["gvalid"], b["R"], b["t"], m)
     if guards:
         terms["trust"] = L.trust_region(root, b["source_root"], m, cfg.trust_radius_m)
     sc = scales or {}
@@ -115,8 +119,8 @@ def data_term_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool,
     if gain >= cfg.min_data_gain:
         return True, f"held-out data term fell by {gain:.1%} (at least {cfg.min_data_gain:.0%})"
     return False, (f"the held-out data term (reprojection) fell by only {gain:.1%} at step {chosen['step']}, "
-                   f"under the {cfg.min_data_gain:.0%} the guard requires: the fall of the criterion came from "
-                   f"the priors, which biased keypoints or poses can satisfy by moving the roots the wrong way")
+                   f"under the {cfg.min_data_gain:.0%} the guard requires: the criterion fell mostly through the "
+                   f"priors, which biased keypoints or poses can satisfy by moving the roots the wrong way")
 
 
 def _chunks(windows: np.ndarray, tracks: np.ndarray, size: int) -> list[np.ndarray]:

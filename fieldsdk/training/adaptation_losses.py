@@ -14,6 +14,8 @@ them reads ground truth. Units are chosen so a term of 1 is a large error:
   and horizontal sliding between consecutive frames, Smooth L1 in units of 10 cm;
 * :func:`window_consistency` — overlapping windows of one track must agree on a frame's
   root: distance to the batch's per-frame mean, units of 10 cm;
+* :func:`box_ground` — the root's horizontal distance to the pitch point under the box's
+  bottom centre (the detector's box, which the other terms do not read), units of 1 m;
 * :func:`trust_region` — the refined root may leave the source model's by ``radius``
   metres for free, beyond that a squared hinge;
 * :func:`l2_sp` — squared distance in weight space to the source weights (L2-SP).

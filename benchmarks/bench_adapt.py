@@ -191,7 +191,8 @@ def main(argv=None) -> int:
         print(f"guard: {'adopted' if summary['adopted'] else 'NOT adopted (the source weights)'}: {summary['guard']}")
     if args.json:
         args.json.write_text(json.dumps({"simulated": True, "data": str(args.data), "rows": rows,
-                                         "history": h, "correlation": corr, "per_term": per_term, "config": cfg.model_dump(mode="json"),
+                                         "history": h, "correlation": corr, "per_term": per_term,
+                                         "config": cfg.model_dump(mode="json"),
                                          "summary": {k: v for k, v in summary.items() if k != "history"}},
                                         indent=1))
     return 0

@@ -117,7 +117,8 @@ def test_box_ground_point_lies_under_the_box_and_the_term_measures_horizontal_di
     q, ok = box_ground_points(seq)
     assert ok.all() and np.allclose(q[..., 2], 0.0, atol=1e-6)
     c, bx = seq.cameras, seq.observations.boxes
-    uv = geo.project_world(torch.from_numpy(q).double(), *(torch.from_numpy(a).double() for a in (c.K, c.R, c.t, c.dist)))
+    cam = (torch.from_numpy(a).double() for a in (c.K, c.R, c.t, c.dist))
+    uv = geo.project_world(torch.from_numpy(q).double(), *cam)
     np.testing.assert_allclose(uv.numpy(), np.stack((0.5 * (bx[..., 0] + bx[..., 2]), bx[..., 3]), -1), atol=1e-3)
     root_w = torch.tensor([[[1.0, 2.0, 0.9], [1.0, 2.0, 0.9]]])        # (B=1, L=2, 3) world
     R, t = torch.eye(3).expand(1, 2, 3, 3), torch.zeros(1, 2, 3)           # camera axes = pitch axes here
@@ -237,6 +238,7 @@ def test_adapted_weights_record_source_clips_and_settings_and_run(tmp_path):
     assert meta["settings"]["steps"] == 8 and meta["settings"]["lr"] == 0.003
     assert meta["initializer"] == "ray-ground" and 0 <= meta["best_step"] <= 8
     assert isinstance(meta["adopted"], bool) and meta["guard"]
+    assert ("the source weights unchanged" in res.output) is (not meta["adopted"])
     assert read_adaptation(weights) is None
     # ordinary weights: the run uses them
     npz = tmp_path / "poses.npz"

@@ -47,4 +47,5 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
                             sequences=list(sequences) or None, progress=not quiet, log=click.echo)
     summary.pop("history")
     click.echo(json.dumps(summary, indent=1))
-    click.echo(f"wrote {out} (use: fieldsdk run --refiner {refiner} --refiner-opt weights={out} ...)")
+    what = "" if summary["adopted"] else " — the source weights unchanged: adaptation was not adopted (see above)"
+    click.echo(f"wrote {out}{what} (use: fieldsdk run --refiner {refiner} --refiner-opt weights={out} ...)")

@@ -164,7 +164,7 @@ def rest_feet(seq: Sequence, root_cam: np.ndarray, cfg: AdaptConfig) -> tuple[np
 
 
 def box_ground_points(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
-    """The pitch point ``(T, N, 3)`` under each box's bottom centre (ray through it meets z = 0), and where it exists."""
+    """The pitch point ``(T, N, 3)`` under each box's bottom centre (its ray meets z = 0), and where it exists."""
     b, c = seq.observations.boxes, seq.cameras
     uv = np.stack((0.5 * (b[..., 0] + b[..., 2]), b[..., 3]), -1)
     with torch.no_grad():

@@ -135,6 +135,7 @@ def test_data_term_guard_keeps_adapted_weights_only_where_the_data_term_fell():
     assert data_term_guard(src, {"step": 100, "reprojection": 0.15}, cfg)[0]           # -25 %
     kept, why = data_term_guard(src, {"step": 100, "reprojection": 0.19}, cfg)         # -5 %
     assert not kept and "fell by only 5.0% at step 100" in why and "under the 15%" in why
+    assert "rose by 5.0%" in data_term_guard(src, {"step": 50, "reprojection": 0.21}, cfg)[1]
     assert not data_term_guard(src, src, cfg)[0]                                        # the source scored best
     assert data_term_guard(src, {"step": 100, "reprojection": 0.21}, AdaptConfig(guard="none"))[0]
 
@@ -195,7 +196,7 @@ def test_the_guard_returns_the_source_weights_with_a_message_when_the_data_term_
     msgs = []
     out, summary = adapt(src, seqs, AdaptConfig(**{**fast, "guard": "data-term", "min_data_gain": 0.99}),
                          progress=False, log=msgs.append)
-    assert summary["adopted"] is False and "fell by only" in summary["guard"]
+    assert summary["adopted"] is False and "under the 99% the guard requires" in summary["guard"]
     assert any(m.startswith("adaptation NOT adopted") and "source weights are returned unchanged" in m for m in msgs)
     np.testing.assert_array_equal(_roots(out, seqs[0]), _roots(src, seqs[0]))
     kept, s2 = adapt(src, seqs, AdaptConfig(**{**fast, "guard": "data-term", "min_data_gain": 0.0}),

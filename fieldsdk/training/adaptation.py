@@ -118,7 +118,8 @@ def data_term_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool,
         return True, f"guard off; held-out data term fell by {gain:.1%}"
     if gain >= cfg.min_data_gain:
         return True, f"held-out data term fell by {gain:.1%} (at least {cfg.min_data_gain:.0%})"
-    return False, (f"the held-out data term (reprojection) fell by only {gain:.1%} at step {chosen['step']}, "
+    moved = f"fell by only {gain:.1%}" if gain >= 0 else f"rose by {-gain:.1%}"
+    return False, (f"the held-out data term (reprojection) {moved} at step {chosen['step']}, "
                    f"under the {cfg.min_data_gain:.0%} the guard requires: the criterion fell mostly through the "
                    f"priors, which biased keypoints or poses can satisfy by moving the roots the wrong way")
 

@@ -17,7 +17,7 @@ from fieldsdk.refiners.weights import load_model, save_model
 from fieldsdk.synth.toy import toy_sequence
 from fieldsdk.training import adaptation_losses as L
 from fieldsdk.core import geometry as geo
-from fieldsdk.training.adaptation import AdaptConfig, adapt, adapt_refiner, data_term_guard, read_adaptation
+from fieldsdk.training.adaptation import AdaptConfig, adapt, adapt_refiner, adoption_guard, read_adaptation
 from fieldsdk.training.adaptation_data import box_ground_points, clip_digest, rest_feet
 
 from refiner_data import noisy_toy
@@ -129,15 +129,19 @@ def test_box_ground_point_lies_under_the_box_and_the_term_measures_horizontal_di
     assert float(L.box_ground(root_w, under + 5.0, ~gv, R, t, m)) == 0.0     # no box point: no term
 
 
-def test_data_term_guard_keeps_adapted_weights_only_where_the_data_term_fell():
-    src = {"step": 0, "reprojection": 0.20}
+def test_adoption_guard_keeps_adapted_weights_only_after_a_large_fall_of_the_data_or_motion_term():
+    src = {"step": 0, "reprojection": 0.20, "smoothness": 30.0}
     cfg = AdaptConfig()
-    assert data_term_guard(src, {"step": 100, "reprojection": 0.15}, cfg)[0]           # -25 %
-    kept, why = data_term_guard(src, {"step": 100, "reprojection": 0.19}, cfg)         # -5 %
-    assert not kept and "fell by only 5.0% at step 100" in why and "under the 15%" in why
-    assert "rose by 5.0%" in data_term_guard(src, {"step": 50, "reprojection": 0.21}, cfg)[1]
-    assert not data_term_guard(src, src, cfg)[0]                                        # the source scored best
-    assert data_term_guard(src, {"step": 100, "reprojection": 0.21}, AdaptConfig(guard="none"))[0]
+    assert adoption_guard(src, {"step": 100, "reprojection": 0.15, "smoothness": 30.0}, cfg)[0]   # data -25 %
+    assert adoption_guard(src, {"step": 100, "reprojection": 0.20, "smoothness": 25.5}, cfg)[0]   # motion -15 %
+    kept, why = adoption_guard(src, {"step": 100, "reprojection": 0.19, "smoothness": 28.5}, cfg)  # -5 %, -5 %
+    assert not kept
+    assert "data term (reprojection) changed by -5.0% and the root-motion term by -5.0% at step 100" in why
+    assert "neither fell by the 15% / 10% the guard requires" in why
+    assert "changed by +5.0%" in adoption_guard(src, {"step": 50, "reprojection": 0.21, "smoothness": 30.0}, cfg)[1]
+    assert not adoption_guard(src, src, cfg)[0]                                            # the source scored best
+    worse = {"step": 100, "reprojection": 0.21, "smoothness": 31.0}
+    assert adoption_guard(src, worse, AdaptConfig(guard="none"))[0]
 
 
 def test_rest_feet_finds_the_standing_feet_of_the_exact_toy():
@@ -189,22 +193,20 @@ def test_trust_region_keeps_the_output_near_the_source(tmp_path):
     np.testing.assert_array_equal(_roots(src, seqs[0]), r0)
 
 
-def test_the_guard_returns_the_source_weights_with_a_message_when_the_data_term_did_not_fall(tmp_path):
+def test_the_guard_returns_the_source_weights_with_a_message_without_a_large_fall(tmp_path):
     src = load_model(_tiny(tmp_path))
     seqs = [noisy_toy(s, frames=50, players=2, name=f"c{s}") for s in (0, 1)]
     fast = {**FAST, "lr": 3e-2, "select": "last", "eval_every": 12}
     msgs = []
-    out, summary = adapt(src, seqs, AdaptConfig(**{**fast, "guard": "data-term", "min_data_gain": 0.99}),
-                         progress=False, log=msgs.append)
-    assert summary["adopted"] is False and "under the 99% the guard requires" in summary["guard"]
+    guarded = AdaptConfig(**{**fast, "guard": "large-gain", "min_data_gain": 0.99, "min_motion_gain": 0.99})
+    out, summary = adapt(src, seqs, guarded, progress=False, log=msgs.append)
+    assert summary["adopted"] is False and "neither fell by the 99% / 99% the guard requires" in summary["guard"]
     assert any(m.startswith("adaptation NOT adopted") and "source weights are returned unchanged" in m for m in msgs)
     np.testing.assert_array_equal(_roots(out, seqs[0]), _roots(src, seqs[0]))
-    kept, s2 = adapt(src, seqs, AdaptConfig(**{**fast, "guard": "data-term", "min_data_gain": 0.0}),
-                     progress=False, log=lambda m: None)
-    gain = 1 - s2["history"][-1]["reprojection"] / s2["history"][0]["reprojection"]
-    assert s2["adopted"] is (gain >= 0.0)
-    if s2["adopted"]:
-        assert not np.allclose(_roots(kept, seqs[0]), _roots(src, seqs[0]))
+    # the same run without the guard keeps the adapted weights
+    kept, s2 = adapt(src, seqs, AdaptConfig(**fast), progress=False, log=lambda m: None)
+    assert s2["adopted"] is True and s2["guard"].startswith("guard off")
+    assert not np.allclose(_roots(kept, seqs[0]), _roots(src, seqs[0]), equal_nan=True)
 
 
 def test_refuses_a_too_short_or_poorly_observed_clip(tmp_path):

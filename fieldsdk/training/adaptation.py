@@ -10,9 +10,10 @@ sliding, and agreement of overlapping windows. Guards against collapse:
 * **early stopping** on a label-free criterion — the same objective, without the guards,
   on windows of held-out tracks (never trained on) — evaluated every ``eval_every``
   steps; the best evaluation wins, and that may be the source model itself (step 0);
-* the **data-term guard** (``guard="data-term"``, default): the selected weights are kept
-  only if the reprojection on the held-out tracks fell by at least ``min_data_gain``; else
-  the source weights are returned, with a message saying so (:func:`data_term_guard`);
+* the **large-gain guard** (``guard="large-gain"``, default): the selected weights are kept
+  only if, on the held-out tracks, the reprojection fell by at least ``min_data_gain`` or
+  the root-motion term by ``min_motion_gain``; else the source weights are returned, with a
+  message saying so (:func:`adoption_guard`);
 * **refusal** (:class:`~fieldsdk.core.errors.InputError`, one line naming the clip) of
   a clip shorter than ``min_frames``, with fewer than ``min_player_frames`` player-frames
   the initializer answers, or whose observed 2D joints are under ``min_joint_share``.
@@ -45,7 +46,7 @@ from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_cli
 from fieldsdk.training.losses import anchored_root
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
-           "criterion", "label_free_terms", "data_term_guard", "prepare_clips", "check_clip", "read_adaptation"]
+           "criterion", "label_free_terms", "adoption_guard", "prepare_clips", "check_clip", "read_adaptation"]
 
 LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency", "box_ground")
 REPROJECTION_JOINTS = {"all": None, "hips": L.HIPS}
@@ -102,26 +103,31 @@ def criterion(terms: dict[str, float], scales: dict[str, float], cfg: AdaptConfi
     return float(sum(w.get(k, 0.0) * terms[k] / scales[k] for k in LABEL_FREE))
 
 
-def data_term_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, str]:
+def adoption_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, str]:
     """Whether to keep the chosen evaluation's weights, and why (the ``guard`` setting).
 
-    The label-free priors (smoothness, feet at rest, window agreement) can be satisfied by
-    moving the roots the wrong way when the 2D keypoints or the lifted poses are biased; on
-    the simulator's held-out families the criterion then fell while the true error rose.
-    The ``data-term`` guard keeps adapted weights only where the data term itself — the
-    reprojection on held-out tracks — fell by at least ``min_data_gain``.
+    The label-free terms can be lowered by moving the roots the wrong way when the 2D
+    keypoints or the lifted poses are biased: on the simulator's held-out families the
+    criterion fell while the true error rose, with the held-out data term (reprojection)
+    falling by up to 11 % and the root-motion term (speed/acceleration beyond what players
+    do) by up to 8 %. Where adaptation repaired a collapsed source, one of them fell by 15 %
+    or more. The ``large-gain`` guard keeps adapted weights only where the data term fell by
+    at least ``min_data_gain`` or the root-motion term by at least ``min_motion_gain``.
     """
     if chosen["step"] == 0:
         return False, "the source model scored best on the label-free criterion"
-    gain = 1.0 - chosen["reprojection"] / max(source["reprojection"], 1e-12)
+    def fall(k: str) -> float:       # relative fall; none where the source had nothing to lower
+        return 1.0 - chosen[k] / source[k] if source[k] > 1e-9 else min(0.0, -chosen[k])
+
+    data, motion = fall("reprojection"), fall("smoothness")
+    moved = (f"the held-out data term (reprojection) changed by {-data:+.1%} and the root-motion term by "
+             f"{-motion:+.1%} at step {chosen['step']}")
     if cfg.guard == "none":
-        return True, f"guard off; held-out data term fell by {gain:.1%}"
-    if gain >= cfg.min_data_gain:
-        return True, f"held-out data term fell by {gain:.1%} (at least {cfg.min_data_gain:.0%})"
-    moved = f"fell by only {gain:.1%}" if gain >= 0 else f"rose by {-gain:.1%}"
-    return False, (f"the held-out data term (reprojection) {moved} at step {chosen['step']}, "
-                   f"under the {cfg.min_data_gain:.0%} the guard requires: the criterion fell mostly through the "
-                   f"priors, which biased keypoints or poses can satisfy by moving the roots the wrong way")
+        return True, f"guard off; {moved}"
+    if data >= cfg.min_data_gain or motion >= cfg.min_motion_gain:
+        return True, f"{moved} (the guard needs a fall of {cfg.min_data_gain:.0%} or {cfg.min_motion_gain:.0%})"
+    return False, (f"{moved}: neither fell by the {cfg.min_data_gain:.0%} / {cfg.min_motion_gain:.0%} the guard "
+                   f"requires, and smaller falls came with a larger true error on biased simulator data")
 
 
 def _chunks(windows: np.ndarray, tracks: np.ndarray, size: int) -> list[np.ndarray]:
@@ -229,7 +235,7 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
     else:
         model.net.load_state_dict(best_state)
     chosen = next(r for r in history if r["step"] == best_step)
-    adopted, reason = data_term_guard(history[0], chosen, cfg)
+    adopted, reason = adoption_guard(history[0], chosen, cfg)
     if not adopted:
         model.net.load_state_dict(source.net.state_dict())
     model.net.eval()

@@ -65,12 +65,14 @@ class AdaptConfig(BaseModel):
     patience: int = Field(4, ge=1, description="evaluations without a better criterion before stopping")
     select: Literal["criterion", "last"] = Field("criterion", description=(
         "keep the weights with the best criterion (early stopping), or the last step's (studies of the guards)"))
-    guard: Literal["data-term", "none"] = Field("data-term", description=(
-        "keep the selected weights only if the data term (reprojection on the held-out tracks) fell by at least "
-        "min_data_gain vs the source model, else return the source weights ('data-term'); or keep them "
-        "whatever it did ('none', the behaviour before; studies)"))
+    guard: Literal["large-gain", "none"] = Field("large-gain", description=(
+        "keep the selected weights only if, on the held-out tracks, the data term (reprojection) fell by at least "
+        "min_data_gain or the root-motion term (smoothness) by min_motion_gain vs the source model, else return "
+        "the source weights ('large-gain'); or keep them whatever they did ('none', the behaviour before)"))
     min_data_gain: float = Field(0.15, ge=0, lt=1, description=(
-        "relative fall of the held-out data term the 'data-term' guard requires (0.15: 15 %)"))
+        "relative fall of the held-out data term that lets the 'large-gain' guard adopt (0.15: 15 %)"))
+    min_motion_gain: float = Field(0.10, ge=0, lt=1, description=(
+        "relative fall of the held-out root-motion term that lets the 'large-gain' guard adopt (0.10: 10 %)"))
     holdout: float = Field(0.2, gt=0, lt=1, description="share of tracks held out for the criterion")
     max_holdout_windows: int = Field(1024, ge=1)
     max_frames: int | None = Field(None, ge=1, description=(

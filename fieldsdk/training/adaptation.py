@@ -116,6 +116,7 @@ def adoption_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, 
     """
     if chosen["step"] == 0:
         return False, "the source model scored best on the label-free criterion"
+
     def fall(k: str) -> float:       # relative fall; none where the source had nothing to lower
         return 1.0 - chosen[k] / source[k] if source[k] > 1e-9 else min(0.0, -chosen[k])
 
@@ -125,7 +126,8 @@ def adoption_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, 
     if cfg.guard == "none":
         return True, f"guard off; {moved}"
     if data >= cfg.min_data_gain or motion >= cfg.min_motion_gain:
-        return True, f"{moved} (the guard needs a fall of {cfg.min_data_gain:.0%} or {cfg.min_motion_gain:.0%})"
+        return True, (f"{moved} (the guard needs a fall of {cfg.min_data_gain:.0%} of the data term or "
+                      f"{cfg.min_motion_gain:.0%} of the motion term)")
     return False, (f"{moved}: neither fell by the {cfg.min_data_gain:.0%} / {cfg.min_motion_gain:.0%} the guard "
                    f"requires, and smaller falls came with a larger true error on biased simulator data")
 

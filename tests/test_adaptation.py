@@ -16,8 +16,9 @@ from fieldsdk.refiners.model import ModelSpec, RefinerModel, TargetStats
 from fieldsdk.refiners.weights import load_model, save_model
 from fieldsdk.synth.toy import toy_sequence
 from fieldsdk.training import adaptation_losses as L
-from fieldsdk.training.adaptation import AdaptConfig, adapt, adapt_refiner, read_adaptation
-from fieldsdk.training.adaptation_data import clip_digest, rest_feet
+from fieldsdk.core import geometry as geo
+from fieldsdk.training.adaptation import AdaptConfig, adapt, adapt_refiner, adoption_guard, read_adaptation
+from fieldsdk.training.adaptation_data import box_ground_points, clip_digest, rest_feet
 
 from refiner_data import noisy_toy
 
@@ -99,6 +100,50 @@ def test_window_consistency_and_trust_region():
     assert float(L.l2_sp(p, [torch.zeros(3)])) == 3.0
 
 
+def test_hips_only_reprojection_ignores_biased_bone_lengths():
+    b = _static_window()
+    long = b["pose3d"] * 1.1                                       # every bone 10 % too long
+    args = (b["kp2d"], b["jvalid"], b["K"], b["dist"], b["mask"])
+    full = float(L.reprojection(b["root"], long, *args))
+    hips = float(L.reprojection(b["root"], long, *args, joints_used=L.HIPS))
+    assert full > 0.05 and hips < 0.01 * full, (full, hips)
+    # ...but the hips still see a wrong root
+    moved = b["root"] + torch.tensor([0.3, 0.0, 0.0])
+    assert float(L.reprojection(moved, long, *args, joints_used=L.HIPS)) > 0.05
+
+
+def test_box_ground_point_lies_under_the_box_and_the_term_measures_horizontal_distance():
+    seq = toy_sequence(frames=3, players=2, seed=2)
+    q, ok = box_ground_points(seq)
+    assert ok.all() and np.allclose(q[..., 2], 0.0, atol=1e-6)
+    c, bx = seq.cameras, seq.observations.boxes
+    cam = (torch.from_numpy(a).double() for a in (c.K, c.R, c.t, c.dist))
+    uv = geo.project_world(torch.from_numpy(q).double(), *cam)
+    np.testing.assert_allclose(uv.numpy(), np.stack((0.5 * (bx[..., 0] + bx[..., 2]), bx[..., 3]), -1), atol=1e-3)
+    root_w = torch.tensor([[[1.0, 2.0, 0.9], [1.0, 2.0, 0.9]]])        # (B=1, L=2, 3) world
+    R, t = torch.eye(3).expand(1, 2, 3, 3), torch.zeros(1, 2, 3)           # camera axes = pitch axes here
+    m, gv = torch.ones(1, 2, dtype=torch.bool), torch.ones(1, 2, dtype=torch.bool)
+    under = root_w * torch.tensor([1.0, 1.0, 0.0])
+    assert float(L.box_ground(root_w, under, gv, R, t, m)) == 0.0            # height does not count
+    assert float(L.box_ground(root_w, under + torch.tensor([0.3, 0.4, 0.0]), gv, R, t, m)) == pytest.approx(0.25)
+    assert float(L.box_ground(root_w, under + 5.0, ~gv, R, t, m)) == 0.0     # no box point: no term
+
+
+def test_adoption_guard_keeps_adapted_weights_only_after_a_large_fall_of_the_data_or_motion_term():
+    src = {"step": 0, "reprojection": 0.20, "smoothness": 30.0}
+    cfg = AdaptConfig()
+    assert adoption_guard(src, {"step": 100, "reprojection": 0.15, "smoothness": 30.0}, cfg)[0]   # data -25 %
+    assert adoption_guard(src, {"step": 100, "reprojection": 0.20, "smoothness": 25.5}, cfg)[0]   # motion -15 %
+    kept, why = adoption_guard(src, {"step": 100, "reprojection": 0.19, "smoothness": 28.5}, cfg)  # -5 %, -5 %
+    assert not kept
+    assert "data term (reprojection) changed by -5.0% and the root-motion term by -5.0% at step 100" in why
+    assert "neither fell by the 15% / 10% the guard requires" in why
+    assert "changed by +5.0%" in adoption_guard(src, {"step": 50, "reprojection": 0.21, "smoothness": 30.0}, cfg)[1]
+    assert not adoption_guard(src, src, cfg)[0]                                            # the source scored best
+    worse = {"step": 100, "reprojection": 0.21, "smoothness": 31.0}
+    assert adoption_guard(src, worse, AdaptConfig(guard="none"))[0]
+
+
 def test_rest_feet_finds_the_standing_feet_of_the_exact_toy():
     seq = toy_sequence(frames=30, players=2, seed=3)
     gt_cam = np.einsum("tij,tnkj->tnki", seq.cameras.R, seq.joints_world_gt) + seq.cameras.t[:, None, None]
@@ -127,7 +172,7 @@ def _roots(model, seq):
     return model.refine(seq, init).root_cam
 
 
-FAST = dict(steps=12, batch_size=8, chunk=2, eval_every=4, patience=100, min_player_frames=50, lr=3e-3)
+FAST = dict(steps=12, batch_size=8, chunk=2, eval_every=4, patience=100, min_player_frames=50, lr=3e-3, guard="none")
 
 
 def test_trust_region_keeps_the_output_near_the_source(tmp_path):
@@ -146,6 +191,22 @@ def test_trust_region_keeps_the_output_near_the_source(tmp_path):
     assert d_held < 0.015 and d_free > 2 * d_held, (d_held, d_free)   # held within ~the 1 cm radius
     # the source model object is not changed by adaptation
     np.testing.assert_array_equal(_roots(src, seqs[0]), r0)
+
+
+def test_the_guard_returns_the_source_weights_with_a_message_without_a_large_fall(tmp_path):
+    src = load_model(_tiny(tmp_path))
+    seqs = [noisy_toy(s, frames=50, players=2, name=f"c{s}") for s in (0, 1)]
+    fast = {**FAST, "lr": 3e-2, "select": "last", "eval_every": 12}
+    msgs = []
+    guarded = AdaptConfig(**{**fast, "guard": "large-gain", "min_data_gain": 0.99, "min_motion_gain": 0.99})
+    out, summary = adapt(src, seqs, guarded, progress=False, log=msgs.append)
+    assert summary["adopted"] is False and "neither fell by the 99% / 99% the guard requires" in summary["guard"]
+    assert any(m.startswith("adaptation NOT adopted") and "source weights are returned unchanged" in m for m in msgs)
+    np.testing.assert_array_equal(_roots(out, seqs[0]), _roots(src, seqs[0]))
+    # the same run without the guard keeps the adapted weights
+    kept, s2 = adapt(src, seqs, AdaptConfig(**fast), progress=False, log=lambda m: None)
+    assert s2["adopted"] is True and s2["guard"].startswith("guard off")
+    assert not np.allclose(_roots(kept, seqs[0]), _roots(src, seqs[0]), equal_nan=True)
 
 
 def test_refuses_a_too_short_or_poorly_observed_clip(tmp_path):
@@ -179,6 +240,8 @@ def test_adapted_weights_record_source_clips_and_settings_and_run(tmp_path):
     assert meta["clips"] == [{"name": "clip0", "source": loaded.source, "sha256": clip_digest(loaded)}]
     assert meta["settings"]["steps"] == 8 and meta["settings"]["lr"] == 0.003
     assert meta["initializer"] == "ray-ground" and 0 <= meta["best_step"] <= 8
+    assert isinstance(meta["adopted"], bool) and meta["guard"]
+    assert ("the source weights unchanged" in res.output) is (not meta["adopted"])
     assert read_adaptation(weights) is None
     # ordinary weights: the run uses them
     npz = tmp_path / "poses.npz"

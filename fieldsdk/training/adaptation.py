@@ -10,6 +10,10 @@ sliding, and agreement of overlapping windows. Guards against collapse:
 * **early stopping** on a label-free criterion — the same objective, without the guards,
   on windows of held-out tracks (never trained on) — evaluated every ``eval_every``
   steps; the best evaluation wins, and that may be the source model itself (step 0);
+* the **large-gain guard** (``guard="large-gain"``, default): the selected weights are kept
+  only if, on the held-out tracks, the reprojection fell by at least ``min_data_gain`` or
+  the root-motion term by ``min_motion_gain``; else the source weights are returned, with a
+  message saying so (:func:`adoption_guard`);
 * **refusal** (:class:`~fieldsdk.core.errors.InputError`, one line naming the clip) of
   a clip shorter than ``min_frames``, with fewer than ``min_player_frames`` player-frames
   the initializer answers, or whose observed 2D joints are under ``min_joint_share``.
@@ -42,9 +46,10 @@ from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_cli
 from fieldsdk.training.losses import anchored_root
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
-           "criterion", "label_free_terms", "prepare_clips", "check_clip", "read_adaptation"]
+           "criterion", "label_free_terms", "adoption_guard", "prepare_clips", "check_clip", "read_adaptation"]
 
-LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency")
+LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency", "box_ground")
+REPROJECTION_JOINTS = {"all": None, "hips": L.HIPS}
 
 
 def objective(model: RefinerModel, b: dict[str, torch.Tensor], cfg: AdaptConfig, fps: float,
@@ -60,11 +65,14 @@ def objective(model: RefinerModel, b: dict[str, torch.Tensor], cfg: AdaptConfig,
     root = anchored_root(pred, b["init"], torch.tensor(ts.mean), torch.tensor(ts.std), model.spec.mode == "residual")
     m = b["in_mask"] & b["unique"]
     terms = {
-        "reprojection": L.reprojection(root, b["pose3d"], b["kp2d"], b["jvalid"], b["K"], b["dist"], m),
+        "reprojection": L.reprojection(root, b["pose3d"], b["kp2d"], b["jvalid"], b["K"], b["dist"], m,
+                                       joints_used=REPROJECTION_JOINTS[cfg.reprojection_joints]),
         "smoothness": L.smoothness(L.to_world(root, b["R"], b["t"]), m, fps, cfg.v_max, cfg.a_max),
         "contact": L.contact(root, b["pose3d"], b["foot"], b["rest"], b["R"], b["t"], m),
         "consistency": L.window_consistency(root, b["flat"], m),
     }
+    if cfg.box_ground > 0 or not guards:    # a training term only when weighted; always evaluated
+        terms["box_ground"] = L.box_ground(root, b["ground"], b["gvalid"], b["R"], b["t"], m)
     if guards:
         terms["trust"] = L.trust_region(root, b["source_root"], m, cfg.trust_radius_m)
     sc = scales or {}
@@ -93,6 +101,35 @@ def criterion(terms: dict[str, float], scales: dict[str, float], cfg: AdaptConfi
     """
     w = cfg.criterion_weights
     return float(sum(w.get(k, 0.0) * terms[k] / scales[k] for k in LABEL_FREE))
+
+
+def adoption_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, str]:
+    """Whether to keep the chosen evaluation's weights, and why (the ``guard`` setting).
+
+    The label-free terms can be lowered by moving the roots the wrong way when the 2D
+    keypoints or the lifted poses are biased: on the simulator's held-out families the
+    criterion fell while the true error rose, with the held-out data term (reprojection)
+    falling by up to 11 % and the root-motion term (speed/acceleration beyond what players
+    do) by up to 8 %. Where adaptation repaired a collapsed source, one of them fell by 15 %
+    or more. The ``large-gain`` guard keeps adapted weights only where the data term fell by
+    at least ``min_data_gain`` or the root-motion term by at least ``min_motion_gain``.
+    """
+    if chosen["step"] == 0:
+        return False, "the source model scored best on the label-free criterion"
+
+    def fall(k: str) -> float:       # relative fall; none where the source had nothing to lower
+        return 1.0 - chosen[k] / source[k] if source[k] > 1e-9 else min(0.0, -chosen[k])
+
+    data, motion = fall("reprojection"), fall("smoothness")
+    moved = (f"the held-out data term (reprojection) changed by {-data:+.1%} and the root-motion term by "
+             f"{-motion:+.1%} at step {chosen['step']}")
+    if cfg.guard == "none":
+        return True, f"guard off; {moved}"
+    if data >= cfg.min_data_gain or motion >= cfg.min_motion_gain:
+        return True, (f"{moved} (the guard needs a fall of {cfg.min_data_gain:.0%} of the data term or "
+                      f"{cfg.min_motion_gain:.0%} of the motion term)")
+    return False, (f"{moved}: neither fell by the {cfg.min_data_gain:.0%} / {cfg.min_motion_gain:.0%} the guard "
+                   f"requires, and smaller falls came with a larger true error on biased simulator data")
 
 
 def _chunks(windows: np.ndarray, tracks: np.ndarray, size: int) -> list[np.ndarray]:
@@ -199,13 +236,20 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
         best, best_step = history[-1]["criterion"], history[-1]["step"]
     else:
         model.net.load_state_dict(best_state)
+    chosen = next(r for r in history if r["step"] == best_step)
+    adopted, reason = adoption_guard(history[0], chosen, cfg)
+    if not adopted:
+        model.net.load_state_dict(source.net.state_dict())
     model.net.eval()
     summary = {"best_step": best_step, "criterion": best, "criterion_source": history[0]["criterion"],
+               "adopted": adopted, "guard": reason,
                "steps_run": steps_run, "history": history, "prepare_s": prep_s, "train_s": train_s,
                "player_frames": int(data.arrays["in_mask"].sum()), "windows": int(len(tracks)),
                "held_out_windows": int(len(hold_w)), "initializer": init_name}
     log(f"adapted on {len(seqs)} clips ({summary['player_frames']} player-frames): best step {best_step}, "
         f"criterion {history[0]['criterion']:.5f} -> {best:.5f} ({prep_s:.0f} s preparing, {train_s:.0f} s adapting)")
+    log(f"adaptation adopted: {reason}" if adopted else
+        f"adaptation NOT adopted: {reason}; the source weights are returned unchanged")
     return model, summary
 
 
@@ -219,6 +263,7 @@ def save_adapted(path: str | Path, model: RefinerModel, source_path: str | Path,
                   for s in seqs],
         "settings": cfg.model_dump(mode="json"), "initializer": summary["initializer"],
         "best_step": summary["best_step"], "steps_run": summary["steps_run"],
+        "adopted": summary["adopted"], "guard": summary["guard"],
         "criterion": {"source": summary["criterion_source"], "adapted": summary["criterion"]},
         "history": summary["history"],
     }

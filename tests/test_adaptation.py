@@ -137,7 +137,9 @@ def test_adoption_guard_keeps_adapted_weights_only_after_a_large_fall_of_the_dat
     kept, why = adoption_guard(src, {"step": 100, "reprojection": 0.19, "smoothness": 28.5}, cfg)  # -5 %, -5 %
     assert not kept
     assert "data term (reprojection) changed by -5.0% and the root-motion term by -5.0% at step 100" in why
-    assert "neither fell by the 15% / 10% the guard requires" in why
+    assert "neither fell by the 15% / 13% the guard requires" in why
+    # the harmful adoption on the cross-family study's hardest set (G5 source): both terms -10.5 %, error +2.7 cm
+    assert not adoption_guard(src, {"step": 300, "reprojection": 0.179, "smoothness": 26.85}, cfg)[0]
     assert "changed by +5.0%" in adoption_guard(src, {"step": 50, "reprojection": 0.21, "smoothness": 30.0}, cfg)[1]
     assert not adoption_guard(src, src, cfg)[0]                                            # the source scored best
     worse = {"step": 100, "reprojection": 0.21, "smoothness": 31.0}

@@ -28,7 +28,7 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
     """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory).
 
     By default the adapted weights are kept only if, on held-out tracks, the data term
-    (reprojection) fell by at least 15 % or the root-motion term by 10 %; otherwise OUT holds
+    (reprojection) fell by at least 15 % or the root-motion term by 13 %; otherwise OUT holds
     the source weights and a message says so (--set guard=none keeps them anyway). On simulated clips with biased keypoints or
     lifted poses (drifting 2D, biased bone lengths) adapting the shipped TCN made it worse
     while the label-free criterion improved (docs/adaptation.md).

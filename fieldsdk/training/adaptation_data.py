@@ -71,8 +71,9 @@ class AdaptConfig(BaseModel):
         "the source weights ('large-gain'); or keep them whatever they did ('none', the behaviour before)"))
     min_data_gain: float = Field(0.15, ge=0, lt=1, description=(
         "relative fall of the held-out data term that lets the 'large-gain' guard adopt (0.15: 15 %)"))
-    min_motion_gain: float = Field(0.10, ge=0, lt=1, description=(
-        "relative fall of the held-out root-motion term that lets the 'large-gain' guard adopt (0.10: 10 %)"))
+    min_motion_gain: float = Field(0.13, ge=0, lt=1, description=(
+        "relative fall of the held-out root-motion term that lets the 'large-gain' guard adopt (0.13: 13 %; "
+        "0.10 adopted a harmful run, docs/adaptation.md)"))
     holdout: float = Field(0.2, gt=0, lt=1, description="share of tracks held out for the criterion")
     max_holdout_windows: int = Field(1024, ge=1)
     max_frames: int | None = Field(None, ge=1, description=(

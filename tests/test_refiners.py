@@ -62,6 +62,9 @@ def test_registered_with_parameter_counts():
         n = m.num_parameters()
         assert reg.get("refiner", arch).cls.summary_fields()["params"] == f"{n / 1e6:.3f}M"
         assert f"{n:,}" in out.output and f"{m.spec.features.size:>6}" in out.output
+        metrics = m.metadata.get("metrics", {})
+        if "val_init_root_error_cm" in metrics:       # the val error comes with geometry's on the same clips
+            assert f"geometry {metrics['val_init_root_error_cm']:.2f} cm on the same clips" in out.output
 
 
 @pytest.mark.parametrize("arch", ["mlp", "tcn", "transformer"])

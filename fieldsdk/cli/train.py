@@ -65,8 +65,12 @@ def refiners() -> None:
         except WeightsError as exc:
             click.echo(f"{arch:12} {'-':>10} {'-':>6}  (unavailable: {exc})")
             continue
-        val = m.metadata.get("metrics", {}).get("val_root_error_cm")
-        info = f"{path.name} ({m.spec.mode}, val root error {val:.2f} cm)" if val is not None else path.name
+        metrics = m.metadata.get("metrics", {})
+        val, init = metrics.get("val_root_error_cm"), metrics.get("val_init_root_error_cm")
+        info = path.name
+        if val is not None:      # val sets differ between weights: geometry's error on the same clips for scale
+            scale = f", geometry {init:.2f} cm on the same clips" if init is not None else ""
+            info = f"{path.name} ({m.spec.mode}, val root error {val:.2f} cm{scale})"
         click.echo(f"{arch:12} {m.num_parameters():>10,} {m.spec.features.size:>6}  {info}")
 
 

@@ -18,20 +18,7 @@ import torch
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.validity import Invalid
 
-__all__ = ["fold_radius", "ground_hit", "ground_rows", "undistort_radius"]
-
-
-def fold_radius(k1: np.ndarray, k2: np.ndarray) -> np.ndarray:
-    """:func:`~fieldsdk.core.geometry.distortion_fold_radius` in numpy, the same operations: ``(C,)`` from ``(C,)``."""
-    a, b = 5.0 * k2, 3.0 * k1
-    disc = b * b - 4.0 * a
-    sq = np.sqrt(np.maximum(disc, 0))
-    q = -0.5 * (b + np.where(b < 0, -sq, sq))          # stable roots q / a and 1 / q of a s^2 + b s + 1
-    s1 = np.where(a != 0, q / np.where(a != 0, a, 1.0), np.inf)
-    s2 = np.where(q != 0, 1.0 / np.where(q != 0, q, 1.0), np.inf)
-    s1 = np.where((s1 > 0) & (disc >= 0), s1, np.inf)
-    s2 = np.where((s2 > 0) & (disc >= 0), s2, np.inf)
-    return np.sqrt(np.minimum(s1, s2))
+__all__ = ["ground_hit", "ground_rows", "undistort_radius"]
 
 
 def undistort_radius(rd: np.ndarray, k1: np.ndarray, k2: np.ndarray, fold: np.ndarray,
@@ -59,32 +46,12 @@ def undistort_radius(rd: np.ndarray, k1: np.ndarray, k2: np.ndarray, fold: np.nd
     r = rd / f
     df = np.empty_like(r)
     for i in range(iters):
-        np.multiply(r, r, out=r2)
-        np.multiply(k2, r2, out=f)                     # f = r (1 + r2 (k1 + k2 r2)) - rd
-        f += k1
-        f *= r2
-        f += 1
-        f *= r
-        f -= rd
-        np.multiply(a2, r2, out=df)                    # df = 1 + r2 (a1 + a2 r2)
-        df += a1
-        df *= r2
-        df += 1
+        _residual_and_slope(r, rd, k1, k2, a1, a2, r2, f, df)
         f /= df                                        # the step
         r -= f
         if i >= 1 and _converged(f, r, tol, df, r2):
             break
-    np.multiply(r, r, out=r2)
-    np.multiply(k2, r2, out=f)
-    f += k1
-    f *= r2
-    f += 1
-    f *= r
-    f -= rd
-    np.multiply(a2, r2, out=df)
-    df += a1
-    df *= r2
-    df += 1
+    _residual_and_slope(r, rd, k1, k2, a1, a2, r2, f, df)
     ok = r >= 0
     ok &= r < fold
     ok &= df > 0
@@ -98,6 +65,22 @@ def undistort_radius(rd: np.ndarray, k1: np.ndarray, k2: np.ndarray, fold: np.nd
         ok[retry] = ok_b[:, 0].numpy()
         r[retry] = np.where(ok[retry], xy_u[:, 0, 0].numpy(), 0.0)
     return np.where(ok, r, 0.0), ok
+
+
+def _residual_and_slope(r, rd, k1, k2, a1, a2, r2: np.ndarray, f: np.ndarray, df: np.ndarray) -> None:
+    """Into ``r2``, ``f``, ``df`` (in place): ``r^2``, the residual ``r (1 + r2 (k1 + k2 r2)) - rd``
+    and its slope ``1 + r2 (a1 + a2 r2)`` (``a1 = 3 k1``, ``a2 = 5 k2``), in that order of operations."""
+    np.multiply(r, r, out=r2)
+    np.multiply(k2, r2, out=f)
+    f += k1
+    f *= r2
+    f += 1
+    f *= r
+    f -= rd
+    np.multiply(a2, r2, out=df)
+    df += a1
+    df *= r2
+    df += 1
 
 
 def _converged(step: np.ndarray, r: np.ndarray, tol: float, work: np.ndarray, work2: np.ndarray) -> bool:

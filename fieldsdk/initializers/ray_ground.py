@@ -140,12 +140,12 @@ def camera_rows(cameras, dtype) -> np.ndarray:
     """The per-frame camera scalars :func:`_ray_ground_into` reads, as rows ``(17, T)`` of ``dtype``.
 
     Rows: ``fx, fy, cx, cy, k1, k2``, the distortion's fold radius
-    (:func:`~fieldsdk.core.flat_geometry.fold_radius`), then the 10 rows of
-    :func:`~fieldsdk.core.flat_geometry.ground_rows`.
+    (:func:`~fieldsdk.core.geometry.distortion_fold_radius`, once per sequence), then the 10
+    rows of :func:`~fieldsdk.core.flat_geometry.ground_rows`.
     """
     K, R, t, dist = (np.asarray(a, dtype) for a in (cameras.K, cameras.R, cameras.t, cameras.dist))
-    intrinsics = np.stack((K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], dist[:, 0], dist[:, 1],
-                           fg.fold_radius(dist[:, 0], dist[:, 1])))
+    fold = geo.distortion_fold_radius(torch.from_numpy(np.ascontiguousarray(dist))).numpy()
+    intrinsics = np.stack((K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], dist[:, 0], dist[:, 1], fold))
     return np.concatenate((intrinsics, fg.ground_rows(R, t)))
 
 

@@ -29,9 +29,10 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
 
     By default the adapted weights are kept only if, on held-out tracks, the data term
     (reprojection) fell by at least 15 % or the root-motion term by 13 %; otherwise OUT holds
-    the source weights and a message says so (--set guard=none keeps them anyway). On simulated clips with biased keypoints or
-    lifted poses (drifting 2D, biased bone lengths) adapting the shipped TCN made it worse
-    while the label-free criterion improved (docs/adaptation.md).
+    the source weights and a message says so (--set guard=none keeps them anyway). On
+    simulated clips with biased keypoints or lifted poses (drifting 2D, biased bone
+    lengths) adapting the shipped TCN made it worse while the label-free criterion
+    improved (docs/adaptation.md).
     """
     from pydantic import ValidationError
 

@@ -111,8 +111,9 @@ def adoption_guard(source: dict, chosen: dict, cfg: AdaptConfig) -> tuple[bool, 
     criterion fell while the true error rose, with the held-out data term (reprojection)
     falling by up to 11 % and the root-motion term (speed/acceleration beyond what players
     do) by up to 10.5 % (both at once on the hardest set). Where adaptation repaired a
-    collapsed source, one of them fell by 15 % or more. The ``large-gain`` guard keeps adapted weights only where the data term fell by
-    at least ``min_data_gain`` or the root-motion term by at least ``min_motion_gain``.
+    collapsed source, one of them fell by 15 % or more. The ``large-gain`` guard keeps
+    adapted weights only where the data term fell by at least ``min_data_gain`` or the
+    root-motion term by at least ``min_motion_gain``.
     """
     if chosen["step"] == 0:
         return False, "the source model scored best on the label-free criterion"

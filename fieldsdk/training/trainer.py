@@ -178,10 +178,12 @@ def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
     train, fstats, tstats = build_split(tr_seqs, window_stride=cfg.data.frame_stride, name="train", **stats, **kw)
     va_seqs = _split_sequences(cfg.data.val_roots or data_root, cfg.data.val, cfg.data.max_val_sequences)
     val, _, _ = build_split(va_seqs, feature_stats=fstats, target_stats=tstats, name="val", **kw)
-    roots = [str(r) for r in data_roots(data_root)]
-    train.description["root"] = val.description["root"] = roots[0] if len(roots) == 1 else roots
-    if cfg.data.val_roots:
-        val.description["root"] = cfg.data.val_roots[0] if len(cfg.data.val_roots) == 1 else list(cfg.data.val_roots)
+    def label(roots) -> str | list[str]:            # one root as itself, several as a list
+        roots = [str(r) for r in roots]
+        return roots[0] if len(roots) == 1 else roots
+
+    train.description["root"] = label(data_roots(data_root))
+    val.description["root"] = label(cfg.data.val_roots or data_roots(data_root))
     return train, val, fstats, tstats
 
 

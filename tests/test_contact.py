@@ -6,7 +6,8 @@ import torch
 
 from fieldsdk import Pipeline
 from fieldsdk.core import geometry as geo
-from fieldsdk.initializers.contact_aware import _long_runs, contact_aware, detect_airborne
+from fieldsdk.initializers.contact_aware import contact_aware, detect_airborne
+from fieldsdk.smoothing.flights import _long_runs
 from fieldsdk.initializers.ray_ground import ray_ground_sequence
 from fieldsdk.core.joints import root_of
 

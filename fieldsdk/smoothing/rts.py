@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fieldsdk.smoothing.flights import FlightParams, lift_flights
+
 #: Floor of the estimated measurement sd (metres, 0.1 mm): keeps a perfectly clean track finite and exact.
 MIN_NOISE_SD = 1e-4
 #: Prior sd of velocity (m/s) and acceleration (m/s^2) at the start of a segment.
@@ -41,6 +43,8 @@ class RTSParams:
     max_gap: int = 12           #: frames without a measurement that still join two parts of a track
     huber_c: float = 3.0        #: normalised innovation / residual beyond which a frame is down-weighted
     passes: int = 2             #: 1: forward gating only; 2: refit with residual weights
+    #: lift flights out of the track first (:mod:`fieldsdk.smoothing.flights`); None: off
+    flights: FlightParams | None = FlightParams()
 
 
 def ca_model(dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -293,8 +297,14 @@ def line_of_sight_rotation(root_world: np.ndarray, valid: np.ndarray, centers: n
 
 def smooth_world_roots(root_world: np.ndarray, valid: np.ndarray, centers: np.ndarray, fps: float,
                        params: RTSParams = RTSParams()) -> np.ndarray:
-    """:func:`rts_smooth_tracks` in each track's line-of-sight frame; returns world roots ``(T, N, 3)``."""
+    """:func:`rts_smooth_tracks` in each track's line-of-sight frame; returns world roots ``(T, N, 3)``.
+
+    With ``params.flights``, flights are lifted first (:func:`~fieldsdk.smoothing.flights.lift_flights`);
+    the line of sight is that of the track as observed.
+    """
     Rz = line_of_sight_rotation(root_world, valid, centers)
+    if params.flights is not None:
+        root_world, _ = lift_flights(root_world, valid, centers, fps, params.flights)
     local = np.einsum("nij,tnj->tni", Rz, np.nan_to_num(root_world))
     sm = rts_smooth_tracks(np.where(valid[..., None], local, np.nan), valid, fps, params)
     return np.einsum("nji,tnj->tni", Rz, sm)

@@ -6,8 +6,10 @@ and, per frame, the smoothed state, which depends on every later frame. Streamed
 
 1. :meth:`RTSStream.observe` sees the world roots chunk by chunk: it sums each track's line
    of sight and spills the roots and validity to disk (:class:`~fieldsdk.io.spill.Spill`);
-2. :meth:`RTSStream.prepare` fixes the rotations and estimates the noise from the spill, a
-   group of tracks at a time (within :data:`NOISE_BUDGET_BYTES`);
+2. :meth:`RTSStream.prepare` fixes the rotations, lifts the flights (``params.flights``,
+   :mod:`fieldsdk.smoothing.flights`: whole tracks, written back into the spill) and
+   estimates the noise from the spill, a group of tracks at a time (within
+   :data:`NOISE_BUDGET_BYTES`);
 3. :meth:`RTSStream.results` runs each pass's forward filter with its state carried from
    chunk to chunk, and a **fixed-lag** backward sweep: a frame is final once ``lag`` later
    frames have been filtered (at the clip's end, all are). Later passes consume the earlier
@@ -17,7 +19,8 @@ The forward passes and statistics are those of the whole-clip smoother (equal to
 rounding); only the backward sweep's start is truncated. Its influence decays geometrically
 with the lag: :data:`DEFAULT_LAG_S` keeps the difference to the whole-clip result far below
 a millimetre (measured in ``tests/test_rts_stream.py`` and ``docs/performance.md``).
-Memory: the chunk plus ``passes x lag`` frames of filter state, and one noise group.
+Memory: the chunk plus ``passes x lag`` frames of filter state, one noise (or flight) group, and
+the camera centres (24 bytes a frame).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from typing import Iterator
 import numpy as np
 
 from fieldsdk.io.spill import Spill
+from fieldsdk.smoothing.flights import lift_flights
 from fieldsdk.smoothing.rts import (
     MIN_NOISE_SD, FilterModel, RTSParams, backward, forward, line_of_sight_rotation, noise_sd,
     residual_weights, segment_starts_after,
@@ -78,11 +82,13 @@ class RTSStream:
         self.sight = np.zeros((tracks, 2))
         self.world = Spill((frames, tracks, 3), np.float64, directory)
         self.valid = Spill((frames, tracks), np.bool_, directory)
+        self.centers = Spill((frames, 3), np.float64, directory)
         self.Rz: np.ndarray | None = None
 
     def close(self) -> None:
         self.world.close()
         self.valid.close()
+        self.centers.close()
 
     def observe(self, start: int, world: np.ndarray, valid: np.ndarray, centers: np.ndarray) -> None:
         """World roots ``(C, N, 3)``, validity ``(C, N)`` and camera centres ``(C, 3)`` of frames ``[start, start + C)``."""
@@ -90,6 +96,7 @@ class RTSStream:
         self.sight += np.where(valid[..., None], world - centers[:, None, :], 0.0)[..., :2].sum(0)
         self.world.write(start, np.where(valid[..., None], world, 0.0))
         self.valid.write(start, valid)
+        self.centers.write(start, centers)
 
     def _local(self, a: int, b: int, cols: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """Rotated roots ``(b - a, n, 3)`` (0 where invalid) and validity of frames ``[a, b)``."""
@@ -104,6 +111,8 @@ class RTSStream:
         self.keep = np.zeros(self.N, bool)
         for a, b in _bounds(self.frames, chunk):
             self.keep |= self.valid.read(a, b).any(0)
+        if self.params.flights is not None:
+            self._lift_flights(chunk)
         sd = np.full(self.N * 3, MIN_NOISE_SD)
         # a group's whole-length series, its validity and noise_sd's temporaries (~4 copies)
         group = max(1, int(NOISE_BUDGET_BYTES // max(1, self.frames * 3 * (8 * 5 + 1))))
@@ -117,6 +126,28 @@ class RTSStream:
             sd[3 * cols[0]:3 * cols[-1] + 3] = noise_sd(z, v)
             del z, v
         self.r = (sd * self.params.noise_scale) ** 2                       # (3N,) measurement variance
+
+    def _lift_flights(self, chunk: int) -> None:
+        """:func:`~fieldsdk.smoothing.flights.lift_flights` on the spilled roots, a group of whole tracks
+        at a time (within :data:`NOISE_BUDGET_BYTES`), written back in place."""
+        centers = np.concatenate([self.centers.read(a, b) for a, b in _bounds(self.frames, chunk)])
+        # a track's roots, distance, baseline sums and the detector's running windows (~40 doubles a frame)
+        group = max(1, int(NOISE_BUDGET_BYTES // max(1, self.frames * 8 * 40)))
+        for g in range(0, self.N, group):
+            cols = np.arange(g, min(self.N, g + group))
+            parts = [(self.world.read(a, b)[:, cols], self.valid.read(a, b)[:, cols])
+                     for a, b in _bounds(self.frames, chunk)]
+            world = np.concatenate([w for w, _ in parts])
+            valid = np.concatenate([v for _, v in parts])
+            del parts
+            lifted, flight = lift_flights(world, valid, centers, self.fps, self.params.flights)
+            if not flight.any():
+                continue
+            for a, b in _bounds(self.frames, chunk):
+                if flight[a:b].any():
+                    block = self.world.read(a, b)
+                    block[:, cols] = np.where(valid[a:b, :, None], lifted[a:b], 0.0)
+                    self.world.write(a, block)
 
     def results(self, chunk: int) -> Iterator[tuple[int, np.ndarray]]:
         """``(start, smoothed world roots (n, N, 3))`` in frame order, NaN where invalid."""

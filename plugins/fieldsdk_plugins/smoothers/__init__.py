@@ -2,7 +2,8 @@
 
 ``none`` passes the refined root through unchanged; ``rts`` is a robust
 Rauch–Tung–Striebel smoother with a constant-acceleration player model
-(:mod:`fieldsdk.smoothing.rts`), run in the world frame along each track.
+(:mod:`fieldsdk.smoothing.rts`), run in the world frame along each track, after lifting
+the flights a track shows (:mod:`fieldsdk.smoothing.flights`; ``flights=false`` turns that off).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pydantic import Field
 
 from fieldsdk import Cameras, RootEstimate, Sequence, Smoother, SmootherStream, StageConfig, hookimpl
 from fieldsdk.io.spill import Spill
+from fieldsdk.smoothing.flights import FlightParams
 from fieldsdk.smoothing.rts import RTSParams, smooth_world_roots
 from fieldsdk.smoothing.rts_stream import RTSStream
 
@@ -27,6 +29,7 @@ class NoSmoothing(Smoother):
 
 
 _D = RTSParams()
+_F = FlightParams()
 
 
 class RTSConfig(StageConfig):
@@ -36,6 +39,12 @@ class RTSConfig(StageConfig):
     max_gap_s: float = Field(0.25, ge=0, description="longest gap (seconds) still bridged; longer gaps split a track")
     huber_c: float = Field(_D.huber_c, gt=0, description="normalised innovation beyond which a frame is down-weighted")
     passes: int = Field(_D.passes, ge=1, le=5, description="1: forward gating only; 2+: refit with residual weights")
+    flights: bool = Field(True, description="lift flights first: frames where the track bumps away from the camera "
+                          "are moved back along their line of sight (fieldsdk.smoothing.flights)")
+    flight_k_sigma: float = Field(_F.k_sigma, gt=0, description="flight threshold in robust noise units of the track")
+    flight_min_excess_m: float = Field(_F.min_excess_m, ge=0, description="flight threshold floor, metres")
+    flight_window_s: float = Field(_F.window_s, gt=0, description="half width (s) of the ground-distance baseline")
+    flight_min_duration_s: float = Field(_F.min_duration_s, ge=0, description="shortest flight (s)")
 
 
 class RTSSmoother(Smoother):
@@ -46,8 +55,10 @@ class RTSSmoother(Smoother):
 
     def params(self, fps: float) -> RTSParams:
         c = self.config
+        flights = FlightParams(k_sigma=c.flight_k_sigma, min_excess_m=c.flight_min_excess_m,
+                               window_s=c.flight_window_s, min_duration_s=c.flight_min_duration_s) if c.flights else None
         return RTSParams(q_horizontal=c.q_horizontal, q_vertical=c.q_vertical, noise_scale=c.noise_scale,
-                         max_gap=int(round(c.max_gap_s * fps)), huber_c=c.huber_c, passes=c.passes)
+                         max_gap=int(round(c.max_gap_s * fps)), huber_c=c.huber_c, passes=c.passes, flights=flights)
 
     def smooth(self, sequence: Sequence, estimate: RootEstimate) -> RootEstimate:
         cams = sequence.cameras

@@ -91,3 +91,20 @@ class TestSmootherWithFlights:
         assert pipe.smoother_stage.params(50.0).flights is None
         on = Pipeline(smoother="rts", smoother_config={"flight_window_s": 0.8}).smoother_stage.params(25.0)
         assert on.flights.frames(25.0)["baseline_half_window"] == 20
+
+
+def test_benchmark_script_runs(tmp_path, capsys):
+    """benchmarks/bench_flights.py stays runnable (two toy clips, geometry only; numbers not checked)."""
+    import importlib.util
+    from pathlib import Path
+
+    from refiner_data import write_data_root
+
+    root = write_data_root(tmp_path / "data", sizes=(("test", 2),))
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_flights.py"
+    spec = importlib.util.spec_from_file_location("bench_flights", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["none", str(root / "test")])
+    out = capsys.readouterr().out
+    assert "with − without flights" in out and str(root / "test") in out

@@ -37,9 +37,9 @@ STATE_BUDGET_BYTES = 400 * 2**20
 class RTSParams:
     """Parameters of :func:`rts_smooth_tracks` (defaults tuned on simulated clips, see docs/smoothing.md)."""
 
-    q_horizontal: float = 2.0   #: white-jerk spectral density along the pitch, m^2/s^5
-    q_vertical: float = 50.0    #: same for the height of the root (jumps, headers)
-    noise_scale: float = 1.5    #: multiplies the estimated measurement sd
+    q_horizontal: float = 0.5   #: white-jerk spectral density along the pitch, m^2/s^5
+    q_vertical: float = 5000.0  #: same for the height of the root (running bob, jumps): barely smoothed
+    noise_scale: float = 1.0    #: multiplies the estimated measurement sd
     max_gap: int = 12           #: frames without a measurement that still join two parts of a track
     huber_c: float = 3.0        #: normalised innovation / residual beyond which a frame is down-weighted
     passes: int = 2             #: 1: forward gating only; 2: refit with residual weights

@@ -48,7 +48,7 @@ class RTSConfig(StageConfig):
 
 
 class RTSSmoother(Smoother):
-    """Robust RTS smoother, constant-acceleration model per track in the world frame, noise estimated per track."""
+    """Robust RTS smoother per track in the world frame (constant acceleration, noise per track), flights lifted first."""
 
     name = "rts"
     Config = RTSConfig

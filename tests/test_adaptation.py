@@ -267,3 +267,26 @@ def test_python_api_matches_and_refusal_is_one_line_in_the_cli(tmp_path):
                                                "(one window)"]
     with pytest.raises(InputError, match="sequence 'nope' not found"):
         adapt_refiner(video, tmp_path / "b.st", weights=weights, sequences=["nope"])
+
+
+def test_a_long_clip_is_read_only_where_its_segments_lie(tmp_path):
+    """max_frames on a FIFA-layout clip: the segments read from disk equal the segments cut from the whole clip."""
+    from fieldsdk.io.fifa import write_fifa_dir
+    from fieldsdk.training.adaptation import load_sequences
+    from fieldsdk.training.adaptation_data import sample_segments
+
+    seq = noisy_toy(3, frames=900, players=3, name="long")
+    write_fifa_dir(tmp_path / "fifa", [seq])
+    cfg = AdaptConfig(max_frames=400, segment_frames=100)
+    read = load_sequences(tmp_path / "fifa", None, cfg)
+    whole = load_sequences(tmp_path / "fifa")
+    assert len(whole) == 1 and whole[0].num_frames == 900
+    cut = sample_segments(whole[0], cfg)
+    assert [s.name for s in read] == [s.name for s in cut] == ["long@0", "long@266", "long@533", "long@800"]
+    for a, b in zip(read, cut):
+        assert a.num_frames == b.num_frames == 100
+        np.testing.assert_array_equal(a.observations.keypoints_2d, b.observations.keypoints_2d)
+        np.testing.assert_array_equal(a.observations.boxes, b.observations.boxes)
+        np.testing.assert_array_equal(a.cameras.R, b.cameras.R)
+        assert clip_digest(a) == clip_digest(b)
+    assert len(load_sequences(tmp_path / "fifa", None, AdaptConfig(max_frames=900))) == 1      # short enough: whole

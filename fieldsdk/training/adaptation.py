@@ -36,13 +36,14 @@ import torch
 from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
+from fieldsdk.core.values import strict_values
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.weights import FORMAT, default_weights_path, load_model, load_tensors, save_tensors
 from fieldsdk.registry import get_registry
 from fieldsdk.training import adaptation_losses as L
 from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_clip, clip_digest, file_digest,
-                                               prepare_clips, sample_segments)
+                                               prepare_clips, sample_segments, segment_name, segment_starts)
 from fieldsdk.training.losses import anchored_root
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
@@ -274,11 +275,30 @@ def save_adapted(path: str | Path, model: RefinerModel, source_path: str | Path,
     return save_tensors(path, tensors, meta)
 
 
-def load_sequences(data: str | Path, sequences: list[str] | None = None) -> list[Sequence]:
-    """Every clip (or the named ones) at ``data``: a video.json file or a FIFA-layout directory."""
+def load_sequences(data: str | Path, sequences: list[str] | None = None,
+                   config: AdaptConfig | None = None) -> list[Sequence]:
+    """Every clip (or the named ones) at ``data``: a video.json file or a FIFA-layout directory.
+
+    With ``config.max_frames``, a clip longer than that whose source reads frame ranges (the
+    FIFA layout, memory-mapped) is read only where its segments lie
+    (:func:`~fieldsdk.training.adaptation_data.sample_segments`' segments, named
+    ``clip@start``): a whole match is never held in memory for the few percent adapted on.
+    """
     pipe = Pipeline(refiner="none")
     opened = pipe.open(data)
-    return [pipe.load(opened, n) for n in pipe.select(opened, sequences)]
+    out = []
+    for name in pipe.select(opened, sequences):
+        starts = None
+        if config is not None and hasattr(opened.source, "read_frames"):
+            starts = segment_starts(opened.source.num_frames(opened.path, name), config)
+        if starts is None:
+            out.append(pipe.load(opened, name))
+            continue
+        for a in starts:
+            with strict_values(pipe.strict):
+                seq = opened.source.read_frames(opened.path, name, slice(int(a), int(a) + config.segment_frames))
+            out.append(pipe.load(seq.model_copy(update={"name": segment_name(name, int(a))})))
+    return out
 
 
 def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", weights: str | Path | None = None,
@@ -289,7 +309,7 @@ def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", we
     cfg = config or AdaptConfig()
     src = Path(weights) if weights is not None else default_weights_path(refiner)
     model = load_model(src, arch=refiner)
-    seqs = load_sequences(data, sequences)
+    seqs = load_sequences(data, sequences, cfg)
     adapted, summary = adapt(model, seqs, cfg, initializer=initializer, progress=progress, log=log)
     save_adapted(out, adapted, src, seqs, cfg, summary)
     summary["out"] = str(out)

@@ -179,14 +179,26 @@ def box_ground_points(seq: Sequence) -> tuple[np.ndarray, np.ndarray]:
     return np.where(ok[..., None], q, 0.0), ok
 
 
+def segment_starts(T: int, cfg: AdaptConfig) -> np.ndarray | None:
+    """First frames of the evenly spaced ``segment_frames`` segments a clip of ``T`` frames is adapted on
+    (``max_frames`` in all at most), or None where the whole clip is used."""
+    if cfg.max_frames is None or T <= cfg.max_frames:
+        return None
+    n = max(1, cfg.max_frames // cfg.segment_frames)
+    return np.linspace(0, T - cfg.segment_frames, n).astype(int)
+
+
+def segment_name(name: str, start: int) -> str:
+    """The name a segment of clip ``name`` starting at frame ``start`` goes by (in the adapted file's metadata)."""
+    return f"{name}@{start}"
+
+
 def sample_segments(seq: Sequence, cfg: AdaptConfig) -> list[Sequence]:
     """The clip itself, or evenly spaced ``segment_frames`` segments of it totalling ``max_frames`` at most."""
-    T = seq.num_frames
-    if cfg.max_frames is None or T <= cfg.max_frames:
+    starts = segment_starts(seq.num_frames, cfg)
+    if starts is None:
         return [seq]
-    n = max(1, cfg.max_frames // cfg.segment_frames)
-    starts = np.linspace(0, T - cfg.segment_frames, n).astype(int)
-    return [seq.slice(slice(a, a + cfg.segment_frames)).model_copy(update={"name": f"{seq.name}@{a}"})
+    return [seq.slice(slice(a, a + cfg.segment_frames)).model_copy(update={"name": segment_name(seq.name, a)})
             for a in starts]
 
 

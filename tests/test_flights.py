@@ -95,16 +95,10 @@ class TestSmootherWithFlights:
 
 def test_benchmark_script_runs(tmp_path, capsys):
     """benchmarks/bench_flights.py stays runnable (two toy clips, geometry only; numbers not checked)."""
-    import importlib.util
-    from pathlib import Path
-
+    from bench_module import load_benchmark
     from refiner_data import write_data_root
 
     root = write_data_root(tmp_path / "data", sizes=(("test", 2),))
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_flights.py"
-    spec = importlib.util.spec_from_file_location("bench_flights", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main(["none", str(root / "test")])
+    load_benchmark("bench_flights").main(["none", str(root / "test")])
     out = capsys.readouterr().out
     assert "with − without flights" in out and str(root / "test") in out

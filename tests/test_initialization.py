@@ -356,15 +356,10 @@ class TestBoxHeight:
 
 def test_benchmark_script_runs(capsys):
     """benchmarks/bench_initializer.py stays runnable (a tiny run; the numbers are not checked)."""
-    import importlib.util
-    from pathlib import Path
+    from bench_module import load_benchmark
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_initializer.py"
-    spec = importlib.util.spec_from_file_location("bench_initializer", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main(["--frames", "30", "--players", "4", "--chunk-frames", "20", "--loop-player-frames", "40",
-              "--repeats", "1", "--threads", "1"])
+    load_benchmark("bench_initializer").main(["--frames", "30", "--players", "4", "--chunk-frames", "20",
+                                              "--loop-player-frames", "40", "--repeats", "1", "--threads", "1"])
     out = capsys.readouterr().out
     assert "player-frames/s" in out and "codes identical True" in out
 

@@ -100,16 +100,10 @@ def test_rts_config_is_validated():
 
 def test_sweep_script_runs(tmp_path, capsys):
     """benchmarks/sweep_smoother.py stays runnable (one toy clip, geometry only; numbers not checked)."""
-    import importlib.util
-    from pathlib import Path
-
+    from bench_module import load_benchmark
     from refiner_data import write_data_root
 
     root = write_data_root(tmp_path / "data", sizes=(("val", 1),))
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "sweep_smoother.py"
-    spec = importlib.util.spec_from_file_location("sweep_smoother", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main(["none", str(root / "val"), "--grid", "{}", '{"q_vertical": 5000}'])
+    load_benchmark("sweep_smoother").main(["none", str(root / "val"), "--grid", "{}", '{"q_vertical": 5000}'])
     out = capsys.readouterr().out
     assert out.count("| `") == 2 and "sum" in out

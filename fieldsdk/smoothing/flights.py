@@ -6,10 +6,11 @@ has one sign: too far along the line of sight (the foot's ray meets the pitch be
 the player), for as long as the flight lasts, then back. A grounded player cannot do
 that: a 1 m excursion out and back within half a second needs tens of m/s^2. So the
 same test :mod:`~fieldsdk.initializers.contact_aware` runs on ray–ground hits
-(:func:`detect_airborne`, numpy only) runs here on the refined roots, before the smoother: the horizontal distance ``s(t)`` from the camera
-centre to each root, a robust local-line baseline ``b(t)`` (refitted without the frames
-high above it), and frames whose smoothed excess ``s - b`` stays above ``k`` times the
-track's robust noise (and a floor in metres) are flights. Their roots move along the line
+(:func:`detect_airborne`, numpy only) runs here on the refined roots, before the smoother:
+the horizontal distance ``s(t)`` from the camera centre to each root, a robust local-line
+baseline ``b(t)`` (refitted without the frames high above it), and frames whose smoothed
+excess ``s - b`` stays above ``k`` times the track's robust noise (and a floor in metres)
+are flights. Their roots move along the line
 from the camera centre through them, to the horizontal distance ``b``: the image position
 of the root is kept and the root rises by what its depth loses.
 

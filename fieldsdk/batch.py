@@ -6,7 +6,9 @@ job's summary as it finishes; nothing is kept between jobs, so memory does not g
 with the number of clips. A sequence read by a streaming pose source (FIFA layout) is
 processed in chunks of frames (:mod:`fieldsdk.streaming`), so a 90-minute match costs a
 chunk's memory; others are processed whole. ``resume=True`` skips jobs whose output is
-already a complete result file. ``executor="ray"`` sends each job to a Ray task (a local
+already a complete result file. ``keep_going=True`` reports a sequence whose input is bad
+(its summary holds ``error``: the one-line message) and goes on with the others, as
+``make -k`` does: in an archive one broken clip need not stop a night's run. ``executor="ray"`` sends each job to a Ray task (a local
 Ray by default, or the cluster at ``ray_address``); every task rebuilds the pipeline from
 its config, so results equal the serial run's.
 """
@@ -19,7 +21,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import FieldsdkError, InputError
 from fieldsdk.core.values import strict_values
 from fieldsdk.io import outputs
 from fieldsdk.pipeline import Pipeline
@@ -104,12 +106,23 @@ def _pipeline(spec: dict[str, Any]) -> Pipeline:
 
 
 def run_job(spec: dict[str, Any], job: Job, chunk: int = DEFAULT_CHUNK,
-            progress: ProgressCallback | None = None) -> dict[str, Any]:
+            progress: ProgressCallback | None = None, keep_going: bool = False) -> dict[str, Any]:
     """Process one job with the pipeline ``spec`` (``Pipeline.model_dump()``); returns its summary.
 
     The summary holds ``sequence``, ``target``, ``streamed`` and ``line`` (the one-line run
-    summary ``fieldsdk run`` prints).
+    summary ``fieldsdk run`` prints). With ``keep_going`` a fieldsdk error (bad input, an
+    unwritable output) is returned as ``{"sequence", "target", "error"}`` instead of raised
+    (so that it also crosses a Ray task's boundary as data); no output file is left for it.
     """
+    try:
+        return _run_job(spec, job, chunk, progress)
+    except FieldsdkError as exc:
+        if not keep_going:
+            raise
+        return {"sequence": job.sequence, "target": job.target, "error": str(exc)}
+
+
+def _run_job(spec: dict[str, Any], job: Job, chunk: int, progress: ProgressCallback | None) -> dict[str, Any]:
     pipe = _pipeline(spec)
     data, target = Path(job.data), Path(job.target)
     source = pipe.source_for(data)
@@ -137,10 +150,12 @@ def run_job(spec: dict[str, Any], job: Job, chunk: int = DEFAULT_CHUNK,
 
 def run_jobs(pipeline: Pipeline, jobs: list[Job], *, executor: str = "serial", ray_address: str | None = None,
              resume: bool = False, chunk: int = DEFAULT_CHUNK,
-             progress: ProgressCallback | None = None) -> Iterator[dict[str, Any]]:
+             progress: ProgressCallback | None = None, keep_going: bool = False) -> Iterator[dict[str, Any]]:
     """Run ``jobs`` (skipping finished ones with ``resume``), yielding each summary when it is done.
 
     ``progress(done, total)`` receives per-frame progress of the serial executor's current job.
+    ``keep_going``: a job that fails with a fieldsdk error yields ``{..., "error": message}``
+    and the others still run (:func:`run_job`); otherwise the first such error is raised.
     """
     todo = [j for j in jobs if not (resume and is_done(j))]
     for j in jobs:
@@ -149,14 +164,15 @@ def run_jobs(pipeline: Pipeline, jobs: list[Job], *, executor: str = "serial", r
     spec = pipeline.model_dump(mode="json")
     if executor == "serial":
         for j in todo:
-            yield run_job(spec, j, chunk, progress)
+            yield run_job(spec, j, chunk, progress, keep_going)
     elif executor == "ray":
-        yield from _run_ray(spec, todo, ray_address, chunk)
+        yield from _run_ray(spec, todo, ray_address, chunk, keep_going)
     else:
         raise InputError(f"unknown executor '{executor}'; available: serial, ray", field="executor")
 
 
-def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: int) -> Iterator[dict[str, Any]]:
+def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: int,
+             keep_going: bool = False) -> Iterator[dict[str, Any]]:
     try:
         import ray
     except ImportError:
@@ -166,7 +182,7 @@ def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: 
         ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
     try:
         task = ray.remote(run_job)
-        pending = [task.remote(spec, j, chunk) for j in jobs]
+        pending = [task.remote(spec, j, chunk, None, keep_going) for j in jobs]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])

@@ -1,5 +1,6 @@
 """Many clips: one file per sequence as it finishes, --resume, and Ray tasks equal to the serial run."""
 
+import importlib.util
 import json
 
 import numpy as np
@@ -90,3 +91,24 @@ def test_ray_tasks_equal_the_serial_run(tmp_path, clips):
         want = pipe.process(pipe.load(j.data, j.sequence))
         got = read_result_npz(j.target)
         np.testing.assert_allclose(got["root_cam"], want.root_cam, atol=1e-5, equal_nan=True)
+
+
+def test_keep_going_yields_the_error_and_runs_the_rest(tmp_path, clips):
+    """A broken clip among good ones: without keep_going its error is raised; with it, every other
+    sequence is written and the broken one's summary holds its one-line error (serial and Ray)."""
+    import shutil
+    root = tmp_path / "clips"
+    shutil.copytree(clips, root)
+    (root / "matchA" / "skel_2d" / "a2.npy").write_bytes(b"not an array")
+    pipe = Pipeline(smoother="none")
+    jobs = plan_jobs(pipe, [root], tmp_path / "out")
+    with pytest.raises(Exception, match="a2.npy"):
+        list(run_jobs(pipe, jobs, chunk=30))
+    executors = ["serial"] + (["ray"] if importlib.util.find_spec("ray") else [])
+    for executor in executors:
+        out = tmp_path / executor
+        jobs = plan_jobs(pipe, [root], out)
+        done = {d["sequence"]: d for d in run_jobs(pipe, jobs, chunk=30, keep_going=True, executor=executor)}
+        assert set(done) == {"a1", "a2", "b1", "c1"}
+        assert "a2.npy" in done["a2"]["error"] and "error" not in done["a1"]
+        assert sorted(p.name for p in out.iterdir()) == ["a1.npz", "b1.npz", "c1.npz"]

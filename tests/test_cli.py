@@ -161,6 +161,29 @@ def test_failure_in_the_middle_keeps_finished_sequences_and_resumes(runner, fifa
     assert res.exit_code == 1 and not (tmp_path / "sub.npz").exists()
 
 
+def test_keep_going_reports_a_bad_sequence_and_runs_the_others(runner, fifa_dir, tmp_path):
+    """-k: s2's poses have the wrong shape; s1 and s3 are written, s2 is named with its reason,
+    the exit status is 1; fixed, --resume -k runs only s2."""
+    path = fifa_dir / "skel_3d" / "s2.npy"
+    good = np.load(path)
+    np.save(path, good[:, :, :24])
+    out = tmp_path / "out"
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-o", str(out), "-k", "--smoother", "none"])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    assert sorted(p.name for p in out.iterdir()) == ["s1.npz", "s3.npz"]
+    failed = [ln for ln in res.stderr.splitlines() if "Failed:" in ln]
+    assert len(failed) == 1 and "s2" in failed[0] and str(path) in failed[0] and "expected shape" in failed[0]
+    one_line_error(res, "1 of 3 sequences failed (s2)", "--resume")
+    assert f"wrote {out / 's1.npz'}, {out / 's3.npz'}" in res.stdout
+    np.save(path, good)
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-o", str(out), "-k", "--resume", "--smoother", "none"])
+    ok(res)
+    assert "s1: already written (--resume)" in res.output and "s3: already written (--resume)" in res.output
+    assert sorted(p.name for p in out.iterdir()) == ["s1.npz", "s2.npz", "s3.npz"]
+    res = runner.invoke(cli, ["run", str(fifa_dir), "-k", "--format", "fifa-submission", "-o", str(tmp_path / "x.npz")])
+    one_line_error(res, "--keep-going", "fifa-submission")
+
+
 class SlowRefiner(Refiner):
     """Test refiner that reports progress per chunk of frames."""
 

@@ -158,6 +158,9 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
 @click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default="npz", show_default=True,
               help="npz / json per sequence, or the challenge's submission.npz")
 @click.option("--resume", is_flag=True, help="skip sequences whose output file is already complete")
+@click.option("--keep-going", "-k", is_flag=True,
+              help="a sequence with bad input is reported and skipped, the others still run; "
+                   "the exit status is 1 if any failed (a later --resume retries only those)")
 @click.option("--executor", type=click.Choice(["serial", "ray"]), default="serial", show_default=True,
               help="run the sequences one after another, or as Ray tasks (pip install 'fieldsdk[ray]')")
 @click.option("--ray-address", default=None, metavar="ADDR",
@@ -168,8 +171,8 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
               help="reject input with a bad observation value (inf, a negative-size or out-of-range box, "
                    "...) instead of marking that player-frame invalid (bad_box, ...) with a warning")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bar, warnings or summary")
-def run(data, sequence, calibration, out, fmt, resume, executor, ray_address, chunk_frames, strict, quiet,
-        **stage_args) -> None:
+def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray_address, chunk_frames, strict,
+        quiet, **stage_args) -> None:
     """Run the pipeline on DATA: video.json (or .video.json.gz) files, FIFA-layout directories, or
     directories of them.
 
@@ -179,7 +182,9 @@ def run(data, sequence, calibration, out, fmt, resume, executor, ray_address, ch
     frames (a 90-minute match in bounded memory). --format fifa-submission writes one
     file after every sequence succeeded. A bad value in one player-frame's observation
     marks only that player-frame invalid (one warning per reason, counted in the summary);
-    --strict rejects the input instead. File formats: docs/formats.md.
+    --strict rejects the input instead. A bad file stops the run at that sequence (those
+    before it are kept); with --keep-going it is reported and the rest still run. File
+    formats: docs/formats.md.
     """
     from fieldsdk.batch import run_jobs
 
@@ -189,25 +194,38 @@ def run(data, sequence, calibration, out, fmt, resume, executor, ray_address, ch
         warnings.showwarning = _one_line_warnings(seen)
         pipe = build_pipeline(stage_args, calibration, strict)
         if fmt == "fifa-submission":
+            if keep_going:
+                raise InputError("--keep-going writes one file per sequence; fifa-submission is one file "
+                                 "of all of them (all or nothing)", field="format")
             _run_submission(pipe, data, sequence, out, quiet)
             return
         jobs = _jobs(pipe, data, sequence, out, fmt)
         progress = _Progress([j.sequence for j in jobs], quiet)
-        lines = []
+        lines, failed = [], []
         try:
             for done in run_jobs(pipe, jobs, executor=executor, ray_address=ray_address, resume=resume,
-                                 chunk=chunk_frames, progress=progress.stage_progress):
-                lines.append(f"{done['sequence']}: already written (--resume)" if done.get("skipped")
-                             else done["line"])
+                                 chunk=chunk_frames, progress=progress.stage_progress, keep_going=keep_going):
+                if "error" in done:
+                    failed.append(done)
+                    tqdm.write(f"Failed: {done['sequence']}: {done['error']}", file=sys.stderr)
+                else:
+                    lines.append(f"{done['sequence']}: already written (--resume)" if done.get("skipped")
+                                 else done["line"])
                 progress.close_frames()
                 progress.seqs.set_postfix_str(done["sequence"])
                 progress.seqs.update(1)
         finally:
             progress.close()
+    written = [j.target for j in jobs if j.sequence not in {f["sequence"] for f in failed}]
     if not quiet:
         for line in lines:
             click.echo(line)
-        click.echo(f"wrote {', '.join(j.target for j in jobs)}")
+        if written:
+            click.echo(f"wrote {', '.join(written)}")
+    if failed:
+        raise InputError(f"{len(failed)} of {len(jobs)} sequences failed ("
+                         + ", ".join(f["sequence"] for f in failed)
+                         + "); each is named above with its reason; fix them and re-run with --resume")
 
 
 def _run_submission(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | None, quiet: bool) -> None:

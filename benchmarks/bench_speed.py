@@ -9,7 +9,8 @@ Rows (all inputs **simulated**, ``fieldsdk.synth``; 22 players):
 * ``ray-ground`` (vectorised) vs :func:`fieldsdk.initializers.reference.ray_ground_loop`
   (the same maths and the same outputs, one player-frame at a time in Python; timed in
   turns, each the best of 5), and ``box-height`` (both references);
-* each learned refiner and windowing: player-frames/s and video frames/s (22 players) of
+* each learned refiner and windowing (and ``exact`` with the mirror pass, the default):
+  player-frames/s and video frames/s (22 players) of
   ``RefinerModel.refine`` (features included) and of the network alone, FLOPs per
   player-frame counted by ``torch.utils.flop_counter`` and achieved FLOP/s over the peak;
 * training player-frames/s (TCN, batch 64, forward + backward + AdamW) in float32 and
@@ -247,6 +248,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 f"{pf / t_net:,.0f} player-frames/s = {pf / t_net / 22:,.0f} video frames/s",
                 f"{fpf / 1e6:.2f} MFLOP/player-frame, {flops / t_net / 1e9:.1f} GFLOP/s = "
                 f"{100 * flops / t_net / peak:.0f} % of peak")
+            if mode == "exact":                  # what --refiner-opt mirror=auto runs with exact windows
+                t_m, _ = best_of(repeat, lambda: model.refine(clip, init, windowing=mode, mirror=True))
+                row(f"{arch} exact + mirror (the default): refine",
+                    f"{pf / t_m:,.0f} player-frames/s = {pf / t_m / 22:,.0f} video frames/s",
+                    f"{t_m / t:.2f} x the time of exact alone; {2 * fpf * pf / t_m / 1e9:.1f} GFLOP/s = "
+                    f"{100 * 2 * fpf * pf / t_m / peak:.0f} % of peak")
 
     # training fp32 vs bf16
     if "train" in want:

@@ -28,6 +28,7 @@ def test_chunk_bounds_cover_the_clip():
 
 
 @pytest.mark.parametrize("refiner,config", [("none", {}), ("tcn", {}), ("tcn", {"windowing": "full"}),
+                                            ("tcn", {"mirror": False}),
                                             ("transformer", {"windowing": "stride"}), ("mlp", {})])
 def test_streamed_chunks_equal_the_whole_clip(seq, refiner, config):
     pipe = Pipeline(refiner=refiner, refiner_config=config, smoother="none")

@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict
 from torch import nn
 
 from fieldsdk.core.data import Sequence
+from fieldsdk.core.mirror import MIRROR_JOINTS, mirror_points, mirror_sequence
 from fieldsdk.refiners.features import FeatureConfig, FeatureStats, sequence_features
 from fieldsdk.refiners.nets import build_net, count_parameters
 from fieldsdk.stages import RootEstimate
@@ -32,6 +33,17 @@ Mode = Literal["residual", "direct"]
 Windowing = Literal["exact", "stride", "full"]
 #: window positions per forward pass (bounded activation memory, large matmuls)
 POSITIONS_PER_BATCH = 16384
+
+
+def mirror_root_estimate(init: RootEstimate) -> RootEstimate:
+    """``init`` of the mirror image (:mod:`fieldsdk.core.mirror`): camera-axes points ``x -> -x``
+    (the root and ``ground_cam``), the foot joint left/right swapped, other extras as they are."""
+    extras = dict(init.extras)
+    if "ground_cam" in extras:
+        extras["ground_cam"] = mirror_points(extras["ground_cam"])
+    if "foot_joint" in extras:
+        extras["foot_joint"] = MIRROR_JOINTS[np.asarray(extras["foot_joint"])]
+    return RootEstimate(mirror_points(init.root_cam), init.code, extras)
 
 
 class TargetStats(BaseModel):
@@ -127,7 +139,7 @@ class RefinerModel:
     def refine(self, seq: Sequence, init: RootEstimate, batch_size: int | None = None,
                windowing: Windowing = "exact", device: str | torch.device = "cpu",
                bf16: bool = False, positions_per_batch: int = POSITIONS_PER_BATCH,
-               progress: Callable[[int, int], None] | None = None) -> RootEstimate:
+               progress: Callable[[int, int], None] | None = None, mirror: bool = False) -> RootEstimate:
         """Refined root of every valid player-frame of ``seq`` (invalid stays NaN with its code).
 
         All windows of all players are gathered into batches of about ``positions_per_batch``
@@ -136,7 +148,34 @@ class RefinerModel:
         ``init.extras`` may carry ``frame_offset`` and ``track_spans`` (streaming, see
         :meth:`windows`). ``progress(done, total)`` is called after each batch, with the share
         of windows done expressed in frames of the sequence (``T * done_windows // windows``).
+
+        ``mirror``: mirror test-time augmentation — the network also runs on the clip's mirror
+        image (:mod:`fieldsdk.core.mirror`, with the initial root mirrored, not recomputed)
+        and its answer, mirrored back, is averaged with the direct one: twice the network's
+        work, the same windows, so streaming still equals the whole-clip run.
         """
+        T, N = init.code.shape
+        valid = init.valid
+        if not mirror:
+            out = self._network_output(seq, init, batch_size, windowing, device, bf16, positions_per_batch, progress)
+        else:
+            halves = [None, None] if progress is None else [
+                lambda d, t: progress(d // 2, t), lambda d, t: progress((t + d) // 2, t)]
+            out = self._network_output(seq, init, batch_size, windowing, device, bf16, positions_per_batch,
+                                       halves[0])
+            back = self._network_output(mirror_sequence(seq), mirror_root_estimate(init), batch_size, windowing,
+                                        device, bf16, positions_per_batch, halves[1])
+            out = 0.5 * (out + mirror_points(back))
+        root = init.root_cam + out if self.spec.mode == "residual" else out
+        ok = valid & np.isfinite(root).all(-1)
+        code = combine(init.code, np.where(ok | ~valid, 0, int(Invalid.REFINER)).astype(np.uint8))
+        root = np.where((code == 0)[..., None], root, np.nan)
+        return RootEstimate(root, code, dict(init.extras))
+
+    def _network_output(self, seq: Sequence, init: RootEstimate, batch_size: int | None, windowing: Windowing,
+                        device: str | torch.device, bf16: bool, positions_per_batch: int,
+                        progress: Callable[[int, int], None] | None) -> np.ndarray:
+        """The de-normalised, overlap-averaged network output ``(T, N, 3)`` (NaN where no window saw a frame)."""
         T, N = init.code.shape
         valid = init.valid
         dev = torch.device(device)
@@ -171,11 +210,7 @@ class RefinerModel:
             mean = (acc / cnt[:, None]).cpu().numpy().reshape(T, N, 3)
             mean[(cnt == 0).cpu().numpy().reshape(T, N)] = np.nan
             out = self.denormalise(mean)
-        root = init.root_cam + out if self.spec.mode == "residual" else out
-        ok = valid & np.isfinite(root).all(-1)
-        code = combine(init.code, np.where(ok | ~valid, 0, int(Invalid.REFINER)).astype(np.uint8))
-        root = np.where((code == 0)[..., None], root, np.nan)
-        return RootEstimate(root, code, dict(init.extras))
+        return out
 
     def context_frames(self, windowing: Windowing = "exact") -> int:
         """Frames of context a chunk needs on each side for its inner frames to match a whole-clip run."""

@@ -37,6 +37,11 @@ class LearnedRefinerConfig(StageConfig):
         "exact: the paper's 41-frame windows at stride 8 (each frame in ~5 windows); stride: "
         "41-frame windows without overlap (~5x fewer FLOPs); full: the TCN (or MLP) over each "
         "track's whole span at once (~5x fewer FLOPs, more context; not for the transformer)"))
+    mirror: bool | Literal["auto"] = Field("auto", description=(
+        "mirror test-time augmentation: also run on the clip's mirror image (pitch reflected across "
+        "the halfway line, image flipped, left/right swapped) and average the two answers, at twice "
+        "the network's work; auto = on with the exact windowing, off with the fast ones (stride, "
+        "full) (docs/refiners.md)"))
     device: str = Field("cpu", description="torch device, e.g. cpu, cuda, cuda:1 ('cuda' needs a GPU build)")
     bf16: bool | Literal["auto"] = Field("auto", description=(
         "bfloat16 autocast for inference: auto = only where this CPU/GPU runs it faster "
@@ -99,10 +104,17 @@ class LearnedRefiner(Refiner):
 
         return resolve_bf16(self.config.bf16, self.config.device, training=False).enabled
 
+    @property
+    def mirror(self) -> bool:
+        """Whether the mirror pass runs (``mirror="auto"``: with the exact windowing only)."""
+        m = self.config.mirror
+        return self.config.windowing == "exact" if m == "auto" else bool(m)
+
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         c = self.config
         return self.model.refine(sequence, init, batch_size=c.batch_size, windowing=c.windowing,
-                                 device=c.device, bf16=self.bf16, progress=self.report_progress)
+                                 device=c.device, bf16=self.bf16, progress=self.report_progress,
+                                 mirror=self.mirror)
 
     def context_frames(self) -> int:
         """Frames of context a streamed chunk needs each side to equal a whole-clip run."""
@@ -118,7 +130,7 @@ class LearnedRefiner(Refiner):
         out = super().describe()
         m = self.model
         out.update(weights=m.metadata.get("path"), mode=m.spec.mode, trained_initializer=m.spec.initializer,
-                   parameters=m.num_parameters(), bf16=self.bf16)
+                   parameters=m.num_parameters(), bf16=self.bf16, mirror=self.mirror)
         return out
 
     @classmethod

@@ -96,3 +96,14 @@ class TestMirrorAugmentation:
         assert 0 < diff < 1.0                                        # two estimates of the same roots
         T = seq.num_frames                                           # one batch per pass here: half, then all
         assert calls[-2:] == [(T // 2, T), (T, T)]
+
+
+def test_benchmark_script_runs(tmp_path, capsys):
+    """benchmarks/bench_mirror.py stays runnable (two toy clips, the mlp; numbers not checked)."""
+    from bench_module import load_benchmark
+    from refiner_data import write_data_root
+
+    root = write_data_root(tmp_path / "data", sizes=(("test", 2),))
+    load_benchmark("bench_mirror").main(["mlp", str(root / "test")])
+    out = capsys.readouterr().out
+    assert "with mirror" in out and out.count(str(root / "test")) == 2          # alone and + rts

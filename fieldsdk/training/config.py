@@ -65,6 +65,9 @@ class DataConfig(_Strict):
         "clips of families, rigs or strengths no training root has (an out-of-family validation split); "
         "the training roots then need no val split"))
     frame_stride: int = Field(1, ge=1, description="use every k-th training window (thins the data)")
+    mirror: bool = Field(False, description=(
+        "add every training clip's mirror image (pitch reflected across the halfway line, camera with "
+        "it, image flipped, left/right swapped: fieldsdk.core.mirror) to the training split"))
     airborne_weight: float = Field(1.0, ge=1.0, description=(
         "sample training windows with an airborne frame (lowest true foot > 20 cm) this many times more "
         "often (1: uniform)"))

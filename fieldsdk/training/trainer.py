@@ -164,6 +164,15 @@ def _split_sequences(data_root: DataRoots, split: str, max_sequences: int | None
     return [s for r in data_roots(data_root) for s in load_split_sequences(r, split, max_sequences)]
 
 
+def mirrored_copy(seq):
+    """A training clip's mirror image (:mod:`fieldsdk.core.mirror`, ground truth included), named ``NAME-mirror``."""
+    from fieldsdk.core.mirror import mirror_sequence
+
+    m = mirror_sequence(seq)
+    m.name = f"{seq.name}-mirror"
+    return m
+
+
 def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
     """Train and val :class:`SplitData` and the statistics (from train only).
 
@@ -173,6 +182,8 @@ def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
     kw = dict(initializer=cfg.initializer, initializer_config=cfg.initializer_config, features=cfg.features,
               mode=cfg.mode, window=cfg.window, stride=cfg.stride, progress=progress)
     tr_seqs = _split_sequences(data_root, cfg.data.train, cfg.data.max_sequences)
+    if cfg.data.mirror:
+        tr_seqs = tr_seqs + [mirrored_copy(s) for s in tr_seqs]
     init = initial_model(cfg)
     stats = {} if init is None else {"feature_stats": init.spec.feature_stats, "target_stats": init.spec.target_stats}
     train, fstats, tstats = build_split(tr_seqs, window_stride=cfg.data.frame_stride, name="train", **stats, **kw)

@@ -117,3 +117,22 @@ def test_validation_on_other_roots_than_training(tmp_path):
     s = train(cfg, a, tmp_path / "run", progress=False, log=lambda m: None)
     assert np.isfinite(s["best_val_root_error_cm"])
     assert s["metrics"]["val_player_frames"] == va_v.description["player_frames"]
+
+
+def test_mirror_augmentation_adds_each_training_clip_mirrored(tmp_path):
+    """data.mirror: the train split holds every clip and its mirror image (same player-frames, the
+    residual targets' x mirrored), the val split is left as it is."""
+    root = write_data_root(tmp_path / "a")
+    plain = load_config("tcn", {**TINY, "optim.epochs": 1})
+    both = load_config("tcn", {**TINY, "optim.epochs": 1, "data.mirror": True})
+    tr, va, _, _ = prepare_data(plain, root, progress=False)
+    trm, vam, _, _ = prepare_data(both, root, progress=False)
+    names = tr.description["sequences"]
+    assert trm.description["sequences"] == names + [f"{n}-mirror" for n in names]
+    assert trm.description["player_frames"] == 2 * tr.description["player_frames"]
+    assert vam.description["sequences"] == va.description["sequences"]
+    n = len(tr.arrays["x"])
+    m = tr.arrays["tgt_mask"]
+    flip = torch.tensor([-1.0, 1.0, 1.0])
+    for key in ("init", "gt_root"):                   # camera-axes roots: x mirrored, y and z the same
+        torch.testing.assert_close(trm.arrays[key][n:][m], tr.arrays[key][m] * flip, atol=1e-4, rtol=1e-4)

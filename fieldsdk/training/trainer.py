@@ -27,6 +27,7 @@ from fieldsdk.io.atomic import atomic_path
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model, load_tensors, save_model, save_tensors
 from fieldsdk.training.init_weights import narrow_features
+from fieldsdk.core.mirror import mirror_sequence
 from fieldsdk.training.config import TrainConfig
 from fieldsdk.refiners.precision import resolve_bf16
 from fieldsdk.training.dataset import SplitData, build_split, load_split_sequences
@@ -166,8 +167,6 @@ def _split_sequences(data_root: DataRoots, split: str, max_sequences: int | None
 
 def mirrored_copy(seq):
     """A training clip's mirror image (:mod:`fieldsdk.core.mirror`, ground truth included), named ``NAME-mirror``."""
-    from fieldsdk.core.mirror import mirror_sequence
-
     m = mirror_sequence(seq)
     m.name = f"{seq.name}-mirror"
     return m

@@ -66,14 +66,26 @@ def clip_paths(inputs: list[Path], pipeline: Pipeline) -> list[Path]:
 
 
 def plan_jobs(pipeline: Pipeline, inputs: list[Path], out: Path, fmt: str = "npz",
-              sequences: list[str] | None = None) -> list[Job]:
-    """One job per sequence of every clip, writing ``out/{sequence}{suffix}`` (names must be unique)."""
+              sequences: list[str] | None = None,
+              unreadable: list[dict[str, Any]] | None = None) -> list[Job]:
+    """One job per sequence of every clip, writing ``out/{sequence}{suffix}`` (names must be unique).
+
+    ``unreadable``: where given, a clip whose sequence names cannot be read (a broken
+    video.json, ...) is appended to it as ``{"sequence": clip path, "target": None, "error":
+    message}`` and the others are planned (``--keep-going``); otherwise its error is raised.
+    """
     if fmt not in ("npz", "json"):
         raise InputError(f"format {fmt} is written per sequence only as npz or json", field="format")
     suffix = outputs.SUFFIX[fmt]
     jobs, seen = [], {}
     for clip in clip_paths(inputs, pipeline):
-        names = pipeline.sequence_names(clip)
+        try:
+            names = pipeline.sequence_names(clip)
+        except FieldsdkError as exc:
+            if unreadable is None:
+                raise
+            unreadable.append({"sequence": str(clip), "target": None, "error": str(exc)})
+            continue
         for name in names if not sequences else [n for n in names if n in sequences]:
             if name in seen:
                 raise InputError(f"sequence '{name}' is in two clips ({seen[name]} and {clip}); "

@@ -184,6 +184,23 @@ def test_keep_going_reports_a_bad_sequence_and_runs_the_others(runner, fifa_dir,
     one_line_error(res, "--keep-going", "fifa-submission")
 
 
+def test_keep_going_skips_a_clip_whose_names_cannot_be_read(runner, tmp_path):
+    """A folder of video.json files, one of them garbage: without -k nothing runs; with -k the
+    good clip is written and the broken file is named with its reason."""
+    d = tmp_path / "clips"
+    d.mkdir()
+    write_video_json(toy_sequence(frames=6, players=2, seed=0, name="good"), d / "good.video.json")
+    (d / "broken.video.json").write_text("garbage")
+    res = runner.invoke(cli, ["run", str(d), "-o", str(tmp_path / "a"), "--smoother", "none"])
+    one_line_error(res, "broken.video.json", "malformed JSON")
+    assert not (tmp_path / "a").exists()
+    res = runner.invoke(cli, ["run", str(d), "-o", str(tmp_path / "b"), "-k", "--smoother", "none"])
+    assert res.exit_code == 1 and [p.name for p in (tmp_path / "b").iterdir()] == ["good.npz"]
+    failed = [ln for ln in res.stderr.splitlines() if ln.startswith("Failed:")]
+    assert len(failed) == 1 and "broken.video.json" in failed[0] and "malformed JSON" in failed[0]
+    one_line_error(res, "1 of 2 sequences failed", "broken.video.json")
+
+
 class SlowRefiner(Refiner):
     """Test refiner that reports progress per chunk of frames."""
 

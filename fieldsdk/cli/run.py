@@ -126,9 +126,11 @@ def build_pipeline(stage_args: dict, calibration: Path | None, strict: bool = Fa
     return Pipeline(calibration_path=calibration, strict=strict, **fields)
 
 
-def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | None, fmt: str):
+def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | None, fmt: str,
+          unreadable: list | None = None):
     """The jobs of a run: one clip keeps ``output_targets``'s naming, several (or a folder of clips) write
-    ``OUT/{sequence}.npz``."""
+    ``OUT/{sequence}.npz``; ``unreadable`` collects the clips of a folder whose names cannot be read
+    (``--keep-going``)."""
     from fieldsdk.batch import Job, plan_jobs
 
     if len(data) == 1:
@@ -143,7 +145,8 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
             return [Job(str(data[0]), n, str(t)) for n, t in zip(names, output_targets(names, out, fmt))]
     if out is not None and out.suffix:
         raise InputError("several clips need an output directory, not a file", file=str(out))
-    return plan_jobs(pipe, list(data), out or Path("poses"), fmt, sequences=list(sequence) or None)
+    return plan_jobs(pipe, list(data), out or Path("poses"), fmt, sequences=list(sequence) or None,
+                     unreadable=unreadable)
 
 
 @click.command()
@@ -199,9 +202,13 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
                                  "of all of them (all or nothing)", field="format")
             _run_submission(pipe, data, sequence, out, quiet)
             return
-        jobs = _jobs(pipe, data, sequence, out, fmt)
+        failed: list[dict] = []
+        jobs = _jobs(pipe, data, sequence, out, fmt, failed if keep_going else None)
+        unreadable = len(failed)                 # clips of a folder whose sequences could not be listed
+        for f in failed:
+            click.echo(f"Failed: {f['sequence']}: {f['error']}", err=True)
         progress = _Progress([j.sequence for j in jobs], quiet)
-        lines, failed = [], []
+        lines = []
         try:
             for done in run_jobs(pipe, jobs, executor=executor, ray_address=ray_address, resume=resume,
                                  chunk=chunk_frames, progress=progress.stage_progress, keep_going=keep_going):
@@ -223,7 +230,7 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         if written:
             click.echo(f"wrote {', '.join(written)}")
     if failed:
-        raise InputError(f"{len(failed)} of {len(jobs)} sequences failed ("
+        raise InputError(f"{len(failed)} of {len(jobs) + unreadable} sequences failed ("
                          + ", ".join(f["sequence"] for f in failed)
                          + "); each is named above with its reason; fix them and re-run with --resume")
 

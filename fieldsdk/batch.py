@@ -15,13 +15,14 @@ its config, so results equal the serial run's.
 
 from __future__ import annotations
 
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.errors import FieldsdkError, InputError
+from fieldsdk.core.errors import FieldsdkError, InputError, SlowModeWarning
 from fieldsdk.core.values import strict_values
 from fieldsdk.io import outputs
 from fieldsdk.pipeline import Pipeline
@@ -142,6 +143,7 @@ def _run_job(spec: dict[str, Any], job: Job, chunk: int, progress: ProgressCallb
     try:
         if streamable and target.suffix == ".npz":
             T = source.num_frames(data, job.sequence)
+            _hint_fast_mode(pipe, job.sequence, T)
 
             def read(frames: slice) -> Sequence:
                 with strict_values(pipe.strict):
@@ -158,6 +160,23 @@ def _run_job(spec: dict[str, Any], job: Job, chunk: int, progress: ProgressCallb
         raise InputError(f"could not write output ({exc.strerror or exc})", file=str(exc.filename or target)) from None
     return {"sequence": job.sequence, "target": str(target), "streamed": streamable and target.suffix == ".npz",
             "line": done.format_summary(), "summary": done.summary()}
+
+
+#: frames above which a sequence run in the accuracy-first default gets a :class:`SlowModeWarning`
+#: (10 minutes of 50 fps broadcast)
+LONG_SEQUENCE_FRAMES = 30_000
+
+
+def _hint_fast_mode(pipe: Pipeline, name: str, frames: int) -> None:
+    """Warn once per long sequence that the exact windows + mirror pass are the slow default."""
+    stage = pipe.refiner_stage
+    if frames <= LONG_SEQUENCE_FRAMES or not getattr(stage, "mirror", False):
+        return
+    warnings.warn(SlowModeWarning(
+        f"sequence '{name}' has {frames:,} frames: the default refiner settings (exact 41/8 windows and the "
+        "mirror pass, the most accurate) run the network ~10x as long as the fast mode; on one CPU core a "
+        "90-minute match takes ~40 min of network this way, ~8 min end to end with --refiner-opt "
+        "windowing=full (docs/performance.md)"), stacklevel=2)
 
 
 def run_jobs(pipeline: Pipeline, jobs: list[Job], *, executor: str = "serial", ray_address: str | None = None,

@@ -112,3 +112,21 @@ def test_keep_going_yields_the_error_and_runs_the_rest(tmp_path, clips):
         assert set(done) == {"a1", "a2", "b1", "c1"}
         assert "a2.npy" in done["a2"]["error"] and "error" not in done["a1"]
         assert sorted(p.name for p in out.iterdir()) == ["a1.npz", "b1.npz", "c1.npz"]
+
+
+def test_a_long_sequence_in_the_slow_default_gets_a_hint(tmp_path, clips, monkeypatch):
+    """Past batch.LONG_SEQUENCE_FRAMES, a streamed sequence run with the exact windows and the mirror
+    pass warns once that the fast mode exists; the fast mode itself does not."""
+    import warnings
+    from fieldsdk import batch
+    from fieldsdk.core.errors import SlowModeWarning
+
+    monkeypatch.setattr(batch, "LONG_SEQUENCE_FRAMES", 50)
+    for config, expect in (({}, 2), ({"windowing": "full"}, 0)):      # a1 (80 frames) and b1 (70) are long here
+        pipe = Pipeline(refiner="mlp", refiner_config=config, smoother="none")
+        jobs = [j for j in plan_jobs(pipe, [clips], tmp_path / f"out{expect}") if j.sequence != "a2"]
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            list(run_jobs(pipe, jobs, chunk=30))
+        hints = [w for w in seen if issubclass(w.category, SlowModeWarning)]
+        assert len(hints) == expect and all("windowing=full" in str(w.message) for w in hints)

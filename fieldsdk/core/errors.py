@@ -80,6 +80,11 @@ class InitializerMismatchWarning(UserWarning):
     """
 
 
+class SlowModeWarning(UserWarning):
+    """A match-length sequence runs through the accuracy-first default (the exact windows and the
+    mirror pass): correct, but several times slower than the fast mode (``-R windowing=full``)."""
+
+
 # -- numpy files: fieldsdk reads them with allow_pickle=False and never loads pickles; numpy's
 # own message for an object array suggests loading it "unsafely", which fieldsdk never repeats
 #: what fieldsdk says about an array of Python objects

@@ -21,6 +21,7 @@ from torch import nn
 
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.mirror import MIRROR_JOINTS, mirror_points, mirror_sequence
+from fieldsdk.initializers.ray_ground import ray_ground_sequence
 from fieldsdk.refiners.features import FeatureConfig, FeatureStats, sequence_features
 from fieldsdk.refiners.nets import build_net, count_parameters
 from fieldsdk.stages import RootEstimate
@@ -156,6 +157,13 @@ class RefinerModel:
         """
         T, N = init.code.shape
         valid = init.valid
+        if mirror and self.spec.features.ground and "ground_cam" not in init.extras:
+            # the mirror pass must see the mirror of this clip's ground hits (what the direct pass
+            # computes), not hits recomputed on the mirror image: where two feet tie for lowest,
+            # ray-ground picks the first, which differs between the two (a streamed chunk's
+            # initial root carries no extras)
+            init = RootEstimate(init.root_cam, init.code,
+                                dict(init.extras, ground_cam=ray_ground_sequence(seq).extras["ground_cam"]))
         if not mirror:
             out = self._network_output(seq, init, batch_size, windowing, device, bf16, positions_per_batch, progress)
         else:

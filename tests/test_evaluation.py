@@ -10,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from fieldsdk.cli import cli
+from fieldsdk.core.errors import InputError
 from fieldsdk.core.validity import Invalid
 from fieldsdk.evaluation import evaluator as ev
 from fieldsdk.evaluation import tables
@@ -195,3 +196,30 @@ def test_evaluate_errors_are_one_line(tmp_path):
     out = runner.invoke(cli, ["evaluate", str(data), "--pred", str(tmp_path / "b.npz")])
     assert out.exit_code == 1 and "no prediction for sequence 'a'" in out.output
     assert len(out.output.strip().splitlines()) == 1
+
+
+class TestModelRow:
+    def test_parse_label_refiner_weights_and_options(self):
+        from fieldsdk.evaluation.study import ModelRow
+
+        assert ModelRow.parse("tcn") == ModelRow("tcn", "tcn")
+        assert ModelRow.parse("paper=tcn:paper") == ModelRow("paper", "tcn", "paper")
+        row = ModelRow.parse("fast=tcn:w.safetensors@windowing=full,mirror=false,batch_size=64")
+        assert (row.label, row.refiner, row.weights) == ("fast", "tcn", "w.safetensors")
+        assert row.config({"mirror": True, "device": "cpu"}) == {
+            "mirror": False, "device": "cpu", "windowing": "full", "batch_size": 64, "weights": "w.safetensors"}
+        assert ModelRow.parse("tcn@mirror=true").label == "tcn"
+        assert ModelRow.parse("none").config({"mirror": True}) == {}
+        with pytest.raises(InputError, match="expected KEY=VALUE after '@'"):
+            ModelRow.parse("tcn@mirror")
+
+    def test_two_settings_of_one_refiner_compared_paired_in_one_call(self, tmp_path):
+        """`fieldsdk evaluate -r tcn -r plain=tcn@mirror=false`: both rows, a paired difference."""
+        data = write_video_json(toy_sequence(frames=45, players=3, seed=2, name="a"), tmp_path / "a.video.json")
+        out = CliRunner().invoke(cli, ["evaluate", str(data), "-r", "tcn", "-r", "plain=tcn@mirror=false",
+                                       "--format", "json", "--n-boot", "20", "-q"])
+        assert out.exit_code == 0, out.output
+        doc = json.loads(out.output)
+        assert [m["label"] for m in doc["methods"]] == ["tcn", "plain"] and len(doc["differences"]) == 1
+        a, b = (m["metrics"]["root"]["estimate"] for m in doc["methods"])
+        assert a != b

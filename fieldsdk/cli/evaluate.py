@@ -13,8 +13,9 @@ from fieldsdk.cli.common import parse_key_values
 @click.argument("data", type=click.Path(exists=True, path_type=Path))
 @click.option("--pred", "preds", multiple=True, type=click.Path(exists=True, path_type=Path),
               help="a result file of `fieldsdk run`, or a directory of them (repeatable)")
-@click.option("--refiner", "-r", "refiners", multiple=True, metavar="[LABEL=]REFINER[:WEIGHTS]",
-              help="run the pipeline with this refiner plugin ('none': geometry only; repeatable)")
+@click.option("--refiner", "-r", "refiners", multiple=True, metavar="[LABEL=]REFINER[:WEIGHTS][@KEY=VALUE,...]",
+              help="run the pipeline with this refiner plugin ('none': geometry only; repeatable); after @, "
+                   "this row's own refiner options, e.g. -r tcn -r fast=tcn@windowing=full")
 @click.option("--initializer", "-i", default="ray-ground", show_default=True, help="initializer plugin of --refiner rows")
 @click.option("--initializer-opt", "-I", multiple=True, metavar="KEY=VALUE", help="initializer config")
 @click.option("--refiner-opt", "-R", multiple=True, metavar="KEY=VALUE", help="config of every learned --refiner")

@@ -238,7 +238,8 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
     """Evaluate result files and/or pipeline rows on ``data`` and compare them to the first.
 
     ``rows`` are :class:`fieldsdk.evaluation.study.ModelRow` (label, refiner plugin, optional
-    weights); ``refiner_config`` applies to every learned row (weights from the row win).
+    weights and options); ``refiner_config`` applies to every learned row (the row's own
+    options and weights win).
     The report's ``roles`` name the MLP row and the temporal rows for the regime breakdown.
     """
     seqs = load_sequences(data, sequences)
@@ -247,11 +248,8 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
     for p in predictions:
         methods.append(evaluate_predictions(seqs, p, label=str(p), progress=progress))
     for row in rows:
-        cfg = dict(refiner_config or {}) if row.refiner != "none" else {}
-        if row.weights:
-            cfg["weights"] = row.weights
         pipe = Pipeline(initializer=initializer, initializer_config=initializer_config or {},
-                        refiner=row.refiner, refiner_config=cfg)
+                        refiner=row.refiner, refiner_config=row.config(refiner_config))
         methods.append(evaluate_pipeline(seqs, pipe, label=row.label, progress=progress))
         if row.refiner == "mlp" and roles["reference"] is None:
             roles["reference"] = row.label

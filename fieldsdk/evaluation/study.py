@@ -12,6 +12,7 @@ anchor -> world), so the numbers are what a user gets. Per model:
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ from tqdm.auto import tqdm
 
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
+from fieldsdk.core.errors import InputError
 from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.evaluation.metrics import evaluate
 from fieldsdk.pipeline import Pipeline
@@ -31,20 +33,42 @@ from fieldsdk.result import Result
 
 @dataclass(frozen=True)
 class ModelRow:
-    """One row of the study: a label, a refiner plugin and optional weights."""
+    """One row of the study: a label, a refiner plugin, optional weights and refiner options."""
 
     label: str
     refiner: str
     weights: str | None = None
+    #: ``(key, value)`` refiner config of this row alone (on top of any config for every row)
+    options: tuple[tuple[str, Any], ...] = ()
 
     @classmethod
     def parse(cls, text: str) -> "ModelRow":
-        """``LABEL=REFINER[:WEIGHTS]`` or just ``REFINER``."""
-        label, _, rest = text.partition("=")
+        """``[LABEL=]REFINER[:WEIGHTS][@KEY=VALUE[,KEY=VALUE...]]``, e.g. ``tcn``, ``paper=tcn:paper``,
+        ``fast=tcn@windowing=full,mirror=false``. A VALUE is JSON where it parses as JSON, else text."""
+        main, at, opts = text.partition("@")
+        label, _, rest = main.partition("=")
         if not rest:
             rest = label
         refiner, _, weights = rest.partition(":")
-        return cls(label, refiner, weights or None)
+        options = []
+        for pair in opts.split(",") if at else ():
+            key, sep, value = pair.partition("=")
+            if not sep or not key:
+                raise InputError(f"'{text}': expected KEY=VALUE after '@', got '{pair}' "
+                                 "(e.g. fast=tcn@windowing=full,mirror=false)", field="refiner")
+            try:
+                options.append((key, json.loads(value)))
+            except json.JSONDecodeError:
+                options.append((key, value))
+        return cls(label, refiner, weights or None, tuple(options))
+
+    def config(self, common: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The refiner config of this row: ``common`` (learned rows only), then its options and weights."""
+        cfg = dict(common or {}) if self.refiner != "none" else {}
+        cfg.update(self.options)
+        if self.weights:
+            cfg["weights"] = self.weights
+        return cfg
 
 
 DEFAULT_ROWS = (ModelRow("geometry only", "none"), ModelRow("mlp", "mlp"), ModelRow("tcn", "tcn"),
@@ -74,8 +98,7 @@ def run_study(data: str | Path, rows=DEFAULT_ROWS, *, initializer: str = "ray-gr
     seqs = [read_sequence(data, n) for n in names]
     out = []
     for row in rows:
-        cfg = {"weights": row.weights} if row.weights else {}
-        pipe = Pipeline(initializer=initializer, refiner=row.refiner, refiner_config=cfg, smoother=smoother)
+        pipe = Pipeline(initializer=initializer, refiner=row.refiner, refiner_config=row.config(), smoother=smoother)
         preds, gts, rep = [], [], []
         t0 = time.perf_counter()
         frames = 0

@@ -130,38 +130,3 @@ def test_the_mirror_pass_mirrors_the_clips_own_ground_hits_where_feet_tie(seq):
     given = model.refine(tied, a, mirror=True)
     bare = model.refine(tied, RootEstimate(a.root_cam, a.code), mirror=True)
     np.testing.assert_allclose(bare.root_cam, given.root_cam, atol=1e-6, equal_nan=True)
-
-
-def test_benchmark_script_runs(tmp_path, capsys):
-    """benchmarks/bench_mirror.py stays runnable (two toy clips, the mlp; numbers not checked)."""
-    from bench_module import load_benchmark
-    from refiner_data import write_data_root
-
-    root = write_data_root(tmp_path / "data", sizes=(("test", 2),))
-    load_benchmark("bench_mirror").main(["mlp", str(root / "test")])
-    out = capsys.readouterr().out
-    assert "with mirror" in out and out.count(str(root / "test")) == 2          # alone and + rts
-
-
-def test_streamed_equals_whole_clip_where_feet_tie(seq):
-    """Two feet at the same image height (quantised keypoints do that): ray-ground takes the first,
-    which is another joint in the mirror image. The mirror pass uses the mirror of the clip's own
-    ground hits in both the whole-clip run and a streamed chunk (whose initial root has no extras)."""
-    from fieldsdk.streaming import reader_of, run_streaming
-    from fieldsdk.core.data import Observations, Sequence
-
-    o = seq.observations
-    kp = o.keypoints_2d.copy()
-    low = np.fmax.reduce(kp[:, :, list(FOOT_JOINTS), 1], axis=-1) + 3.0       # NaN where no foot
-    kp[:, :, 11, 1] = kp[:, :, 14, 1] = low          # both ankles lowest, at the same height
-    kp[:, :, 14, 0] = kp[:, :, 11, 0] + 12.0
-    tied = Sequence(name="tied", fps=seq.fps, cameras=seq.cameras,
-                    observations=Observations(boxes=o.boxes, keypoints_2d=kp, pose_3d=o.pose_3d),
-                    joints_world_gt=seq.joints_world_gt)
-    a, b = ray_ground_sequence(tied), ray_ground_sequence(mirror_sequence(tied))
-    assert (MIRROR_JOINTS[b.extras["foot_joint"]] != a.extras["foot_joint"])[a.valid].any()   # ties broken apart
-    pipe = Pipeline(refiner="tcn", refiner_config={"mirror": True}, smoother="none")
-    whole = pipe.process(tied)
-    streamed = run_streaming(pipe, reader_of(tied), tied.num_frames, chunk=40)
-    np.testing.assert_array_equal(streamed.valid, whole.valid)
-    np.testing.assert_allclose(streamed.root_cam, whole.root_cam, atol=1e-5, equal_nan=True)

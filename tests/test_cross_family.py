@@ -93,6 +93,12 @@ def test_model_specs():
         parse_model("x=tcn:nonsense")
     with pytest.raises(InputError, match="geometry-only row"):
         parse_model("geometry=tcn")
+    m = parse_model("plain paper=tcn:paper@mirror=false,windowing=full")
+    assert (m.label, m.refiner, m.config) == ("plain paper", "tcn",
+                                              {"mirror": False, "windowing": "full", "variant": "paper"})
+    assert parse_model("tcn@mirror=false").config == {"mirror": False}
+    with pytest.raises(InputError, match="KEY=VALUE after '@'"):
+        parse_model("tcn@mirror")
 
 
 # -- intervals of two sets ------------------------------------------------------------------------

@@ -44,7 +44,7 @@ CROSS_FAMILY_ONLY = ("data", "protocol", "models", "smoothers", "train_config", 
 @click.option("--protocol", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="--cross-family: protocol TOML (training and held-out families, sets)  "
                    "[default: docs/accuracy.md's]")
-@click.option("--model", "models", multiple=True, metavar="LABEL=REFINER[:WEIGHTS]",
+@click.option("--model", "models", multiple=True, metavar="LABEL=REFINER[:WEIGHTS][@KEY=VALUE,...]",
               help="--cross-family: evaluate this refiner (WEIGHTS: a file or a shipped variant, e.g. tcn:paper) "
                    "instead of training one (repeatable)")
 @click.option("--smoother", "smoothers", multiple=True, metavar="NAME",

@@ -35,6 +35,7 @@ from fieldsdk.evaluation.paired import Errors, player_frame_errors
 from fieldsdk.evaluation.paper_study import git_commit
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.refiners.weights import load_model, shipped_variants
+from fieldsdk.evaluation.study import ModelRow
 from fieldsdk.synth.config import SynthConfig
 from fieldsdk.synth.dataset import generate_dataset
 from fieldsdk.training import load_config
@@ -56,7 +57,10 @@ class Model:
 
 
 def parse_model(text: str) -> Model:
-    """``LABEL=REFINER[:WEIGHTS]`` (or ``REFINER[:WEIGHTS]``); WEIGHTS is a file or a shipped variant name."""
+    """``LABEL=REFINER[:WEIGHTS][@KEY=VALUE,...]`` (or ``REFINER[:WEIGHTS]``); WEIGHTS is a file or a
+    shipped variant name; after ``@``, this row's refiner options (as ``fieldsdk evaluate -r``)."""
+    options = dict(ModelRow.parse(text).options)
+    text_options, text = text, text.partition("@")[0]
     label, eq, rest = text.partition("=")
     spec = rest if eq else label
     name, _, weights = spec.partition(":")
@@ -67,13 +71,13 @@ def parse_model(text: str) -> Model:
     if label == GEOMETRY:
         raise InputError(f"'{GEOMETRY}' is the geometry-only row; name the model otherwise", field="--model")
     if not weights:
-        return Model(label, name)
+        return Model(label, name, options)
     if Path(weights).is_file():
-        return Model(label, name, {"weights": str(Path(weights).resolve())})
+        return Model(label, name, {**options, "weights": str(Path(weights).resolve())})
     if weights in shipped_variants(name):
-        return Model(label, name, {"variant": weights})
+        return Model(label, name, {**options, "variant": weights})
     known = ", ".join(shipped_variants(name)) or "none"
-    raise InputError(f"'{text}': {weights} is neither a weights file nor a shipped variant of {name} "
+    raise InputError(f"'{text_options}': {weights} is neither a weights file nor a shipped variant of {name} "
                      f"(shipped variants: {known})", field="--model")
 
 

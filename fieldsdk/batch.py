@@ -8,8 +8,8 @@ processed in chunks of frames (:mod:`fieldsdk.streaming`), so a 90-minute match 
 chunk's memory; others are processed whole. ``resume=True`` skips jobs whose output is
 already a complete result file. ``keep_going=True`` reports a sequence whose input is bad
 (its summary holds ``error``: the one-line message) and goes on with the others, as
-``make -k`` does: in an archive one broken clip need not stop a night's run. ``executor="ray"`` sends each job to a Ray task (a local
-Ray by default, or the cluster at ``ray_address``); every task rebuilds the pipeline from
+``make -k`` does: in an archive one broken clip need not stop a night's run.
+``executor="ray"`` sends each job to a Ray task (a local Ray by default, or the cluster at ``ray_address``); every task rebuilds the pipeline from
 its config, so results equal the serial run's.
 """
 

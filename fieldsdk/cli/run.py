@@ -206,7 +206,7 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         jobs = _jobs(pipe, data, sequence, out, fmt, failed if keep_going else None)
         unreadable = len(failed)                 # clips of a folder whose sequences could not be listed
         for f in failed:
-            click.echo(f"Failed: {f['sequence']}: {f['error']}", err=True)
+            _report_failure(f)
         progress = _Progress([j.sequence for j in jobs], quiet)
         lines = []
         try:
@@ -214,7 +214,7 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
                                  chunk=chunk_frames, progress=progress.stage_progress, keep_going=keep_going):
                 if "error" in done:
                     failed.append(done)
-                    tqdm.write(f"Failed: {done['sequence']}: {done['error']}", file=sys.stderr)
+                    _report_failure(done)
                 else:
                     lines.append(f"{done['sequence']}: already written (--resume)" if done.get("skipped")
                                  else done["line"])
@@ -223,7 +223,8 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
                 progress.seqs.update(1)
         finally:
             progress.close()
-    written = [j.target for j in jobs if j.sequence not in {f["sequence"] for f in failed}]
+    failed_names = {f["sequence"] for f in failed}
+    written = [j.target for j in jobs if j.sequence not in failed_names]
     if not quiet:
         for line in lines:
             click.echo(line)
@@ -233,6 +234,11 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         raise InputError(f"{len(failed)} of {len(jobs) + unreadable} sequences failed ("
                          + ", ".join(f["sequence"] for f in failed)
                          + "); each is named above with its reason; fix them and re-run with --resume")
+
+
+def _report_failure(summary: dict) -> None:
+    """``Failed: NAME: reason`` on stderr, on a line of its own below any progress bar (``--keep-going``)."""
+    tqdm.write(f"Failed: {summary['sequence']}: {summary['error']}", file=sys.stderr)
 
 
 def _run_submission(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | None, quiet: bool) -> None:

@@ -65,9 +65,10 @@ def mirror_sequence(seq: Sequence) -> Sequence:
     """The whole clip mirrored (cameras, observations, pitch points, ground truth); not re-validated."""
     gt = None if seq.joints_world_gt is None else mirror_points(seq.joints_world_gt[:, :, MIRROR_JOINTS])
     pitch = None if seq.pitch_points is None else mirror_points(seq.pitch_points)
-    return Sequence.model_construct(name=seq.name, fps=seq.fps, cameras=mirror_cameras(seq.cameras),
-                    observations=mirror_observations(seq.observations, seq.cameras.K[:, 0, 2]),
-                    joints_world_gt=gt, pitch_points=pitch, player_ids=seq.player_ids, source=seq.source)
+    return Sequence.model_construct(
+        name=seq.name, fps=seq.fps, cameras=mirror_cameras(seq.cameras),
+        observations=mirror_observations(seq.observations, seq.cameras.K[:, 0, 2]),
+        joints_world_gt=gt, pitch_points=pitch, player_ids=seq.player_ids, source=seq.source)
 
 
 __all__ = ["MIRROR_JOINTS", "FLIP_X", "mirror_points", "mirror_cameras", "mirror_observations",

@@ -160,8 +160,8 @@ class RefinerModel:
         if mirror and self.spec.features.ground and "ground_cam" not in init.extras:
             # the mirror pass must see the mirror of this clip's ground hits (what the direct pass
             # computes), not hits recomputed on the mirror image: where two feet tie for lowest,
-            # ray-ground picks the first, which differs between the two (a streamed chunk's
-            # initial root carries no extras)
+            # ray-ground picks the first, which differs between the two (an initializer other
+            # than ray-ground passes no hits)
             init = RootEstimate(init.root_cam, init.code,
                                 dict(init.extras, ground_cam=ray_ground_sequence(seq).extras["ground_cam"]))
         if not mirror:

@@ -60,8 +60,8 @@ def parse_model(text: str) -> Model:
     """``LABEL=REFINER[:WEIGHTS][@KEY=VALUE,...]`` (or ``REFINER[:WEIGHTS]``); WEIGHTS is a file or a
     shipped variant name; after ``@``, this row's refiner options (as ``fieldsdk evaluate -r``)."""
     options = dict(ModelRow.parse(text).options)
-    text_options, text = text, text.partition("@")[0]
-    label, eq, rest = text.partition("=")
+    spec_text = text.partition("@")[0]
+    label, eq, rest = spec_text.partition("=")
     spec = rest if eq else label
     name, _, weights = spec.partition(":")
     label, name = label.strip(), name.strip()
@@ -77,7 +77,7 @@ def parse_model(text: str) -> Model:
     if weights in shipped_variants(name):
         return Model(label, name, {**options, "variant": weights})
     known = ", ".join(shipped_variants(name)) or "none"
-    raise InputError(f"'{text_options}': {weights} is neither a weights file nor a shipped variant of {name} "
+    raise InputError(f"'{text}': {weights} is neither a weights file nor a shipped variant of {name} "
                      f"(shipped variants: {known})", field="--model")
 
 

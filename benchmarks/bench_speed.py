@@ -223,13 +223,18 @@ def main(argv: list[str] | None = None) -> list[dict]:
         x_all = torch.from_numpy(model.features(clip, init)).reshape(T * N, -1)
         for mode in modes:
             t, _ = best_of(repeat, lambda: model.refine(clip, init, windowing=mode))
-            win, extent = model.windows(init.valid, mode)
-            flat = torch.from_numpy(win.frames * N + win.player[:, None])
-            vm = torch.from_numpy(init.valid.reshape(-1))[flat]
-            ext = None if extent is None else torch.from_numpy(extent)
-            if ext is not None:
-                vm = vm & ext
-            step = max(1, 16384 // flat.shape[1])
+            if model.frame_wise:                 # one row of every valid player-frame, whatever the windowing
+                flat = torch.from_numpy(np.flatnonzero(init.valid.reshape(-1)))[None]
+                vm, ext = torch.ones(flat.shape, dtype=torch.bool), None
+                step = 1
+            else:
+                win, extent = model.windows(init.valid, mode)
+                flat = torch.from_numpy(win.frames * N + win.player[:, None])
+                vm = torch.from_numpy(init.valid.reshape(-1))[flat]
+                ext = None if extent is None else torch.from_numpy(extent)
+                if ext is not None:
+                    vm = vm & ext
+                step = max(1, 16384 // flat.shape[1])
             flops = sum(count_flops(model.net, x_all[flat[i:i + step]], vm[i:i + step],
                                     None if ext is None else ext[i:i + step])
                         for i in range(0, len(flat), step)) if not args.quick or arch == "tcn" else 0
@@ -248,6 +253,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 f"{pf / t_net:,.0f} player-frames/s = {pf / t_net / 22:,.0f} video frames/s",
                 f"{fpf / 1e6:.2f} MFLOP/player-frame, {flops / t_net / 1e9:.1f} GFLOP/s = "
                 f"{100 * flops / t_net / peak:.0f} % of peak")
+            if mode == "exact" and model.frame_wise:     # the windowed path a frame-wise net skips
+                model.net.frame_wise = False
+                t_w, _ = best_of(repeat, lambda: model.refine(clip, init, windowing=mode))
+                del model.net.frame_wise
+                row(f"{arch} exact, windowed path (before it ran frame-wise)",
+                    f"{pf / t_w:,.0f} player-frames/s = {pf / t_w / 22:,.0f} video frames/s",
+                    f"frame-wise is {t_w / t:.2f} x faster, the same roots")
             if mode == "exact":                  # what --refiner-opt mirror=auto runs with exact windows
                 t_m, _ = best_of(repeat, lambda: model.refine(clip, init, windowing=mode, mirror=True))
                 row(f"{arch} exact + mirror (the default): refine",

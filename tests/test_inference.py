@@ -91,9 +91,19 @@ def test_batched_engine_equals_the_per_window_path(clip, arch):
 def test_frame_wise_mlp_gives_the_same_root_in_every_windowing(clip):
     seq, init = clip
     model = load_model(default_weights_path("mlp"))
+    assert model.frame_wise and model.context_frames("exact") == 0
     exact = model.refine(seq, init).root_cam
     for w in ("stride", "full"):
         np.testing.assert_allclose(model.refine(seq, init, windowing=w).root_cam, exact, atol=1e-5)
+    model.net.frame_wise = False                         # the windowed path it stands for
+    try:
+        for w in ("exact", "stride", "full"):
+            windowed = model.refine(seq, init, windowing=w)
+            np.testing.assert_allclose(windowed.root_cam, exact, atol=1e-6, rtol=0)
+        assert model.context_frames("exact") == model.spec.window
+    finally:
+        del model.net.frame_wise
+    assert model.frame_wise
 
 
 def test_full_windowing_treats_each_track_on_its_own(clip):

@@ -136,6 +136,12 @@ class RefinerModel:
         ts = self.spec.target_stats
         return y * np.asarray(ts.std) + np.asarray(ts.mean)
 
+    @property
+    def frame_wise(self) -> bool:
+        """True for a network whose output frame sees only its own input frame (the MLP): every
+        windowing then gives the same answer, and it runs once per valid player-frame."""
+        return bool(getattr(self.net, "frame_wise", False))
+
     # -- the whole step -----------------------------------------------------------------
     def refine(self, seq: Sequence, init: RootEstimate, batch_size: int | None = None,
                windowing: Windowing = "exact", device: str | torch.device = "cpu",
@@ -184,6 +190,9 @@ class RefinerModel:
                         device: str | torch.device, bf16: bool, positions_per_batch: int,
                         progress: Callable[[int, int], None] | None) -> np.ndarray:
         """The de-normalised, overlap-averaged network output ``(T, N, 3)`` (NaN where no window saw a frame)."""
+        if self.frame_wise:
+            step = batch_size * self.spec.window if batch_size else positions_per_batch
+            return self._frame_wise_output(seq, init, device, bf16, step, progress)
         T, N = init.code.shape
         valid = init.valid
         dev = torch.device(device)
@@ -220,8 +229,31 @@ class RefinerModel:
             out = self.denormalise(mean)
         return out
 
+    def _frame_wise_output(self, seq: Sequence, init: RootEstimate, device: str | torch.device, bf16: bool,
+                           positions_per_batch: int, progress: Callable[[int, int], None] | None) -> np.ndarray:
+        """:meth:`_network_output` of a frame-wise network: each valid player-frame once, in batches of
+        ``positions_per_batch`` (the windowed path's answer, which averages identical copies)."""
+        T, N = init.code.shape
+        out = np.full((T * N, 3), np.nan)
+        idx = np.flatnonzero(init.valid.reshape(-1))
+        if len(idx):
+            dev = torch.device(device)
+            x = torch.from_numpy(self.features(seq, init).reshape(T * N, -1)[idx]).to(dev)
+            ys = []
+            self.net.eval()
+            with torch.inference_mode(), torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+                for i in range(0, len(x), positions_per_batch):
+                    xi = x[i:i + positions_per_batch][None]
+                    ys.append(self.net(xi, torch.ones(xi.shape[:2], dtype=torch.bool, device=dev))[0].double())
+                    if progress is not None:
+                        progress(T * min(i + positions_per_batch, len(x)) // len(x), T)
+            out[idx] = self.denormalise(torch.cat(ys).cpu().numpy())
+        return out.reshape(T, N, 3)
+
     def context_frames(self, windowing: Windowing = "exact") -> int:
         """Frames of context a chunk needs on each side for its inner frames to match a whole-clip run."""
+        if self.frame_wise:
+            return 0
         if windowing == "full":
             return int(getattr(self.net, "receptive_half_width", 0))
         return self.spec.window

@@ -7,6 +7,11 @@ from torch import nn
 
 
 class MLPNet(nn.Module):
+    #: each output frame depends on its own input frame only: every windowing gives the same answer,
+    #: so :class:`~fieldsdk.refiners.model.RefinerModel` runs it once per valid player-frame
+    frame_wise = True
+    receptive_half_width = 0
+
     def __init__(self, in_features: int = 370, hidden: tuple[int, ...] = (256, 256, 128),
                  dropout: float = 0.1, out_features: int = 3) -> None:
         super().__init__()

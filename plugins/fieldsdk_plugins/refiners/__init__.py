@@ -41,7 +41,7 @@ class LearnedRefinerConfig(StageConfig):
         "mirror test-time augmentation: also run on the clip's mirror image (pitch reflected across "
         "the halfway line, image flipped, left/right swapped) and average the two answers, at twice "
         "the network's work; auto = on with the exact windowing, off with the fast ones (stride, "
-        "full) (docs/refiners.md)"))
+        "full), on for the frame-wise mlp whatever its windowing (docs/refiners.md)"))
     device: str = Field("cpu", description="torch device, e.g. cpu, cuda, cuda:1 ('cuda' needs a GPU build)")
     bf16: bool | Literal["auto"] = Field("auto", description=(
         "bfloat16 autocast for inference: auto = only where this CPU/GPU runs it faster "
@@ -106,9 +106,13 @@ class LearnedRefiner(Refiner):
 
     @property
     def mirror(self) -> bool:
-        """Whether the mirror pass runs (``mirror="auto"``: with the exact windowing only)."""
+        """Whether the mirror pass runs (``mirror="auto"``: with the exact windowing, and with any
+        windowing for a frame-wise network such as the MLP, which runs each frame once whatever the
+        windowing)."""
         m = self.config.mirror
-        return self.config.windowing == "exact" if m == "auto" else bool(m)
+        if m == "auto":
+            return self.config.windowing == "exact" or self.model.frame_wise
+        return bool(m)
 
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         c = self.config

@@ -14,7 +14,7 @@ from fieldsdk.core.errors import InputError
 from fieldsdk.evaluation.cross_family.study import ensure_dataset, parse_model
 from fieldsdk.evaluation.cross_family.protocol import (KINDS, Protocol, default_protocol, find_real_data,
                                                        load_protocol, validate_protocol)
-from fieldsdk.evaluation.cross_family.report import TARGETS
+from fieldsdk.evaluation.cross_family.report import MIN_AIRBORNE_PF, TARGETS
 from fieldsdk.evaluation.intervals import independent_difference, independent_ratio, ratio_of_means
 from fieldsdk.evaluation.paired import player_frame_errors
 
@@ -29,9 +29,22 @@ def test_default_protocol_is_the_documented_one():
         (["drift"], ["bone-bias"], ["real"], ["mocap"])
     seeds = {s.name: s.seed for s in p.sets}
     assert seeds == {"in-family": 8, "randomised": 12, "drift": 21, "bone-bias": 22, "padded": 23,
-                     "all held out + real rigs + mocap": 25}
+                     "all held out + real rigs + mocap": 25, "drift, jumps": 31, "bone-bias, jumps": 32,
+                     "all held out + real rigs + mocap, jumps": 35}
     assert p.reference.name == "in-family"
-    assert [s.name for s in p.sets if p.held_out_in(s)] == ["drift", "bone-bias", "all held out + real rigs + mocap"]
+    assert [s.name for s in p.sets if p.held_out_in(s)] == [
+        "drift", "bone-bias", "all held out + real rigs + mocap", "drift, jumps", "bone-bias, jumps",
+        "all held out + real rigs + mocap, jumps"]
+    jumps = {s.name: s.jump_rate_per_min for s in p.sets if s.jump_rate_per_min is not None}
+    assert jumps == {n: 4.0 for n in seeds if n.endswith(", jumps")}
+    for s in p.sets:                    # each airborne set repeats a held-out set's families
+        if s.jump_rate_per_min is not None:
+            twin = next(t for t in p.sets if t.name == s.name.removesuffix(", jumps"))
+            assert {k: s.family(k) for k in KINDS} == {k: twin.family(k) for k in KINDS}
+    cfg = p.synth_config({k: p.sets[0].family(k) for k in KINDS}, 60, find_real_data(None), 4.0)
+    assert cfg.players.jump_rate_per_min == 4.0
+    assert p.synth_config({k: p.sets[0].family(k) for k in KINDS}, 60, find_real_data(None)).players.jump_rate_per_min \
+        == 0.25
     assert p.training_families() == {"family2d": "randomise", "family3d": "randomise", "box": "randomise",
                                      "camera": "operator", "motion": "procedural"}
     assert p.training.seed == 31 and p.training.sequences == 96 and p.training.config == "tcn_finetune"
@@ -193,7 +206,13 @@ def test_quick_run_writes_the_report_and_skips_real_data_with_a_reason(quick_run
     out, output, doc = quick_run
     md = (out / "report.md").read_text()
     assert doc["simulated"] and "(simulator data)" in md
-    assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded"}
+    assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded", "drift, jumps",
+                                "bone-bias, jumps"}
+    assert set(doc["skipped"]) == {"all held out + real rigs + mocap", "all held out + real rigs + mocap, jumps"}
+    assert doc["sets"]["drift, jumps"]["jump_rate_per_min"] == 4.0 and doc["sets"]["drift"]["jump_rate_per_min"] is None
+    manifest = json.loads((out / "data" / "drift-jumps" / "synth_manifest.json").read_text())
+    assert manifest["config"]["players"]["jump_rate_per_min"] == 4.0
+    assert "4 jumps/player-min" in md
     why = doc["skipped"]["all held out + real rigs + mocap"]
     assert "no real FIFA camera files" in why and "no-shared-data" in why and "FIELDSDK_SHARED_DATA" in why
     assert "**skipped**" in md and "skipped" in output
@@ -207,7 +226,7 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     out, _, doc = quick_run
     md = (out / "report.md").read_text()
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
-    assert len(rows) == 5 * 2 * 2
+    assert len(rows) == 7 * 2 * 2
     table = _cells(md, "set | pipeline | root error cm")
     assert len(table) == len(rows)
     for cells in table:
@@ -238,7 +257,8 @@ def test_targets_follow_from_the_numbers(quick_run):
     out, _, doc = quick_run
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
     oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
-    assert oof == ["drift", "bone-bias"]
+    assert oof == ["drift", "bone-bias", "drift, jumps", "bone-bias, jumps"]
+    air_sets, oof = oof, ["drift", "bone-bias"]          # the jump sets serve the airborne target only
     pipe = "trained + rts"
     expect = {
         "oof_vs_geometry": all(rows[(n, pipe)]["ratio_geometry"]["estimate"] <= 0.30 for n in oof),
@@ -248,11 +268,18 @@ def test_targets_follow_from_the_numbers(quick_run):
             if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["set"] in oof),
         "in_family_cm": rows[("in-family", pipe)]["root_cm"]["estimate"] <= 8.0,
     }
-    air = [rows[(n, pipe)]["airborne_ratio"]["estimate"] for n in oof
-           if rows[(n, pipe)]["airborne_ratio"]["estimate"] is not None]
+    enough = [n for n in air_sets if rows[(n, pipe)]["airborne_ratio"]["estimate"] is not None
+              and rows[(n, pipe)]["airborne_player_frames"] >= MIN_AIRBORNE_PF]
+    air = [rows[(n, pipe)]["airborne_ratio"]["estimate"] for n in enough]
     expect["oof_airborne"] = all(a <= 1.5 for a in air) if air else None
     got = {t["target"]: t["reached"] for t in doc["targets"] if t["pipeline"] == pipe}
     assert got == expect and set(got) == set(TARGETS)
+    airborne = next(t for t in doc["targets"] if t["pipeline"] == pipe and t["target"] == "oof_airborne")
+    assert set(airborne["too_few"]) == set(air_sets) - set(enough)
+    for t in doc["targets"]:
+        assert set(t["measured"]) <= set(enough if t["target"] == "oof_airborne" else
+                                         oof if t["target"] != "in_family_cm" else ["in-family"])
+    assert all(airborne["too_few"][n] == rows[(n, pipe)]["airborne_player_frames"] for n in airborne["too_few"])
     md_rows = [c for c in _cells((out / "report.md").read_text(), "pipeline | target") if c[0] == pipe]
     assert len(md_rows) == len(TARGETS)
     for cells, t in zip(md_rows, [t for t in doc["targets"] if t["pipeline"] == pipe]):

@@ -58,6 +58,8 @@ RANDOMISE = "randomise"
 SHARED_DATA_ENV = "FIELDSDK_SHARED_DATA"
 CAMERAS_SUBDIR = Path("fifa-light-2026") / "cameras"
 MOTIONS_SUBDIR = Path("motions") / "deepmimic"
+#: jumps per player-minute of the default protocol's airborne sets (the simulator's default: 0.25)
+AIRBORNE_JUMP_RATE = 4.0
 HINT = f"pass --shared-data DIR or set {SHARED_DATA_ENV} to the real data directory"
 
 
@@ -115,6 +117,9 @@ class EvalSet(_Strict):
     motion: str | None = None
     sequences: int | None = Field(None, ge=1, description="clips (unset: the protocol's)")
     frames: int | None = Field(None, ge=2, description="frames per clip (unset: the protocol's)")
+    jump_rate_per_min: float | None = Field(None, ge=0, description=(
+        "jumps per player-minute (unset: the simulator's, 0.25); the airborne sets raise it so that the "
+        "airborne target rests on enough flights"))
 
     def family(self, kind: str) -> str:
         value = getattr(self, kind)
@@ -215,9 +220,12 @@ class Protocol(_Strict):
         return NoiseConfig(family2d=families["family2d"], family3d=families["family3d"], box=families["box"],
                            pool2d=self.train.family2d, pool3d=self.train.family3d, pool_box=self.train.box)
 
-    def synth_config(self, families: dict[str, str], frames: int, real: "RealData") -> SynthConfig:
+    def synth_config(self, families: dict[str, str], frames: int, real: "RealData",
+                     jump_rate_per_min: float | None = None) -> SynthConfig:
         """The complete simulator config of a data set with these families (real data paths resolved)."""
         cfg = SynthConfig(frames=frames, noise=self.noise(families))
+        if jump_rate_per_min is not None:
+            cfg.players.jump_rate_per_min = jump_rate_per_min
         if families["camera"] == "real":
             cfg.cameras_dir = real.require("cameras")
         if families["motion"] == "mocap":
@@ -250,6 +258,12 @@ def default_protocol() -> Protocol:
         EvalSet(name="padded", seed=23, box="padded"),
         EvalSet(name="all held out + real rigs + mocap", seed=25, family2d="drift", family3d="bone-bias",
                 box="padded", camera="real", motion="mocap"),
+        # the airborne sets: the held-out sets again with 16x the jumps (about 1,000 airborne
+        # player-frames each where the sets above have 19-137), for the airborne target
+        EvalSet(name="drift, jumps", seed=31, family2d="drift", jump_rate_per_min=AIRBORNE_JUMP_RATE),
+        EvalSet(name="bone-bias, jumps", seed=32, family3d="bone-bias", jump_rate_per_min=AIRBORNE_JUMP_RATE),
+        EvalSet(name="all held out + real rigs + mocap, jumps", seed=35, family2d="drift", family3d="bone-bias",
+                box="padded", camera="real", motion="mocap", jump_rate_per_min=AIRBORNE_JUMP_RATE),
     ])
 
 

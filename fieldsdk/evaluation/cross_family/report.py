@@ -34,6 +34,10 @@ TARGETS = {
     "oof_airborne": ("out-of-family airborne error ≤ 1.5 × grounded", 1.5),
     "in_family_cm": ("in-family root error ≤ 8 cm", 8.0),
 }
+#: the airborne target is read only on sets with at least this many airborne player-frames: with
+#: the simulator's 0.25 jumps per player-minute a 6-clip set has 19-137 of them, a handful of
+#: flights, and intervals such as [0.70, 2.57] that judge nothing (the airborne sets have ~1,000)
+MIN_AIRBORNE_PF = 300
 #: decimals of each target's measured numbers (cm: 1, ratios: 2)
 DIGITS = {"oof_vs_geometry": 2, "oof_vs_in_family": 2, "oof_vs_smoothed_geometry": 1, "oof_airborne": 2,
           "in_family_cm": 1}
@@ -72,6 +76,7 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
         oof = bool(sr.held_out)
         n, frames = p.size(sr.set)
         sets_doc[name] = {"families": sr.families, "held_out": sr.held_out, "out_of_family": oof, "seed": sr.set.seed,
+                          "jump_rate_per_min": sr.set.jump_rate_per_min,
                           "sequences": n, "frames": frames, "dir": str(sr.dir), "reused": sr.reused,
                           "player_frames": int(np.isfinite(geo.root).sum()),
                           "airborne_player_frames": int((np.isfinite(geo.root) & geo.airborne).sum())}
@@ -138,33 +143,42 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 11's targets for each model's primary pipeline, reached or not, from ``doc``'s numbers only.
 
     ``reached``: every measured set's estimate meets the threshold (None: nothing measured);
-    ``clear``: every interval lies entirely on the threshold's good side.
+    ``clear``: every interval lies entirely on the threshold's good side. The airborne target is
+    read on out-of-family sets with at least :data:`MIN_AIRBORNE_PF` airborne player-frames
+    (``too_few`` names the others), the rest on the out-of-family sets without a jump rate of
+    their own.
     """
     primary = doc["primary_smoother"]
     oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
+    # the airborne sets (a jump rate of their own) are harder by design, with no in-family twin:
+    # they serve the airborne target; the others are read on the protocol's ordinary sets
+    ordinary = [n for n in oof if doc["sets"][n].get("jump_rate_per_min") is None]
     models = [m for m in dict.fromkeys(r["model"] for r in doc["rows"]) if m != GEOMETRY]
     out = []
     for m in models:
         pipe = pipeline_name(m, primary)
         smoothed_geo = pipeline_name(GEOMETRY, primary)
         measured: dict[str, dict[str, dict]] = {
-            "oof_vs_geometry": {n: _row(doc, n, pipe)["ratio_geometry"] for n in oof},
-            "oof_vs_in_family": {n: _row(doc, n, pipe)["ratio_in_family"] for n in oof},
+            "oof_vs_geometry": {n: _row(doc, n, pipe)["ratio_geometry"] for n in ordinary},
+            "oof_vs_in_family": {n: _row(doc, n, pipe)["ratio_in_family"] for n in ordinary},
             "oof_vs_smoothed_geometry": {
                 d["set"]: d["difference_cm"] for d in doc["differences"]
                 if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["a"] == smoothed_geo
-                and d["set"] in oof},
+                and d["set"] in ordinary},
             "oof_airborne": {n: _row(doc, n, pipe)["airborne_ratio"] for n in oof
-                             if _row(doc, n, pipe)["airborne_ratio"]["estimate"] is not None},
+                             if _row(doc, n, pipe)["airborne_ratio"]["estimate"] is not None
+                             and _row(doc, n, pipe)["airborne_player_frames"] >= MIN_AIRBORNE_PF},
             "in_family_cm": {doc["reference_set"]: _row(doc, doc["reference_set"], pipe)["root_cm"]},
         }
         for key, (what, threshold) in TARGETS.items():
             ivs = measured[key]
             failing = [n for n, iv in ivs.items() if not iv["estimate"] <= threshold]
             clear = [iv["high"] is not None and iv["high"] <= threshold for iv in ivs.values()]
+            too_few = ({n: _row(doc, n, pipe)["airborne_player_frames"] for n in oof if n not in ivs}
+                       if key == "oof_airborne" else {})
             out.append({"model": m, "pipeline": pipe, "target": key, "what": what, "threshold": threshold,
                         "measured": ivs, "reached": (not failing) if ivs else None,
-                        "clear": all(clear) if ivs else None, "failing": failing})
+                        "clear": all(clear) if ivs else None, "failing": failing, "too_few": too_few})
     return out
 
 
@@ -182,11 +196,14 @@ def _n(x: float | None, d: int = 2) -> str:
 
 
 def _yes_no(t: dict[str, Any]) -> str:
+    few = t.get("too_few") or {}
+    note = (f"; not read on {', '.join(f'{n} ({c} airborne pf)' for n, c in few.items())}: "
+            f"fewer than {MIN_AIRBORNE_PF} airborne player-frames" if few else "")
     if t["reached"] is None:
-        return "— (no set measured)"
+        return "— (no set measured)" + note
     if t["reached"]:
-        return "yes" + (" (every interval too)" if t["clear"] else " (not every interval)")
-    return "no: " + ", ".join(t["failing"])
+        return "yes" + (" (every interval too)" if t["clear"] else " (not every interval)") + note
+    return "no: " + ", ".join(t["failing"]) + note
 
 
 def render(doc: dict[str, Any], figure: str | None = None) -> Report:
@@ -202,15 +219,20 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
     r.table(["kind", "training families", "held out"],
             [[KIND_LABELS[k], ", ".join(prot["train"][k]), ", ".join(prot["held_out"][k]) or "—"] for k in KINDS])
     r.table(["set", "families", "held out", "clips × frames", "seed", "player-frames", "airborne pf"],
-            [[n, ", ".join(f"{k}={v}" for k, v in s["families"].items()),
+            [[n, ", ".join(f"{k}={v}" for k, v in s["families"].items())
+              + (f", {s['jump_rate_per_min']:g} jumps/player-min" if s.get("jump_rate_per_min") is not None else ""),
               ", ".join(s["held_out"]) or "— (in-family)", f"{s['sequences']} × {s['frames']}", str(s["seed"]),
               f"{s['player_frames']:,}", str(s["airborne_player_frames"])] for n, s in doc["sets"].items()])
     for n, why in doc["skipped"].items():
         r.p(f"Set `{n}` **skipped**: {why}.")
     r.h(2, "Targets (issue 11)")
     if doc["targets"]:
+        jumps = [n for n, s in doc["sets"].items() if s["out_of_family"] and s.get("jump_rate_per_min") is not None]
         r.p(f"Read off the numbers below for each model with the `{doc['primary_smoother']}` smoother; out-of-family "
-            f"sets: {', '.join(n for n, s in doc['sets'].items() if s['out_of_family']) or 'none'}.")
+            f"sets: {', '.join(n for n, s in doc['sets'].items() if s['out_of_family']) or 'none'}."
+            + (f" The airborne sets ({', '.join(jumps)}: more jumps than the simulator's default) serve the "
+               f"airborne target only, which is read on sets with at least {MIN_AIRBORNE_PF} airborne "
+               "player-frames." if jumps else ""))
         r.table(["pipeline", "target", "measured", "reached"],
                 [[t["pipeline"], t["what"], "; ".join(f"{n} {_f(iv, DIGITS[t['target']])}"
                                                       for n, iv in t["measured"].items()) or "—", _yes_no(t)]
@@ -226,7 +248,8 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
               _f(row["airborne_ratio"], 2), f"{row['player_frames']:,}"] for row in doc["rows"]])
     r.p("`*`: out-of-family. Depth bias: signed error along the line of sight to the true root (+ = too far); "
         "lateral bias: signed error across it, toward the image's right (+). Airborne: lowest true foot joint "
-        "above 20 cm; few player-frames, so those columns are noisy.")
+        "above 20 cm; with the simulator's jump rate a set has few such player-frames and those columns are noisy "
+        "(the `jumps` sets have 16x the jumps).")
     if figure:
         r.img(figure, "root error per set, in-family vs out-of-family, 95 % intervals")
     r.h(2, "Paired differences")

@@ -345,10 +345,11 @@ def run_cross_family(plan: CrossFamilyPlan, *, progress: bool = True,
             continue
         n, frames = protocol.size(s)
         path = plan.data_dir / _slug(s.name)
+        jumps = "" if s.jump_rate_per_min is None else f", {s.jump_rate_per_min:g} jumps per player-minute"
         log(f"[{i + 1}/{len(protocol.sets)}] {s.name}: {n} clips x {frames} frames "
-            f"({', '.join(f'{k}={v}' for k, v in fam.items())})")
-        reused = ensure_dataset(path, protocol.synth_config(fam, frames, real), n, frames, s.seed,
-                                progress=progress, log=log)
+            f"({', '.join(f'{k}={v}' for k, v in fam.items())}{jumps})")
+        cfg = protocol.synth_config(fam, frames, real, s.jump_rate_per_min)
+        reused = ensure_dataset(path, cfg, n, frames, s.seed, progress=progress, log=log)
         errors = player_frame_errors(path, refiners, smoother_cfg, progress=progress)
         sets[s.name] = SetResult(s, fam, protocol.held_out_in(s), path, reused, errors)
     t_eval = time.perf_counter()

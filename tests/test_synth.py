@@ -136,6 +136,31 @@ def test_noise_settings_do_not_change_the_motion():
                            np.nan_to_num(b.sequence.observations.keypoints_2d))
 
 
+def test_jump_variety_changes_only_the_jumps(clip):
+    cfg = SynthConfig(frames=400)
+    cfg.players.jump_rate_per_min = 6.0
+    cfg.motion.jump_variety = 1.0
+    var = simulate(cfg, seed=3, name="t")                          # the clip fixture, every jump its own style
+    a, b = clip.sequence.joints_world_gt, var.sequence.joints_world_gt
+    near = clip.jumping | var.jumping
+    for _ in range(3):                                              # the episodes' blend ramps
+        near = near | np.roll(near, 1, 0) | np.roll(near, -1, 0)
+    np.testing.assert_array_equal(a[~near], b[~near])
+    np.testing.assert_array_equal(clip.sequence.cameras.K, var.sequence.cameras.K)
+    jumped = clip.jumping & var.jumping & clip.sequence.observations.present
+    assert jumped.sum() > 50
+    rel_a = a - a[:, :, :1]                                         # pose relative to joint 0
+    rel_b = b - b[:, :, :1]
+    d = np.linalg.norm(rel_a - rel_b, axis=-1).max(-1)[jumped]
+    assert np.nanmean(d) > 0.1                                      # poses differ in the jumps
+    # still jumps: the lowest foot leaves the ground by tens of centimetres, never below it
+    cl = var.clearance[var.sequence.observations.present]
+    assert 0.25 < cl.max() <= 0.55 and cl.min() >= -1e-9
+    assert (foot_clearance(b)[var.sequence.observations.present] > -0.01).all()
+    with pytest.raises(ValueError):
+        SynthConfig.model_validate({"motion": {"jump_variety": 1.5}})
+
+
 def test_noise_model_magnitudes(clip):
     o = clip.sequence.observations
     jv = o.joint_valid

@@ -68,6 +68,11 @@ class MotionConfig(_Cfg):
     motions_dir: Path | None = Field(None, description="DeepMimic directory for source='mocap'")
     run_flight_m: tuple[float, float, float] = Field(
         (0.015, 0.03, 0.045), description="peak foot clearance of the running flight phase at 3.5, 6 and 9 m/s")
+    jump_variety: float = Field(0.0, ge=0, le=1, description=(
+        "procedural jumps: 0 = one pose program for every jump (crouch, tucked knees, pointed feet, arms "
+        "swung up); up to 1 = each jump draws its own crouch length, knee tuck, one-leg bend, feet, "
+        "arm swing (one arm or none, as in headers and blocks) and lean, so that a model trained on "
+        "them cannot recognise a flight by one pose"))
 
 
 class VisibilityConfig(_Cfg):

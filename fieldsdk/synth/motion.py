@@ -207,6 +207,50 @@ def _paint(T: int, N: int, events, length_fn) -> tuple[np.ndarray, np.ndarray, l
     return u, extra, events
 
 
+#: a jump's pose program with ``jump_variety = 0`` (the values every jump then shares)
+JUMP_STYLE_DEFAULTS = {"crouch": 1.0, "tuck": 0.35, "one_leg": 0.0, "side": 0.0, "feet": -0.55, "arms": 2.2,
+                       "one_arm": 0.0, "arm_side": 0.0, "lean": 0.0}
+
+
+def _jump_styles(jumps: list[tuple[int, int, float]], variety: float) -> dict[str, np.ndarray]:
+    """Per-jump pose parameters ``(n,)`` each: the fixed program at ``variety = 0``, spread around it
+    as ``variety`` grows to 1. Drawn from a generator seeded by the jumps themselves, not from the
+    clip's stream, so every frame outside the jumps is the same whatever the variety."""
+    n = len(jumps)
+    out = {k: np.full(n, v) for k, v in JUMP_STYLE_DEFAULTS.items()}
+    if variety <= 0 or n == 0:
+        return out
+    r = np.random.default_rng([int(f) % 2 ** 31 for f, _, _ in jumps] + [int(p) for _, p, _ in jumps])
+    v = variety
+    out["crouch"] = 1.0 + v * r.uniform(-0.6, 0.4, n)                  # 0.1-0.35 s
+    out["tuck"] = 0.35 + v * r.uniform(-0.35, 0.65, n)                 # straight legs to a deep tuck
+    out["one_leg"] = v * r.uniform(0.0, 0.8, n) * (r.random(n) < 0.5)
+    out["side"] = r.random(n)
+    out["feet"] = -0.55 + v * r.uniform(-0.2, 0.7, n)                  # pointed to flat
+    out["arms"] = 2.2 * (1.0 + v * r.uniform(-0.95, 0.2, n))           # arms swung up to hanging
+    out["one_arm"] = (r.random(n) < 0.4 * v).astype(float)
+    out["arm_side"] = r.random(n)
+    out["lean"] = v * r.uniform(-0.2, 0.3, n)
+    return out
+
+
+def _paint_values(T: int, N: int, events, length_fn, values: np.ndarray, fill: float) -> np.ndarray:
+    """``(T, N)``: each event's value over the frames :func:`_paint` gives it (first event wins), ``fill`` elsewhere."""
+    out = np.full((T, N), fill, dtype=np.float64)
+    taken = np.zeros((T, N), dtype=bool)
+    for ev, val in zip(events, values):
+        f0, p = int(ev[0]), int(ev[1])
+        n = max(int(length_fn(ev)), 2)
+        f1 = min(f0 + n, T)
+        if f1 <= max(f0, 0):
+            continue
+        fs = np.arange(max(f0, 0), f1)
+        free = ~taken[fs, p]
+        out[fs[free], p] = val
+        taken[fs[free], p] = True
+    return out
+
+
 # Kick keyframes over progress u (contact at u = 0.5): kicking leg hip flexion and knee.
 _KICK_U = np.array([0.0, 0.2, 0.38, 0.5, 0.62, 0.8, 1.0])
 _KICK_HIP = np.array([0.1, -0.15, -0.55, 0.35, 1.05, 0.5, 0.1])
@@ -261,16 +305,19 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
         pose.sh_abd = (1 - ww) * pose.sh_abd + ww * 0.6
         pose.lean = (1 - w) * pose.lean + w * (0.05 + 0.15 * np.sin(np.pi * u))
         clearance = clearance * (1 - w)
-    # jumps: crouch 0.25 s, ballistic flight, landing 0.25 s
-    crouch = 0.25 * fps
+    # jumps: crouch 0.25 s, ballistic flight, landing 0.25 s (each its own with cfg.jump_variety)
+    style = _jump_styles(play.jumps, cfg.jump_variety)
+    crouch_of = 0.25 * fps * style["crouch"]                          # per jump
 
     def jump_len(ev):
-        return 2 * crouch + 2 * np.sqrt(2 * ev[2] / G) * fps
+        return 2 * ev[3] + 2 * np.sqrt(2 * ev[2] / G) * fps
 
-    jev = [(f - int(crouch), p, a) for f, p, a in play.jumps]
+    jev = [(f - int(c), p, a, c) for (f, p, a), c in zip(play.jumps, crouch_of)]
     ju, apex, _ = _paint(T, N, jev, jump_len)
     jumping = np.isfinite(ju)
     if jumping.any():
+        sty = {k: _paint_values(T, N, jev, jump_len, v, JUMP_STYLE_DEFAULTS[k]) for k, v in style.items()}
+        crouch = sty["crouch"] * 0.25 * fps
         u = np.nan_to_num(ju)
         tof = 2 * np.sqrt(2 * np.maximum(apex, 1e-3) / G) * fps
         n = 2 * crouch + tof
@@ -280,17 +327,23 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
         ballistic = np.where(fly, 4 * apex * s * (1 - s), 0.0)
         # knee bend: deep in the crouch and the landing, tucked slightly in flight
         bend = np.where(tf < crouch, np.sin(np.pi * tf / crouch / 2) ** 2,
-                        np.where(fly, 0.35, np.sin(np.pi * (1 - (tf - crouch - tof) / crouch) / 2) ** 2))
+                        np.where(fly, sty["tuck"], np.sin(np.pi * (1 - (tf - crouch - tof) / crouch) / 2) ** 2))
         bend = np.where(jumping, bend, 0.0)
         w = np.where(jumping, _episode_weight(u, 0.12), 0.0)
         ww = w[..., None]
-        pose.knee = (1 - ww) * pose.knee + ww * (0.15 + 1.1 * bend)[..., None]
-        pose.hip_flex = (1 - ww) * pose.hip_flex + ww * (0.05 + 0.7 * bend)[..., None]
-        pose.ankle = (1 - ww) * pose.ankle + ww * np.where(fly, -0.55, 0.25 * bend)[..., None]
-        arms = np.where(fly, 2.2 * np.sin(np.pi * s) + 0.3, 0.4 - 0.6 * bend)
-        pose.sh_flex = (1 - ww) * pose.sh_flex + ww * arms[..., None]
+        # one leg bent further in flight (a one-footed take-off), the side drawn per jump
+        side = np.stack((sty["side"] < 0.5, sty["side"] >= 0.5), axis=-1)
+        leg = bend[..., None] + np.where(fly[..., None] & side, sty["one_leg"][..., None], 0.0)
+        pose.knee = (1 - ww) * pose.knee + ww * (0.15 + 1.1 * leg)
+        pose.hip_flex = (1 - ww) * pose.hip_flex + ww * (0.05 + 0.7 * leg)
+        pose.ankle = (1 - ww) * pose.ankle + ww * np.where(fly, sty["feet"], 0.25 * bend)[..., None]
+        arms = np.where(fly, sty["arms"] * np.sin(np.pi * s) + 0.3, 0.4 - 0.6 * bend)
+        # one arm only (the other hanging) for some styles
+        one_arm = np.stack((sty["arm_side"] < 0.5, sty["arm_side"] >= 0.5), axis=-1) & (sty["one_arm"] > 0.5)[..., None]
+        arm_pose = np.where(one_arm & fly[..., None], 0.3, arms[..., None])
+        pose.sh_flex = (1 - ww) * pose.sh_flex + ww * arm_pose
         pose.elbow = (1 - ww) * pose.elbow + ww * 0.6
-        pose.lean = (1 - w) * pose.lean + w * (0.45 * bend + 0.05)
+        pose.lean = (1 - w) * pose.lean + w * (0.45 * bend + 0.05 + sty["lean"])
         pose.head = (1 - w) * pose.head + w * np.where(fly, 0.35 * np.sin(np.pi * s) ** 4, 0.1)
         clearance = np.where(jumping, (1 - w) * clearance + ballistic, clearance)
     # the referee neither kicks nor jumps

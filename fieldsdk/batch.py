@@ -168,9 +168,12 @@ LONG_SEQUENCE_FRAMES = 30_000
 
 
 def _hint_fast_mode(pipe: Pipeline, name: str, frames: int) -> None:
-    """Warn once per long sequence that the exact windows + mirror pass are the slow default."""
+    """Warn once per long sequence that the exact windows + mirror pass are the slow default (not for
+    a frame-wise refiner such as the MLP, which costs the same in every windowing)."""
     stage = pipe.refiner_stage
-    if frames <= LONG_SEQUENCE_FRAMES or not getattr(stage, "mirror", False):
+    windowing = getattr(getattr(stage, "config", None), "windowing", None)
+    if (frames <= LONG_SEQUENCE_FRAMES or not getattr(stage, "mirror", False) or windowing != "exact"
+            or getattr(stage, "frame_wise", False)):
         return
     warnings.warn(SlowModeWarning(
         f"sequence '{name}' has {frames:,} frames: the default refiner settings (exact 41/8 windows and the "

@@ -122,9 +122,11 @@ def test_a_long_sequence_in_the_slow_default_gets_a_hint(tmp_path, clips, monkey
     from fieldsdk.core.errors import SlowModeWarning
 
     monkeypatch.setattr(batch, "LONG_SEQUENCE_FRAMES", 50)
-    for config, expect in (({}, 2), ({"windowing": "full"}, 0)):      # a1 (80 frames) and b1 (70) are long here
-        pipe = Pipeline(refiner="mlp", refiner_config=config, smoother="none")
-        jobs = [j for j in plan_jobs(pipe, [clips], tmp_path / f"out{expect}") if j.sequence != "a2"]
+    cases = (("tcn", {}, 2), ("tcn", {"windowing": "full"}, 0), ("tcn", {"windowing": "full", "mirror": True}, 0),
+             ("mlp", {}, 0))                                  # the frame-wise mlp costs the same in every windowing
+    for i, (refiner, config, expect) in enumerate(cases):    # a1 (80 frames) and b1 (70) are long here
+        pipe = Pipeline(refiner=refiner, refiner_config=config, smoother="none")
+        jobs = [j for j in plan_jobs(pipe, [clips], tmp_path / f"out{i}") if j.sequence != "a2"]
         with warnings.catch_warnings(record=True) as seen:
             warnings.simplefilter("always")
             list(run_jobs(pipe, jobs, chunk=30))

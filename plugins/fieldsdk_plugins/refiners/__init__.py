@@ -105,6 +105,11 @@ class LearnedRefiner(Refiner):
         return resolve_bf16(self.config.bf16, self.config.device, training=False).enabled
 
     @property
+    def frame_wise(self) -> bool:
+        """True for a network whose output frame sees only its own input frame (the MLP)."""
+        return self.model.frame_wise
+
+    @property
     def mirror(self) -> bool:
         """Whether the mirror pass runs (``mirror="auto"``: with the exact windowing, and with any
         windowing for a frame-wise network such as the MLP, which runs each frame once whatever the

@@ -5,6 +5,11 @@ lowest foot is on the pitch. This prints one table — mean root error (cm) per 
 ground-truth foot clearance (height of the lowest foot joint) — and draws the error curves.
 
     .venv/bin/python benchmarks/bench_airborne.py data/synth/test [--figure docs/img/airborne.png]
+    .venv/bin/python benchmarks/bench_airborne.py D/xfam/drift-jumps D/xfam/bone-bias-jumps \
+        --rows ray-ground+none+none ray-ground+none ray-ground+tcn+none ray-ground+tcn --figure F.png
+
+A row is ``[LABEL=]INIT+REFINER[:WEIGHTS][+SMOOTHER]`` (the smoother defaults to the
+pipeline's, ``rts``); several data directories are pooled.
 
 The data is our simulator's (``fieldsdk synth``), not real: the real FIFA ground truth is
 not available here. Rows whose refiner has no weights installed are reported and skipped.
@@ -45,26 +50,31 @@ def binned_errors(pred_root: np.ndarray, gt_root: np.ndarray, clearance: np.ndar
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("data", type=Path, help="FIFA-layout directory with joints_3d_gt (e.g. data/synth/test)")
-    ap.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), metavar="[LABEL=]INIT+REFINER[:WEIGHTS]",
-                    help="pipelines to compare; WEIGHTS: a refiner weights file instead of the shipped one")
+    ap.add_argument("data", type=Path, nargs="+",
+                    help="FIFA-layout directories with joints_3d_gt (e.g. data/synth/test), pooled")
+    ap.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), metavar="[LABEL=]INIT+REFINER[:WEIGHTS][+SMOOTHER]",
+                    help="pipelines to compare; WEIGHTS: a refiner weights file instead of the shipped one; "
+                         "SMOOTHER: default the pipeline's (rts)")
+    ap.add_argument("--title", default="Airborne players (simulated test split)", help="the figure's title")
     ap.add_argument("--max-sequences", type=int, default=None)
     ap.add_argument("--figure", type=Path, default=None, help="write the error-vs-clearance plot here")
     args = ap.parse_args(argv)
 
-    names = sequence_names(args.data)[: args.max_sequences]
-    seqs = [read_sequence(args.data, n) for n in tqdm(names, desc="loading", leave=False)]
+    names = [(d, n) for d in args.data for n in sequence_names(d)[: args.max_sequences]]
+    seqs = [read_sequence(d, n) for d, n in tqdm(names, desc="loading", leave=False)]
     gt_root = np.concatenate([root_of(s.joints_world_gt).reshape(-1, 3) for s in seqs])
     clearance = np.concatenate([foot_clearance(s.joints_world_gt).ravel() for s in seqs])
     table = {}
     for row in args.rows:
         label, _, spec = row.rpartition("=")
-        init, _, ref = spec.partition("+")
+        init, _, rest = spec.partition("+")
+        ref, _, smoother = rest.partition("+")
         ref, _, weights = ref.partition(":")
         row = label or spec
         try:
             pipe = Pipeline(initializer=init, refiner=ref or "none",
-                            refiner_config={"weights": weights} if weights else {})
+                            refiner_config={"weights": weights} if weights else {},
+                            **({"smoother": smoother} if smoother else {}))
             roots = [pipe.process(s).root_world.reshape(-1, 3) for s in tqdm(seqs, desc=row, leave=False)]
         except FieldsdkError as exc:
             print(f"skipped {row}: {exc}", file=sys.stderr)
@@ -73,7 +83,7 @@ def main(argv=None) -> int:
 
     labels = [f"{lo:.2f}-{hi:.2f} m" for lo, hi in zip(BINS[:-1], BINS[1:])] + ["all"]
     counts = next(iter(table.values()))
-    print(f"Root error (cm) by ground-truth foot clearance on {args.data} "
+    print(f"Root error (cm) by ground-truth foot clearance on {', '.join(map(str, args.data))} "
           f"({len(seqs)} simulated clips; our simulator's data, not real)")
     head = ["initializer+refiner"] + [f"{lab} (n={n})" for lab, (n, _) in zip(labels, counts)]
     rows = [[name] + [f"{e:.1f}" for _, e in vals] for name, vals in table.items()]
@@ -94,7 +104,7 @@ def main(argv=None) -> int:
             ax.plot(mids, [e for _, e in vals[:-1]], marker="o", label=name)
         ax.set_xlabel("ground-truth foot clearance (m, bin centre)")
         ax.set_ylabel("mean root error (cm)")
-        ax.set_title("Airborne players (simulated test split)")
+        ax.set_title(args.title, fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()

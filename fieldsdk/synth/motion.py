@@ -190,17 +190,22 @@ def _episode_weight(u: np.ndarray, ramp: float = 0.15) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * w)
 
 
+def _episode_spans(T: int, events, length_fn):
+    """``(index, event, start, player, length, frames)`` of each event ``(start_frame, player, ...)``
+    whose episode reaches into ``[0, T)`` (``frames``: the part inside)."""
+    for i, ev in enumerate(events):
+        f0, p = int(ev[0]), int(ev[1])
+        n = max(int(length_fn(ev)), 2)
+        f1 = min(f0 + n, T)
+        if f1 > max(f0, 0):
+            yield i, ev, f0, p, n, np.arange(max(f0, 0), f1)
+
+
 def _paint(T: int, N: int, events, length_fn) -> tuple[np.ndarray, np.ndarray, list]:
     """Progress ``u`` ``(T, N)`` (NaN outside episodes) for events ``(start_frame, player, ...)``."""
     u = np.full((T, N), np.nan)
     extra = np.zeros((T, N))
-    for ev in events:
-        f0, p = int(ev[0]), int(ev[1])
-        n = max(int(length_fn(ev)), 2)
-        f1 = min(f0 + n, T)
-        if f1 <= max(f0, 0):
-            continue
-        fs = np.arange(max(f0, 0), f1)
+    for _, ev, f0, p, n, fs in _episode_spans(T, events, length_fn):
         free = np.isnan(u[fs, p])
         u[fs[free], p] = (fs[free] - f0) / (n - 1)
         extra[fs[free], p] = ev[2] if len(ev) > 2 else 0.0
@@ -238,15 +243,9 @@ def _paint_values(T: int, N: int, events, length_fn, values: np.ndarray, fill: f
     """``(T, N)``: each event's value over the frames :func:`_paint` gives it (first event wins), ``fill`` elsewhere."""
     out = np.full((T, N), fill, dtype=np.float64)
     taken = np.zeros((T, N), dtype=bool)
-    for ev, val in zip(events, values):
-        f0, p = int(ev[0]), int(ev[1])
-        n = max(int(length_fn(ev)), 2)
-        f1 = min(f0 + n, T)
-        if f1 <= max(f0, 0):
-            continue
-        fs = np.arange(max(f0, 0), f1)
+    for i, _, _, p, _, fs in _episode_spans(T, events, length_fn):
         free = ~taken[fs, p]
-        out[fs[free], p] = val
+        out[fs[free], p] = values[i]
         taken[fs[free], p] = True
     return out
 

@@ -133,8 +133,8 @@ class FlightParams:
 
     k_sigma: float = 4.0            #: threshold in units of the track's robust noise of the smoothed excess
     min_excess_m: float = 0.25      #: threshold floor (metres)
-    window_s: float = 0.6           #: half width of the baseline's local line; longer than a jump's flight
-    smooth_s: float = 0.12          #: half width of the running mean of the excess
+    window_s: float = 0.4           #: half width of the baseline's local line; longer than a jump's flight
+    smooth_s: float = 0.06          #: half width of the running mean of the excess
     min_duration_s: float = 0.1     #: shortest flight
 
     def frames(self, fps: float) -> dict:

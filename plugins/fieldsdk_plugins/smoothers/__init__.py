@@ -44,6 +44,7 @@ class RTSConfig(StageConfig):
     flight_k_sigma: float = Field(_F.k_sigma, gt=0, description="flight threshold in robust noise units of the track")
     flight_min_excess_m: float = Field(_F.min_excess_m, ge=0, description="flight threshold floor, metres")
     flight_window_s: float = Field(_F.window_s, gt=0, description="half width (s) of the ground-distance baseline")
+    flight_smooth_s: float = Field(_F.smooth_s, ge=0, description="half width (s) of the running mean of the excess")
     flight_min_duration_s: float = Field(_F.min_duration_s, ge=0, description="shortest flight (s)")
 
 
@@ -56,7 +57,8 @@ class RTSSmoother(Smoother):
     def params(self, fps: float) -> RTSParams:
         c = self.config
         flights = FlightParams(k_sigma=c.flight_k_sigma, min_excess_m=c.flight_min_excess_m,
-                               window_s=c.flight_window_s, min_duration_s=c.flight_min_duration_s) if c.flights else None
+                               window_s=c.flight_window_s, smooth_s=c.flight_smooth_s,
+                               min_duration_s=c.flight_min_duration_s) if c.flights else None
         return RTSParams(q_horizontal=c.q_horizontal, q_vertical=c.q_vertical, noise_scale=c.noise_scale,
                          max_gap=int(round(c.max_gap_s * fps)), huber_c=c.huber_c, passes=c.passes, flights=flights)
 

@@ -36,7 +36,7 @@ TARGETS = {
 }
 #: the airborne target is read only on sets with at least this many airborne player-frames: with
 #: the simulator's 0.25 jumps per player-minute a 6-clip set has 19-137 of them, a handful of
-#: flights, and intervals such as [0.70, 2.57] that judge nothing (the airborne sets have ~1,000)
+#: flights, and intervals such as [0.70, 2.57] that judge nothing (the airborne sets have 550-750)
 MIN_AIRBORNE_PF = 300
 #: decimals of each target's measured numbers (cm: 1, ratios: 2)
 DIGITS = {"oof_vs_geometry": 2, "oof_vs_in_family": 2, "oof_vs_smoothed_geometry": 1, "oof_airborne": 2,

@@ -139,6 +139,11 @@ def _row(doc: dict[str, Any], set_name: str, pipeline: str) -> dict[str, Any]:
     return next(r for r in doc["rows"] if r["set"] == set_name and r["pipeline"] == pipeline)
 
 
+def _airborne_set(s: dict[str, Any]) -> bool:
+    """Whether a set of ``doc["sets"]`` is an airborne set (a jump rate of its own)."""
+    return s.get("jump_rate_per_min") is not None
+
+
 def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 11's targets for each model's primary pipeline, reached or not, from ``doc``'s numbers only.
 
@@ -152,29 +157,30 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
     # the airborne sets (a jump rate of their own) are harder by design, with no in-family twin:
     # they serve the airborne target; the others are read on the protocol's ordinary sets
-    ordinary = [n for n in oof if doc["sets"][n].get("jump_rate_per_min") is None]
+    ordinary = [n for n in oof if not _airborne_set(doc["sets"][n])]
     models = [m for m in dict.fromkeys(r["model"] for r in doc["rows"]) if m != GEOMETRY]
     out = []
     for m in models:
         pipe = pipeline_name(m, primary)
         smoothed_geo = pipeline_name(GEOMETRY, primary)
+        row = {n: _row(doc, n, pipe) for n in oof}
         measured: dict[str, dict[str, dict]] = {
-            "oof_vs_geometry": {n: _row(doc, n, pipe)["ratio_geometry"] for n in ordinary},
-            "oof_vs_in_family": {n: _row(doc, n, pipe)["ratio_in_family"] for n in ordinary},
+            "oof_vs_geometry": {n: row[n]["ratio_geometry"] for n in ordinary},
+            "oof_vs_in_family": {n: row[n]["ratio_in_family"] for n in ordinary},
             "oof_vs_smoothed_geometry": {
                 d["set"]: d["difference_cm"] for d in doc["differences"]
                 if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["a"] == smoothed_geo
                 and d["set"] in ordinary},
-            "oof_airborne": {n: _row(doc, n, pipe)["airborne_ratio"] for n in oof
-                             if _row(doc, n, pipe)["airborne_ratio"]["estimate"] is not None
-                             and _row(doc, n, pipe)["airborne_player_frames"] >= MIN_AIRBORNE_PF},
+            "oof_airborne": {n: row[n]["airborne_ratio"] for n in oof
+                             if row[n]["airborne_ratio"]["estimate"] is not None
+                             and row[n]["airborne_player_frames"] >= MIN_AIRBORNE_PF},
             "in_family_cm": {doc["reference_set"]: _row(doc, doc["reference_set"], pipe)["root_cm"]},
         }
         for key, (what, threshold) in TARGETS.items():
             ivs = measured[key]
             failing = [n for n, iv in ivs.items() if not iv["estimate"] <= threshold]
             clear = [iv["high"] is not None and iv["high"] <= threshold for iv in ivs.values()]
-            too_few = ({n: _row(doc, n, pipe)["airborne_player_frames"] for n in oof if n not in ivs}
+            too_few = ({n: row[n]["airborne_player_frames"] for n in oof if n not in ivs}
                        if key == "oof_airborne" else {})
             out.append({"model": m, "pipeline": pipe, "target": key, "what": what, "threshold": threshold,
                         "measured": ivs, "reached": (not failing) if ivs else None,
@@ -220,14 +226,14 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
             [[KIND_LABELS[k], ", ".join(prot["train"][k]), ", ".join(prot["held_out"][k]) or "—"] for k in KINDS])
     r.table(["set", "families", "held out", "clips × frames", "seed", "player-frames", "airborne pf"],
             [[n, ", ".join(f"{k}={v}" for k, v in s["families"].items())
-              + (f", {s['jump_rate_per_min']:g} jumps/player-min" if s.get("jump_rate_per_min") is not None else ""),
+              + (f", {s['jump_rate_per_min']:g} jumps/player-min" if _airborne_set(s) else ""),
               ", ".join(s["held_out"]) or "— (in-family)", f"{s['sequences']} × {s['frames']}", str(s["seed"]),
               f"{s['player_frames']:,}", str(s["airborne_player_frames"])] for n, s in doc["sets"].items()])
     for n, why in doc["skipped"].items():
         r.p(f"Set `{n}` **skipped**: {why}.")
     r.h(2, "Targets (issue 11)")
     if doc["targets"]:
-        jumps = [n for n, s in doc["sets"].items() if s["out_of_family"] and s.get("jump_rate_per_min") is not None]
+        jumps = [n for n, s in doc["sets"].items() if s["out_of_family"] and _airborne_set(s)]
         r.p(f"Read off the numbers below for each model with the `{doc['primary_smoother']}` smoother; out-of-family "
             f"sets: {', '.join(n for n, s in doc['sets'].items() if s['out_of_family']) or 'none'}."
             + (f" The airborne sets ({', '.join(jumps)}: more jumps than the simulator's default) serve the "
@@ -249,7 +255,7 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
     r.p("`*`: out-of-family. Depth bias: signed error along the line of sight to the true root (+ = too far); "
         "lateral bias: signed error across it, toward the image's right (+). Airborne: lowest true foot joint "
         "above 20 cm; with the simulator's jump rate a set has few such player-frames and those columns are noisy "
-        "(the `jumps` sets have 16x the jumps).")
+        "(the sets with a jump rate of their own have more).")
     if figure:
         r.img(figure, "root error per set, in-family vs out-of-family, 95 % intervals")
     r.h(2, "Paired differences")

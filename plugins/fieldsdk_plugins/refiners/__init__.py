@@ -116,7 +116,7 @@ class LearnedRefiner(Refiner):
         windowing)."""
         m = self.config.mirror
         if m == "auto":
-            return self.config.windowing == "exact" or self.model.frame_wise
+            return self.config.windowing == "exact" or self.frame_wise
         return bool(m)
 
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:

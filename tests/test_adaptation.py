@@ -290,3 +290,19 @@ def test_a_long_clip_is_read_only_where_its_segments_lie(tmp_path):
         np.testing.assert_array_equal(a.cameras.R, b.cameras.R)
         assert clip_digest(a) == clip_digest(b)
     assert len(load_sequences(tmp_path / "fifa", None, AdaptConfig(max_frames=900))) == 1      # short enough: whole
+
+
+def test_a_match_is_adapted_on_segments_by_default_and_says_so(tmp_path):
+    """The default max_frames keeps a 90-minute match's adaptation to ~50 segments (issue 12's time target)."""
+    from fieldsdk.training.adaptation_data import segment_starts
+
+    cfg = AdaptConfig()
+    starts = segment_starts(270_000, cfg)
+    assert cfg.max_frames == 12_500 and len(starts) == 50 and starts[0] == 0 and starts[-1] == 270_000 - 250
+    assert segment_starts(12_500, cfg) is None and segment_starts(270_000, AdaptConfig(max_frames=None)) is None
+    src = load_model(_tiny(tmp_path))
+    msgs = []
+    _, summary = adapt(src, [noisy_toy(0, frames=300, players=2, name="long"), noisy_toy(1, frames=80, players=2)],
+                       AdaptConfig(**{**FAST, "max_frames": 120, "segment_frames": 60}), progress=False, log=msgs.append)
+    assert any(m.startswith("1 clip(s) longer than max_frames=120 (long): adapting on 2 evenly spaced segments "
+                            "of 60 frames; --set max_frames=null") for m in msgs), msgs

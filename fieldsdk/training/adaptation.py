@@ -166,6 +166,11 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
         if s.num_frames < cfg.min_frames:
             check_clip(s, np.zeros(s.observations.shape, bool), cfg)
     used = [part for s in seqs for part in sample_segments(s, cfg)]
+    cut = sorted({part.name.rsplit("@", 1)[0] for part in used if "@" in part.name})
+    if cut:
+        log(f"{len(cut)} clip(s) longer than max_frames={cfg.max_frames} ({', '.join(cut[:3])}"
+            f"{', ...' if len(cut) > 3 else ''}): adapting on {sum('@' in p.name for p in used)} evenly spaced "
+            f"segments of {cfg.segment_frames} frames; --set max_frames=null adapts on every frame")
     data = prepare_clips(model, used, init_stage, cfg, progress)
     prep_s = time.perf_counter() - t0
     rng = np.random.default_rng(cfg.seed)

@@ -76,8 +76,10 @@ class AdaptConfig(BaseModel):
         "0.10 adopted a harmful run, docs/adaptation.md)"))
     holdout: float = Field(0.2, gt=0, lt=1, description="share of tracks held out for the criterion")
     max_holdout_windows: int = Field(1024, ge=1)
-    max_frames: int | None = Field(None, ge=1, description=(
-        "adapt on at most this many frames per clip: evenly spaced segments of segment_frames (long matches)"))
+    max_frames: int | None = Field(12_500, ge=1, description=(
+        "adapt on at most this many frames per clip: a longer clip is adapted on evenly spaced segments of "
+        "segment_frames totalling this many (12,500 = 50 segments of 250 frames, ~4.6 % of a 90-minute match "
+        "at 50 fps: about 2 minutes on 2 cores, docs/adaptation.md); null: every frame of every clip"))
     segment_frames: int = Field(250, ge=41, description="length of those segments")
     min_frames: int = Field(41, ge=2, description="refuse a clip shorter than this (one window)")
     min_player_frames: int = Field(400, ge=1, description="refuse a clip with fewer answered player-frames")

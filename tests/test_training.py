@@ -145,3 +145,33 @@ def test_cosine_schedule_warms_up_decays_and_resumes(tmp_path, data_root, prepar
     tb, _ = load_tensors(tmp_path / "b" / "last.safetensors")
     for k in ta:
         torch.testing.assert_close(ta[k], tb[k], rtol=0, atol=0)
+
+
+def test_group_dropout_blanks_whole_groups_per_window_and_names_unknown_groups():
+    from fieldsdk.training.config import TrainConfig
+    from fieldsdk.training.trainer import drop_feature_groups
+
+    torch.manual_seed(0)
+    x = torch.randn(400, 5, 7)
+    before = x.clone()
+    drop_feature_groups(x, [slice(0, 3), slice(5, 7)], 0.3)
+    for sl in (slice(0, 3), slice(5, 7)):
+        blank = (x[:, :, sl] == 0).all(-1).all(-1)
+        kept = (x[:, :, sl] == before[:, :, sl]).all(-1).all(-1)
+        assert bool((blank | kept).all()) and 0.2 < blank.float().mean() < 0.4     # whole window-groups, ~30 %
+    assert torch.equal(x[:, :, 3:5], before[:, :, 3:5])                            # other columns untouched
+    with pytest.raises(ValueError, match="data.dropout_groups: pitch is not a feature group of this config"):
+        TrainConfig(features={"pitch": False}, data={"group_dropout": 0.2, "dropout_groups": ["box", "pitch"]})
+
+
+def test_training_with_group_dropout_runs_logs_and_differs(tmp_path, data_root, prepared):
+    cfg, data = prepared
+    over = {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 3}
+    msgs = []
+    a = train(load_config("tcn", {**over, "data.group_dropout": 0.5}), data_root, tmp_path / "a", progress=False,
+              log=msgs.append, data=data)
+    b = train(load_config("tcn", over), data_root, tmp_path / "b", progress=False, log=lambda m: None, data=data)
+    assert any(m.startswith("feature groups blanked with probability 0.5 per window: pose3d, pose2d, box, camera, "
+                            "ground") for m in msgs)
+    wa, wb = load_tensors(a["model"])[0], load_tensors(b["model"])[0]
+    assert any(not torch.equal(wa[k], wb[k]) for k in wa)

@@ -6,7 +6,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from fieldsdk.core.errors import InputError
 from fieldsdk.refiners.features import FeatureConfig
@@ -71,6 +71,12 @@ class DataConfig(_Strict):
     airborne_weight: float = Field(1.0, ge=1.0, description=(
         "sample training windows with an airborne frame (lowest true foot > 20 cm) this many times more "
         "often (1: uniform)"))
+    group_dropout: float = Field(0.0, ge=0, lt=1, description=(
+        "augmentation: blank each feature group of dropout_groups in a training window with this "
+        "probability (its standardised values set to 0, the training mean), each group and window drawn "
+        "on its own, so that the refiner learns to answer from the cues left when one is wrong (0: off)"))
+    dropout_groups: list[str] = Field(default_factory=lambda: ["pose3d", "pose2d", "box", "camera", "ground"],
+                                      description="the feature groups group_dropout may blank")
 
 
 class TrainConfig(_Strict):
@@ -96,6 +102,15 @@ class TrainConfig(_Strict):
         "fine-tune: start from this weights file's (or shipped weights' name, e.g. tcn) network and "
         "keep its feature and target statistics "
         "(its architecture, net sizes, mode and feature groups must match this config)"))
+
+    @model_validator(mode="after")
+    def _dropout_groups_exist(self) -> "TrainConfig":
+        if self.data.group_dropout > 0:
+            unknown = [g for g in self.data.dropout_groups if g not in self.features.groups]
+            if unknown:
+                raise ValueError(f"data.dropout_groups: {', '.join(unknown)} is not a feature group of this "
+                                 f"config (its groups: {', '.join(self.features.groups)})")
+        return self
 
 
 def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> TrainConfig:

@@ -38,6 +38,14 @@ from fieldsdk.training.losses import anchored_root, refiner_loss
 DataRoots = str | Path | Sequence[str | Path]
 
 
+def drop_feature_groups(x: torch.Tensor, slices: list[slice], p: float) -> None:
+    """Blank (set to 0, the standardised training mean) each column group ``slices`` of each window of
+    ``x`` ``(B, L, F)`` with probability ``p``, in place; draws from torch's global generator."""
+    keep = torch.rand(x.shape[0], len(slices), device=x.device) >= p
+    for i, sl in enumerate(slices):
+        x[:, :, sl] *= keep[:, i, None, None].to(x.dtype)
+
+
 def _quiet(message: str) -> None:
     """The log of a process other than rank 0."""
 
@@ -272,6 +280,10 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     training_desc = {"config": cfg.model_dump(mode="json"), "train_data": train_data.description,
                      "val_data": val_data.description, "precision": precision.describe(),
                      "processes": ctx.world}
+    group_slices = [sl for g, sl in cfg.features.slices().items() if g in cfg.data.dropout_groups]
+    if cfg.data.group_dropout > 0:
+        log(f"feature groups blanked with probability {cfg.data.group_dropout:g} per window: "
+            f"{', '.join(g for g in cfg.features.groups if g in cfg.data.dropout_groups)}")
     for epoch in range(state["epoch"] + 1, o.epochs):
         if state["bad_epochs"] >= o.patience:
             log(f"early stopping: no better val root error for {o.patience} epochs")
@@ -287,6 +299,8 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
         for s in bar:
             idx = ctx.shard(order[(s * o.batch_size) % n_win:][:o.batch_size])
             batch = {k: v.to(ctx.device) for k, v in train_data.batch(idx).items()}
+            if cfg.data.group_dropout > 0:
+                drop_feature_groups(batch["x"], group_slices, cfg.data.group_dropout)
             with torch.autocast(ctx.device.type, dtype=torch.bfloat16, enabled=precision.enabled):
                 pred = net(batch["x"], batch["in_mask"])
             pred = pred.float()

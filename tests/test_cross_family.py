@@ -29,11 +29,11 @@ def test_default_protocol_is_the_documented_one():
         (["drift"], ["bone-bias"], ["real"], ["mocap"])
     seeds = {s.name: s.seed for s in p.sets}
     assert seeds == {"in-family": 8, "randomised": 12, "drift": 21, "bone-bias": 22, "padded": 23,
-                     "all held out + real rigs + mocap": 25, "drift, jumps": 31, "bone-bias, jumps": 32,
+                     "all held out + real rigs + mocap": 25, "all held out": 26, "drift, jumps": 31, "bone-bias, jumps": 32,
                      "all held out + real rigs + mocap, jumps": 35}
     assert p.reference.name == "in-family"
     assert [s.name for s in p.sets if p.held_out_in(s)] == [
-        "drift", "bone-bias", "all held out + real rigs + mocap", "drift, jumps", "bone-bias, jumps",
+        "drift", "bone-bias", "all held out + real rigs + mocap", "all held out", "drift, jumps", "bone-bias, jumps",
         "all held out + real rigs + mocap, jumps"]
     jumps = {s.name: s.jump_rate_per_min for s in p.sets if s.jump_rate_per_min is not None}
     assert jumps == {n: 4.0 for n in seeds if n.endswith(", jumps")}
@@ -206,8 +206,8 @@ def test_quick_run_writes_the_report_and_skips_real_data_with_a_reason(quick_run
     out, output, doc = quick_run
     md = (out / "report.md").read_text()
     assert doc["simulated"] and "(simulator data)" in md
-    assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded", "drift, jumps",
-                                "bone-bias, jumps"}
+    assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded", "all held out",
+                                "drift, jumps", "bone-bias, jumps"}
     assert set(doc["skipped"]) == {"all held out + real rigs + mocap", "all held out + real rigs + mocap, jumps"}
     assert doc["sets"]["drift, jumps"]["jump_rate_per_min"] == 4.0 and doc["sets"]["drift"]["jump_rate_per_min"] is None
     manifest = json.loads((out / "data" / "drift-jumps" / "synth_manifest.json").read_text())
@@ -226,7 +226,7 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     out, _, doc = quick_run
     md = (out / "report.md").read_text()
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
-    assert len(rows) == 7 * 2 * 2
+    assert len(rows) == 8 * 2 * 2
     table = _cells(md, "set | pipeline | root error cm")
     assert len(table) == len(rows)
     for cells in table:
@@ -257,8 +257,8 @@ def test_targets_follow_from_the_numbers(quick_run):
     out, _, doc = quick_run
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
     oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
-    assert oof == ["drift", "bone-bias", "drift, jumps", "bone-bias, jumps"]
-    air_sets, oof = oof, ["drift", "bone-bias"]          # the jump sets serve the airborne target only
+    assert oof == ["drift", "bone-bias", "all held out", "drift, jumps", "bone-bias, jumps"]
+    air_sets, oof = oof, ["drift", "bone-bias", "all held out"]   # the jump sets serve the airborne target only
     pipe = "trained + rts"
     expect = {
         "oof_vs_geometry": all(rows[(n, pipe)]["ratio_geometry"]["estimate"] <= 0.30 for n in oof),

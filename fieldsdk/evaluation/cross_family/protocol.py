@@ -258,6 +258,9 @@ def default_protocol() -> Protocol:
         EvalSet(name="padded", seed=23, box="padded"),
         EvalSet(name="all held out + real rigs + mocap", seed=25, family2d="drift", family3d="bone-bias",
                 box="padded", camera="real", motion="mocap"),
+        # the same observation families on the operator camera with procedural motion: the worst case
+        # measured (docs/accuracy.md, "Which combination of held-out families costs most")
+        EvalSet(name="all held out", seed=26, family2d="drift", family3d="bone-bias", box="padded"),
         # the airborne sets: the held-out sets again with 16x the jumps (550-750 airborne
         # player-frames each where the sets above have 19-137), for the airborne target
         EvalSet(name="drift, jumps", seed=31, family2d="drift", jump_rate_per_min=AIRBORNE_JUMP_RATE),

@@ -30,11 +30,13 @@ def test_default_protocol_is_the_documented_one():
     seeds = {s.name: s.seed for s in p.sets}
     assert seeds == {"in-family": 8, "randomised": 12, "drift": 21, "bone-bias": 22, "padded": 23,
                      "all held out + real rigs + mocap": 25, "all held out": 26, "drift, jumps": 31, "bone-bias, jumps": 32,
-                     "all held out + real rigs + mocap, jumps": 35}
+                     "all held out + real rigs + mocap, jumps": 35,
+                     "drift, twin": 21, "bone-bias, twin": 22, "all held out + real rigs + mocap, twin": 25,
+                     "all held out, twin": 26}
     assert p.reference.name == "in-family"
     assert [s.name for s in p.sets if p.held_out_in(s)] == [
-        "drift", "bone-bias", "all held out + real rigs + mocap", "all held out", "drift, jumps", "bone-bias, jumps",
-        "all held out + real rigs + mocap, jumps"]
+        "drift", "bone-bias", "all held out + real rigs + mocap", "all held out + real rigs + mocap, twin",
+        "all held out", "drift, jumps", "bone-bias, jumps", "all held out + real rigs + mocap, jumps"]
     jumps = {s.name: s.jump_rate_per_min for s in p.sets if s.jump_rate_per_min is not None}
     assert jumps == {n: 4.0 for n in seeds if n.endswith(", jumps")}
     for s in p.sets:                    # each airborne set repeats a held-out set's families
@@ -85,17 +87,21 @@ def test_the_documented_protocol_file_is_valid(tmp_path):
     p = load_protocol(f)
     assert p.train.family2d == ["independent", "drift"] and p.train.box == ["tight"]      # padded held out
     assert p.train.family3d == default_protocol().train.family3d and p.sequences == 4
-    assert [p.held_out_in(s) for s in p.sets] == [[], ["family2d=heatmap", "box=padded"]]
+    assert [p.held_out_in(s) for s in p.sets] == [[], ["family2d=heatmap", "box=padded"], []]    # + its twin
+    assert p.sets[2].name == "heatmap + padded, twin" and p.twin(p.sets[1]) is p.sets[2]
     assert p.training.overrides == {"init_weights": "tcn_paper", "optim.epochs": 10}
 
 
 def test_derived_sets_cover_every_held_out_family():
     p = Protocol()
     names = [s.name for s in p.sets]
-    assert names == ["in-family", "randomised", "drift", "bone-bias", "real", "mocap", "all held out"]
-    last = p.sets[-1]
+    assert names == ["in-family", "randomised", "drift", "drift, twin", "bone-bias", "bone-bias, twin", "real",
+                     "mocap", "all held out", "all held out, twin"]
+    last = p.sets[-2]
     assert [last.family(k) for k in KINDS] == ["drift", "bone-bias", "tight", "real", "mocap"]
-    assert len({s.seed for s in p.sets}) == len(p.sets)
+    plain = [s for s in p.sets if s.twin_of is None]
+    assert len({s.seed for s in plain}) == len(plain)
+    assert Protocol(twins=False).sets == plain
 
 
 def test_model_specs():
@@ -207,8 +213,13 @@ def test_quick_run_writes_the_report_and_skips_real_data_with_a_reason(quick_run
     md = (out / "report.md").read_text()
     assert doc["simulated"] and "(simulator data)" in md
     assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded", "all held out",
-                                "drift, jumps", "bone-bias, jumps"}
-    assert set(doc["skipped"]) == {"all held out + real rigs + mocap", "all held out + real rigs + mocap, jumps"}
+                                "drift, jumps", "bone-bias, jumps", "drift, twin", "bone-bias, twin",
+                                "all held out, twin"}
+    assert doc["sets"]["drift"]["twin"] == "drift, twin" and doc["sets"]["drift, twin"]["twin_of"] == "drift"
+    assert doc["sets"]["drift, twin"]["families"]["family2d"] == "independent"
+    assert doc["sets"]["all held out, twin"]["families"]["box"] == "padded"      # a training family: kept
+    assert set(doc["skipped"]) == {"all held out + real rigs + mocap", "all held out + real rigs + mocap, jumps",
+                                   "all held out + real rigs + mocap, twin"}
     assert doc["sets"]["drift, jumps"]["jump_rate_per_min"] == 4.0 and doc["sets"]["drift"]["jump_rate_per_min"] is None
     manifest = json.loads((out / "data" / "drift-jumps" / "synth_manifest.json").read_text())
     assert manifest["config"]["players"]["jump_rate_per_min"] == 4.0
@@ -226,16 +237,17 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     out, _, doc = quick_run
     md = (out / "report.md").read_text()
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
-    assert len(rows) == 8 * 2 * 2
+    assert len(rows) == 11 * 2 * 2
     table = _cells(md, "set | pipeline | root error cm")
     assert len(table) == len(rows)
     for cells in table:
         r = rows[(cells[0].removesuffix(" *"), cells[1])]
-        assert cells[2] == _fmt(r["root_cm"]) and cells[5] == _fmt(r["depth_bias_cm"])
-        assert cells[6] == _fmt(r["lateral_bias_cm"]) and cells[3] == _fmt(r["ratio_geometry"], 2)
-        assert cells[4] == _fmt(r["ratio_in_family"], 2) and cells[9] == _fmt(r["airborne_ratio"], 2)
-        assert cells[7] == _fmt(r["airborne_cm"]) and cells[8] == _fmt(r["grounded_cm"])
-        assert cells[10] == f"{r['player_frames']:,}"
+        assert cells[2] == _fmt(r["root_cm"]) and cells[6] == _fmt(r["depth_bias_cm"])
+        assert cells[7] == _fmt(r["lateral_bias_cm"]) and cells[3] == _fmt(r["ratio_geometry"], 2)
+        assert cells[4] == _fmt(r["ratio_in_family"], 2) and cells[10] == _fmt(r["airborne_ratio"], 2)
+        assert cells[5] == (_fmt(r["ratio_twin"], 2) if r["ratio_twin"] else "—")
+        assert cells[8] == _fmt(r["airborne_cm"]) and cells[9] == _fmt(r["grounded_cm"])
+        assert cells[11] == f"{r['player_frames']:,}"
     ref = doc["reference_set"]
     for (s, pipe), r in rows.items():
         geo = rows[(s, "geometry + none")]["root_cm"]["estimate"]
@@ -251,6 +263,18 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     e = player_frame_errors(out / "data" / "in-family", {"geometry": ("none", {})}, progress=False)
     assert rows[("in-family", "geometry + none")]["root_cm"]["estimate"] == \
         pytest.approx(100 * np.nanmean(e[("geometry", "none")].root))
+    # the twin: the same clips, paired player-frame by player-frame
+    d = player_frame_errors(out / "data" / "drift", {"g": ("none", {})}, progress=False)[("g", "none")]
+    t = player_frame_errors(out / "data" / "drift-twin", {"g": ("none", {})}, progress=False)[("g", "none")]
+    assert np.array_equal(d.airborne, t.airborne) and np.array_equal(d.cluster, t.cluster)
+    both = np.isfinite(d.root) & np.isfinite(t.root)
+    r = rows[("drift", "geometry + none")]
+    assert r["twin_paired"] is True and r["ratio_twin"]["estimate"] == pytest.approx(d.root[both].mean()
+                                                                                       / t.root[both].mean())
+    assert rows[("padded", "geometry + none")]["ratio_twin"] is None          # no held-out family: no twin
+    dt = next(x for x in doc["differences"] if x["kind"] == "held-out families - twin" and x["set"] == "drift"
+              and x["b"] == "geometry + none on drift")
+    assert dt["paired"] and dt["difference_cm"]["estimate"] == pytest.approx(100 * (d.root[both] - t.root[both]).mean())
 
 
 def test_targets_follow_from_the_numbers(quick_run):
@@ -263,6 +287,7 @@ def test_targets_follow_from_the_numbers(quick_run):
     expect = {
         "oof_vs_geometry": all(rows[(n, pipe)]["ratio_geometry"]["estimate"] <= 0.30 for n in oof),
         "oof_vs_in_family": all(rows[(n, pipe)]["ratio_in_family"]["estimate"] <= 1.3 for n in oof),
+        "oof_vs_twin": all(rows[(n, pipe)]["ratio_twin"]["estimate"] <= 1.3 for n in oof),
         "oof_vs_smoothed_geometry": all(
             d["difference_cm"]["estimate"] <= 0 for d in doc["differences"]
             if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["set"] in oof),

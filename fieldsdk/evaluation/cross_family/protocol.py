@@ -120,6 +120,9 @@ class EvalSet(_Strict):
     jump_rate_per_min: float | None = Field(None, ge=0, description=(
         "jumps per player-minute (unset: the simulator's, 0.25); the airborne sets raise it so that the "
         "airborne target rests on enough flights"))
+    twin_of: str | None = Field(None, description=(
+        "the set this one is the in-family twin of: the same seed, camera, motion and size, its held-out "
+        "observation families (2D, 3D, boxes) replaced by the first training family (derived: Protocol.twins)"))
 
     def family(self, kind: str) -> str:
         value = getattr(self, kind)
@@ -152,6 +155,10 @@ class Protocol(_Strict):
     sets: list[EvalSet] = Field(default_factory=list, description=(
         "evaluation sets (empty: derived: in-family, randomised, one per held-out family, all held out)"))
     training: TrainingPlan = Field(default_factory=TrainingPlan)
+    twins: bool = Field(True, description=(
+        "add an in-family twin after each ordinary set with a held-out 2D, 3D or box family: the same clips "
+        "(seed, camera, motion) with training observation families, so that what the held-out families cost "
+        "is measured paired, player-frame by player-frame"))
 
     @model_validator(mode="after")
     def _consistent(self) -> "Protocol":
@@ -180,11 +187,16 @@ class Protocol(_Strict):
                         f"set '{s.name}': {kind} '{v}' is neither a training family "
                         f"({', '.join(getattr(self.train, kind))}) nor a held-out one "
                         f"({', '.join(getattr(self.held_out, kind)) or 'none'}){extra}")
+        if self.twins:
+            self.sets = self._with_twins()
+        for s in self.sets:
+            if s.twin_of is not None and not any(t.name == s.twin_of for t in self.sets):
+                raise ValueError(f"set '{s.name}': twin_of '{s.twin_of}' is not a set of this protocol")
         names = [s.name for s in self.sets]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"sets: the name {', '.join(dup)} is used twice")
-        if not any(not self.held_out_in(s) for s in self.sets):
+        if not any(not self.held_out_in(s) and s.twin_of is None for s in self.sets):
             raise ValueError("sets: needs an in-family set (every family among the training ones)")
         return self
 
@@ -200,6 +212,26 @@ class Protocol(_Strict):
             out.append(EvalSet(name="all held out", seed=self.seed + len(out), **firsts))
         return out
 
+    def _with_twins(self) -> list[EvalSet]:
+        """The sets, each ordinary one with a held-out observation family followed by its twin (unless present)."""
+        out = []
+        for s in self.sets:
+            out.append(s)
+            held = [k for k in NOISE_KINDS if s.family(k) in getattr(self.held_out, k)]
+            if not held or s.twin_of is not None or s.jump_rate_per_min is not None:
+                continue
+            name = twin_name(s.name)
+            if any(t.name == name for t in self.sets):
+                continue
+            fam = {k: getattr(self.train, k)[0] if k in held else s.family(k) for k in KINDS}
+            out.append(EvalSet(name=name, seed=s.seed, sequences=s.sequences, frames=s.frames, twin_of=s.name,
+                               **fam))
+        return out
+
+    def twin(self, s: EvalSet) -> EvalSet | None:
+        """The in-family twin of set ``s`` (None: it has none)."""
+        return next((t for t in self.sets if t.twin_of == s.name), None)
+
     # -- per set ------------------------------------------------------------------------------
     def held_out_in(self, s: EvalSet) -> list[str]:
         """``kind=family`` of each held-out family the set uses (empty: an in-family set)."""
@@ -208,7 +240,7 @@ class Protocol(_Strict):
     @property
     def reference(self) -> EvalSet:
         """The in-family set the others are compared with: ``in-family`` or the first in-family set."""
-        ins = [s for s in self.sets if not self.held_out_in(s)]
+        ins = [s for s in self.sets if not self.held_out_in(s) and s.twin_of is None]
         return next((s for s in ins if s.name == "in-family"), ins[0])
 
     def size(self, s: EvalSet) -> tuple[int, int]:
@@ -246,6 +278,11 @@ class Protocol(_Strict):
                 "optim.steps_per_epoch": 2, "optim.epochs": 1, "optim.warmup_steps": 0,
                 "optim.time_limit_min": None}})
         return self.model_copy(update={"sequences": 2, "frames": 60, "sets": sets, "training": training})
+
+
+def twin_name(name: str) -> str:
+    """The name of set ``name``'s in-family twin."""
+    return f"{name}, twin"
 
 
 def default_protocol() -> Protocol:

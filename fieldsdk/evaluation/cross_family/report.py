@@ -30,6 +30,8 @@ from fieldsdk.io.atomic import atomic_path
 TARGETS = {
     "oof_vs_geometry": ("out-of-family root error ≤ 0.30 × geometry only", 0.30),
     "oof_vs_in_family": ("out-of-family root error ≤ 1.3 × in-family", 1.3),
+    "oof_vs_twin": ("out-of-family root error ≤ 1.3 × its in-family twin (the same clips with training 2D, 3D "
+                    "and box families; paired)", 1.3),
     "oof_vs_smoothed_geometry": ("no out-of-family set worse than smoothed geometry (paired difference ≤ 0 cm)", 0.0),
     "oof_airborne": ("out-of-family airborne error ≤ 1.5 × grounded", 1.5),
     "in_family_cm": ("in-family root error ≤ 8 cm", 8.0),
@@ -39,8 +41,8 @@ TARGETS = {
 #: flights, and intervals such as [0.70, 2.57] that judge nothing (the airborne sets have 550-750)
 MIN_AIRBORNE_PF = 300
 #: decimals of each target's measured numbers (cm: 1, ratios: 2)
-DIGITS = {"oof_vs_geometry": 2, "oof_vs_in_family": 2, "oof_vs_smoothed_geometry": 1, "oof_airborne": 2,
-          "in_family_cm": 1}
+DIGITS = {"oof_vs_geometry": 2, "oof_vs_in_family": 2, "oof_vs_twin": 2, "oof_vs_smoothed_geometry": 1,
+          "oof_airborne": 2, "in_family_cm": 1}
 
 
 def _iv(iv: Interval, scale: float = 1.0) -> dict[str, float | None]:
@@ -62,6 +64,25 @@ def _masked(v: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(mask, v, np.nan)
 
 
+def pairable(a, b) -> bool:
+    """Whether two sets' :class:`~fieldsdk.evaluation.paired.Errors` hold the same player-frames in the same order
+    (the same clips: same shape, sequences and airborne frames), so that they pair element by element."""
+    return (a.root.shape == b.root.shape and np.array_equal(a.cluster, b.cluster)
+            and np.array_equal(a.airborne, b.airborne))
+
+
+def _vs_twin(t, e, n_boot: int) -> tuple[Interval, Interval, bool]:
+    """``mean(e) / mean(t)`` and ``mean(e) − mean(t)`` on the player-frames both answer (paired where
+    :func:`pairable`, else each set resampled on its own), and whether they were paired."""
+    if pairable(t, e):
+        both = np.isfinite(t.root) & np.isfinite(e.root)
+        a, b = _masked(t.root, both), _masked(e.root, both)
+        return (ratio_of_means(a, b, e.cluster, n_boot=n_boot), paired_difference(a, b, e.cluster, n_boot=n_boot),
+                True)
+    return (independent_ratio(t.root, t.cluster, e.root, e.cluster, n_boot=n_boot),
+            independent_difference(t.root, t.cluster, e.root, e.cluster, n_boot=n_boot), False)
+
+
 def summarize(res: CrossFamilyResults) -> dict[str, Any]:
     """Every number of the report (see the module docstring)."""
     n_boot = res.plan.n_boot
@@ -75,8 +96,11 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
         geo = sr.errors[(GEOMETRY, "none")]
         oof = bool(sr.held_out)
         n, frames = p.size(sr.set)
+        tw = p.twin(sr.set)
+        twin = res.sets.get(tw.name) if tw is not None else None
         sets_doc[name] = {"families": sr.families, "held_out": sr.held_out, "out_of_family": oof, "seed": sr.set.seed,
-                          "jump_rate_per_min": sr.set.jump_rate_per_min,
+                          "jump_rate_per_min": sr.set.jump_rate_per_min, "twin_of": sr.set.twin_of,
+                          "twin": twin.set.name if twin is not None else None,
                           "sequences": n, "frames": frames, "dir": str(sr.dir), "reused": sr.reused,
                           "player_frames": int(np.isfinite(geo.root).sum()),
                           "airborne_player_frames": int((np.isfinite(geo.root) & geo.airborne).sum())}
@@ -84,11 +108,18 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
             c = e.cluster
             r_in = (Interval(1.0, 1.0, 1.0) if name == ref_name else
                     independent_ratio(ref[(m, s)].root, ref[(m, s)].cluster, e.root, c, n_boot=n_boot))
+            r_twin, paired_twin = None, None
+            if twin is not None:
+                r_twin, d_twin, paired_twin = _vs_twin(twin.errors[(m, s)], e, n_boot)
+                diffs.append({"set": name, "kind": "held-out families - twin", "a": f"{pipeline_name(m, s)} on {tw.name}",
+                              "b": f"{pipeline_name(m, s)} on {name}", "out_of_family": oof, "paired": paired_twin,
+                              "difference_cm": _iv(d_twin, 100)})
             rows.append({
                 "set": name, "model": m, "smoother": s, "pipeline": pipeline_name(m, s), "out_of_family": oof,
                 "root_cm": _iv(cluster_bootstrap_mean(e.root, c, n_boot=n_boot), 100),
                 "ratio_geometry": _iv(ratio_of_means(geo.root, e.root, c, n_boot=n_boot)),
                 "ratio_in_family": _iv(r_in),
+                "ratio_twin": _iv(r_twin) if r_twin is not None else None, "twin_paired": paired_twin,
                 "depth_bias_cm": _iv(cluster_bootstrap_mean(e.depth, c, n_boot=n_boot), 100),
                 "lateral_bias_cm": _iv(cluster_bootstrap_mean(e.lateral, c, n_boot=n_boot), 100),
                 "airborne_cm": _iv(cluster_bootstrap_mean(_masked(e.root, e.airborne), c, n_boot=n_boot), 100),
@@ -154,10 +185,11 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     their own.
     """
     primary = doc["primary_smoother"]
-    oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
+    oof = [n for n, s in doc["sets"].items() if s["out_of_family"] and s.get("twin_of") is None]
     # the airborne sets (a jump rate of their own) are harder by design, with no in-family twin:
     # they serve the airborne target; the others are read on the protocol's ordinary sets
-    ordinary = [n for n in oof if not _airborne_set(doc["sets"][n])]
+    # the twins (training observation families on a held-out set's clips) are references, not test sets
+    ordinary = [n for n in oof if not _airborne_set(doc["sets"][n]) and doc["sets"][n].get("twin_of") is None]
     models = [m for m in dict.fromkeys(r["model"] for r in doc["rows"]) if m != GEOMETRY]
     out = []
     for m in models:
@@ -167,6 +199,7 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
         measured: dict[str, dict[str, dict]] = {
             "oof_vs_geometry": {n: row[n]["ratio_geometry"] for n in ordinary},
             "oof_vs_in_family": {n: row[n]["ratio_in_family"] for n in ordinary},
+            "oof_vs_twin": {n: row[n]["ratio_twin"] for n in ordinary if row[n].get("ratio_twin") is not None},
             "oof_vs_smoothed_geometry": {
                 d["set"]: d["difference_cm"] for d in doc["differences"]
                 if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["a"] == smoothed_geo
@@ -220,14 +253,17 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
         "per kind; a set is **out-of-family** when any of its families is held out of training. Intervals: 95 % "
         "sequence-cluster bootstrap (paired within a set; the two sets of an in-family vs out-of-family "
         f"comparison are resampled each on its own). `/ geometry`: against geometry only (`ray-ground`, no "
-        f"smoother) on the same set; `/ in-family`: the same pipeline on `{ref}`.")
+        f"smoother) on the same set; `/ in-family`: the same pipeline on `{ref}`; `/ twin`: the same pipeline on "
+        "the set's in-family twin — the same clips (seed, camera, motion) with training 2D, 3D and box families — "
+        "paired player-frame by player-frame: what the held-out observation families cost, and nothing else.")
     r.h(2, "Protocol")
     r.table(["kind", "training families", "held out"],
             [[KIND_LABELS[k], ", ".join(prot["train"][k]), ", ".join(prot["held_out"][k]) or "—"] for k in KINDS])
     r.table(["set", "families", "held out", "clips × frames", "seed", "player-frames", "airborne pf"],
             [[n, ", ".join(f"{k}={v}" for k, v in s["families"].items())
               + (f", {s['jump_rate_per_min']:g} jumps/player-min" if _airborne_set(s) else ""),
-              ", ".join(s["held_out"]) or "— (in-family)", f"{s['sequences']} × {s['frames']}", str(s["seed"]),
+              (", ".join(s["held_out"]) or "— (in-family)") + (f"; twin of {s['twin_of']}" if s.get("twin_of") else ""),
+              f"{s['sequences']} × {s['frames']}", str(s["seed"]),
               f"{s['player_frames']:,}", str(s["airborne_player_frames"])] for n, s in doc["sets"].items()])
     for n, why in doc["skipped"].items():
         r.p(f"Set `{n}` **skipped**: {why}.")
@@ -235,7 +271,8 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
     if doc["targets"]:
         jumps = [n for n, s in doc["sets"].items() if s["out_of_family"] and _airborne_set(s)]
         r.p(f"Read off the numbers below for each model with the `{doc['primary_smoother']}` smoother; out-of-family "
-            f"sets: {', '.join(n for n, s in doc['sets'].items() if s['out_of_family']) or 'none'}."
+            f"sets: {', '.join(n for n, s in doc['sets'].items() if s['out_of_family'] and not s.get('twin_of')) or 'none'}."
+            " The twins are references, not test sets."
             + (f" The airborne sets ({', '.join(jumps)}: more jumps than the simulator's default) serve the "
                f"airborne target only, which is read on sets with at least {MIN_AIRBORNE_PF} airborne "
                "player-frames." if jumps else ""))
@@ -246,10 +283,12 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
     else:
         r.p("No model was evaluated (geometry only), so there are no targets to read.")
     r.h(2, "Root error per set and pipeline")
-    r.table(["set", "pipeline", "root error cm", "/ geometry", "/ in-family", "depth bias cm", "lateral bias cm",
-             "airborne cm", "grounded cm", "airborne / grounded", "player-frames"],
+    r.table(["set", "pipeline", "root error cm", "/ geometry", "/ in-family", "/ twin", "depth bias cm",
+             "lateral bias cm", "airborne cm", "grounded cm", "airborne / grounded", "player-frames"],
             [[row["set"] + (" *" if row["out_of_family"] else ""), row["pipeline"], _f(row["root_cm"]),
-              _f(row["ratio_geometry"], 2), _f(row["ratio_in_family"], 2), _f(row["depth_bias_cm"]),
+              _f(row["ratio_geometry"], 2), _f(row["ratio_in_family"], 2),
+              _f(row.get("ratio_twin"), 2) + ("" if row.get("twin_paired") in (None, True) else " (unpaired)"),
+              _f(row["depth_bias_cm"]),
               _f(row["lateral_bias_cm"]), _f(row["airborne_cm"]), _f(row["grounded_cm"]),
               _f(row["airborne_ratio"], 2), f"{row['player_frames']:,}"] for row in doc["rows"]])
     r.p("`*`: out-of-family. Depth bias: signed error along the line of sight to the true root (+ = too far); "
@@ -260,7 +299,7 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
         r.img(figure, "root error per set, in-family vs out-of-family, 95 % intervals")
     r.h(2, "Paired differences")
     r.p("B − A in cm over the same player-frames (negative = B better); out-of-family − in-family compares two "
-        "different sets.")
+        "different sets; held-out families − twin, the same clips (paired where they hold the same player-frames).")
     r.table(["set", "comparison", "B", "A", "B − A cm"],
             [[d["set"], d["kind"], d["b"], d["a"], _f(d["difference_cm"], 2)] for d in doc["differences"]])
     r.h(2, "How this was made")

@@ -375,3 +375,24 @@ def test_cli_refuses_mixed_options(tmp_path):
     res = r.invoke(cli, ["study", "--cross-family", "--out", str(tmp_path / "o"), "--quick", "-q",
                          "--train-set", "optim.epochs=abc", "--shared-data", str(tmp_path / "absent")])
     assert res.exit_code == 1 and "field 'optim.epochs'" in res.output and not (tmp_path / "o").exists()
+
+
+def test_a_twin_pairs_only_the_same_player_frames():
+    from fieldsdk.evaluation.cross_family.report import _vs_twin, pairable
+    from fieldsdk.evaluation.paired import Errors
+
+    rng = np.random.default_rng(0)
+    c = np.repeat(np.array(["a", "b", "c", "d"], dtype=object), 50)
+    air = np.zeros(200, bool)
+    t = Errors(rng.uniform(0.05, 0.15, 200), *(np.zeros(200),) * 2, air, c)
+    root = t.root * 1.2
+    root[:10] = np.nan                              # frames the held-out set does not answer
+    e = Errors(root, *(np.zeros(200),) * 2, air, c)
+    assert pairable(t, e)
+    ratio, diff, paired = _vs_twin(t, e, 200)
+    assert paired and ratio.estimate == pytest.approx(1.2) and ratio.low == pytest.approx(1.2)   # exact pairs
+    assert diff.estimate == pytest.approx(0.2 * t.root[10:].mean())
+    other = Errors(root[:150], *(np.zeros(150),) * 2, air[:150], c[:150])    # other clips: unpaired
+    assert not pairable(t, other)
+    r2, _, paired2 = _vs_twin(t, other, 200)
+    assert not paired2 and r2.estimate == pytest.approx(np.nanmean(root[:150]) / t.root.mean())

@@ -9,6 +9,9 @@ each set fixes one family per kind (or ``randomise`` over the training families)
 *out-of-family* when any of its families is held out. :func:`default_protocol` is the one
 ``docs/accuracy.md`` measured. Real camera files and motion capture are optional
 (:func:`find_real_data`): sets that need them are skipped, with the reason, when absent.
+Each ordinary set with a held-out 2D, 3D or box family gets an in-family *twin* (``NAME,
+twin``: the same seed, camera and motion with training observation families), so that the
+report measures what the held-out families cost on the same clips (``twins = false`` off).
 
 A protocol file is TOML of :class:`Protocol` (what it leaves out keeps the default)::
 

@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict
 
 from fieldsdk import export as exports
 from fieldsdk.core import validity
+from fieldsdk.core.data import pose_root
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import FIFA15_INDICES, root_of
 from fieldsdk.evaluation.metrics import evaluate
@@ -45,8 +46,14 @@ class Result(BaseModel):
 
     @property
     def root_world(self) -> np.ndarray:
-        """``(T, N, 3)`` hip midpoints in the pitch frame."""
-        return root_of(self.joints_world)
+        """``(T, N, 3)`` roots in the pitch frame: the hip midpoint, or the MidHip joint where the relative
+        pose misses a hip (the pose was centred on it), so finite wherever the player-frame is valid.
+
+        The metrics score the output skeleton as the FIFA challenge does, from its joints: a
+        player-frame whose skeleton misses a hip has no root there and is not evaluated
+        (:func:`~fieldsdk.evaluation.coverage.sequence_coverage` counts it as ``HIP_MISSING``).
+        """
+        return pose_root(self.joints_world)
 
     def counts(self) -> dict[str, int]:
         """Player-frames per validity reason (``OK`` are the valid ones)."""
@@ -69,6 +76,8 @@ class Result(BaseModel):
         m = self.metrics()
         if m is not None:
             out["metrics"] = m
+            no_hip = self.valid & ~np.isfinite(root_of(self.joints_world)).all(-1)
+            out["valid_hip_missing"] = int(no_hip.sum())
         return out
 
     def fifa_submission(self) -> np.ndarray:
@@ -107,17 +116,22 @@ def format_summary(s: dict[str, Any]) -> str:
     """One line from :meth:`Result.summary`'s dict, whose counts add up::
 
         demo: 300 frames, 20 tracks; 5,552 player-frames present: 5,432 valid (invalid: no_foot 120);
-        5,177 evaluated against ground truth (255 valid without ground truth): root error 44.40 cm, ...
+        5,177 evaluated against ground truth (255 valid but not scored: a hip missing in the relative
+        pose): root error 44.40 cm, ...
     """
     inv = ", ".join(f"{k.lower()} {v:,}" for k, v in s["invalid"].items()) or "none"
     line = (f"{s['sequence']}: {s['frames']} frames, {s['tracks']} tracks; {s['player_frames_present']:,} "
             f"player-frames present: {s['valid']:,} valid (invalid: {inv})")
     m = s.get("metrics")
     if m:
-        without = s["valid"] - m["evaluated"]
+        no_hip = s.get("valid_hip_missing", 0)
+        without = s["valid"] - m["evaluated"] - no_hip
+        notes = ([f"{without:,} valid without ground truth"] if without else []) + (
+            [f"{no_hip:,} valid but not scored: a hip missing in the relative pose"] if no_hip else [])
         line += (f"; {m['evaluated']:,} evaluated against ground truth"
-                 + (f" ({without:,} valid without ground truth)" if without else "")
-                 + f": root error {m['root_error_cm']:.2f} cm, World MPJPE {m['world_mpjpe_cm']:.2f} cm")
+                 + (f" ({'; '.join(notes)})" if notes else ""))
+        line += (f": root error {m['root_error_cm']:.2f} cm, World MPJPE {m['world_mpjpe_cm']:.2f} cm"
+                 if m["evaluated"] else "")
     return line
 
 

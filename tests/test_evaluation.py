@@ -223,3 +223,36 @@ class TestModelRow:
         assert [m["label"] for m in doc["methods"]] == ["tcn", "plain"] and len(doc["differences"]) == 1
         a, b = (m["metrics"]["root"]["estimate"] for m in doc["methods"])
         assert a != b
+
+
+def test_a_pose_missing_a_hip_keeps_its_root_but_is_not_scored_and_is_counted_as_such(toy):
+    """The pose is centred on MidHip where a hip is missing: Result.root_world is that joint, finite; the
+    metrics score the skeleton's hip midpoint as the challenge does, so the frame is excluded as HIP_MISSING."""
+    from fieldsdk.pipeline import Pipeline
+
+    o = toy.observations
+    kp, pose = o.keypoints_2d.copy(), o.pose_3d.copy()
+    pose[4, 1, 9] = np.nan                                # frame 4, player 1: the right hip not lifted
+    seq = toy.model_copy(update={"observations": o.model_copy(update={"pose_3d": pose, "joint_valid": None})})
+    seq = type(toy).model_validate(seq.model_dump())
+    res = Pipeline(refiner="none", smoother="none").run(seq)
+    assert res.valid[4, 1] and np.isfinite(res.root_world[4, 1]).all()
+    assert not np.isfinite(root_of(res.joints_world)[4, 1]).all()
+    np.testing.assert_allclose(res.root_world[4, 0], root_of(res.joints_world)[4, 0], atol=1e-5)
+    cov = sequence_coverage(res, seq.joints_world_gt)
+    assert cov.excluded.get("HIP_MISSING") == 1
+    s = res.summary()
+    assert s["valid_hip_missing"] == 1 and "1 valid but not scored: a hip missing in the relative pose" in \
+        res.format_summary()
+
+
+def test_a_clip_without_players_runs_to_an_empty_result(tmp_path, toy):
+    o = toy.observations
+    empty = toy.model_copy(update={
+        "observations": type(o)(boxes=o.boxes[:, :0], keypoints_2d=o.keypoints_2d[:, :0], pose_3d=o.pose_3d[:, :0]),
+        "joints_world_gt": toy.joints_world_gt[:, :0], "player_ids": []})
+    path = write_video_json(empty, tmp_path / "empty.video.json")
+    for args in (["-r", "none"], ["-r", "tcn"], ["-r", "mlp"], ["-i", "box-height"], ["-i", "contact-aware"]):
+        res = CliRunner().invoke(cli, ["run", str(path), *args, "--out", str(tmp_path / "o.npz")])
+        assert res.exit_code == 0, res.output
+        assert "0 player-frames present" in res.output and "nan" not in res.output

@@ -71,6 +71,8 @@ def test_run_summary_counts_add_up(long_clip):
     s = r.summary()
     assert s["valid"] + sum(s["invalid"].values()) == s["player_frames_present"]
     line = r.format_summary()
-    without = s["valid"] - s["metrics"]["evaluated"]
+    without = s["valid"] - s["metrics"]["evaluated"] - s["valid_hip_missing"]
     assert without > 0 and f"{s['metrics']['evaluated']:,} evaluated against ground truth ({without:,} valid " \
-        "without ground truth)" in line
+        "without ground truth" in line
+    if s["valid_hip_missing"]:
+        assert f"{s['valid_hip_missing']:,} valid but not scored: a hip missing in the relative pose)" in line

@@ -1,8 +1,9 @@
 """Coverage: how many ground-truth player-frames got a prediction, and why the others did not.
 
 Every count adds up: ``ground_truth = evaluated + excluded`` where ``excluded`` is split by
-the :class:`~fieldsdk.core.validity.Invalid` reason the run recorded, and
-``predicted = evaluated + predicted_without_ground_truth``.
+the :class:`~fieldsdk.core.validity.Invalid` reason the run recorded (``HIP_MISSING`` for a
+valid player-frame whose output skeleton has no hip midpoint to score, a hip missing in the
+relative pose), and ``predicted = evaluated + predicted_without_ground_truth``.
 """
 
 from __future__ import annotations
@@ -53,14 +54,18 @@ class Coverage:
                 f"{self.predicted:,} predicted, {self.predicted_without_ground_truth:,} of them without ground truth")
 
 
+#: the exclusion of a valid player-frame whose output skeleton misses a hip (so has no scored root)
+HIP_MISSING = "HIP_MISSING"
+
+
 def sequence_coverage(result, gt_joints_world: np.ndarray) -> Coverage:
     """Coverage of one :class:`fieldsdk.Result` against ground-truth joints ``(T, N, 25, 3)``."""
     has_gt = np.isfinite(root_of(np.asarray(gt_joints_world, dtype=np.float64))).all(-1)
-    has_pred = np.isfinite(result.root_world).all(-1)
+    # scored as the metrics score it: the hip midpoint of the output skeleton
+    has_pred = np.isfinite(root_of(np.asarray(result.joints_world, dtype=np.float64))).all(-1)
     lost = has_gt & ~has_pred
     codes = np.asarray(result.invalid_reason)[lost]
-    # a frame the run marked valid but whose joints are not finite counts as REFINER (no answer)
-    codes = np.where(codes == 0, int(Invalid.REFINER), codes)
     values, counts = np.unique(codes, return_counts=True)
+    # a frame the run marked valid whose skeleton has no hip midpoint: a hip missing in the relative pose
     return Coverage(int(has_gt.sum()), int(has_pred.sum()), int((has_gt & has_pred).sum()),
-                    {Invalid(int(v)).name: int(n) for v, n in zip(values, counts)})
+                    {(HIP_MISSING if v == 0 else Invalid(int(v)).name): int(n) for v, n in zip(values, counts)})

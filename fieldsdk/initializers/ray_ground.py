@@ -20,7 +20,7 @@ import torch
 from fieldsdk.core import flat_geometry as fg
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.joints import FOOT_JOINTS
+from fieldsdk.core.joints import FOOT_JOINTS, NUM_JOINTS
 from fieldsdk.core.validity import Invalid
 from fieldsdk.initializers.common import (
     CHUNK_PLAYER_FRAMES, FOOT, combine_codes, frame_chunks, lowest_foot_joint, lowest_of, mark,
@@ -225,8 +225,8 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
         b = o.boxes[f].reshape(M, 4)
         present = np.isfinite(b[:, 0] + b[:, 1] + b[:, 2] + b[:, 3])       # Observations.present
         with np.errstate(all="ignore"):
-            _ray_ground_into(o.keypoints_2d[f].reshape(M, -1), o.joint_valid[f].reshape(M, -1),
-                             o.pose_3d[f].reshape(M, -1), present, np.repeat(cams[:, f], N, axis=1),
+            _ray_ground_into(o.keypoints_2d[f].reshape(M, 2 * NUM_JOINTS), o.joint_valid[f].reshape(M, NUM_JOINTS),
+                             o.pose_3d[f].reshape(M, 3 * NUM_JOINTS), present, np.repeat(cams[:, f], N, axis=1),
                              root[f].reshape(M, 3), ground[f].reshape(M, 3), joint[f].reshape(M), code[f].reshape(M))
         if progress is not None:
             progress(f.stop, T)

@@ -24,7 +24,7 @@ from typing import Any, Iterator
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import FieldsdkError, InputError, SlowModeWarning
 from fieldsdk.core.values import strict_values
-from fieldsdk.io import outputs
+from fieldsdk.io import atomic, outputs
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.stages import ProgressCallback
 from fieldsdk.streaming import DEFAULT_CHUNK, stream_results, write_streamed_npz
@@ -157,7 +157,8 @@ def _run_job(spec: dict[str, Any], job: Job, chunk: int, progress: ProgressCallb
             done = pipe.process(pipe.load(data, job.sequence), progress=progress)
             outputs.write_result(done, target)
     except OSError as exc:
-        raise InputError(f"could not write output ({exc.strerror or exc})", file=str(exc.filename or target)) from None
+        raise InputError(f"could not write output ({exc.strerror or exc})",
+                         file=atomic.user_path(exc.filename, [target])) from None
     return {"sequence": job.sequence, "target": str(target), "streamed": streamable and target.suffix == ".npz",
             "line": done.format_summary(), "summary": done.summary()}
 

@@ -7,6 +7,7 @@ before anything runs. Stages hold no global state: one instance per configuratio
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Iterator
@@ -23,9 +24,9 @@ ProgressCallback = Callable[[int, int], None]
 
 
 class StageConfig(BaseModel):
-    """Base of every plugin's config: unknown fields are an error."""
+    """Base of every plugin's config: unknown fields are an error, and so is a NaN or infinite number."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Stage:
@@ -68,12 +69,19 @@ class Stage:
 def config_error(kind: str, name: str, config_cls: type[BaseModel], exc: ValidationError) -> PluginError:
     """One-line :class:`PluginError` for a config that failed validation, listing the fields."""
     e = exc.errors()[0]
-    field = ".".join(str(p) for p in e["loc"]) or "(config)"
+    loc = e["loc"]
+    # ('mirror', 'bool'): pydantic names the branch of a union it tried; the user wrote 'mirror'
+    field = str(loc[0]) if loc and loc[0] in config_cls.model_fields else ".".join(str(p) for p in loc) or "(config)"
+    if e["type"] == "extra_forbidden":
+        close = difflib.get_close_matches(field, list(config_cls.model_fields), n=1)
+        field += f"' (did you mean '{close[0]}'?)" if close else "'"
+    else:
+        field += "'"
     fields = ", ".join(f"{n}: {type_name(f.annotation)} = {f.default!r}" if not f.is_required()
                        else f"{n}: {type_name(f.annotation)} (required)"
                        for n, f in config_cls.model_fields.items()) or "(none)"
     got = "" if e["type"] in ("missing", "extra_forbidden") else f", got {e.get('input')!r}"
-    return PluginError(f"{kind} '{name}' config field '{field}': {e['msg']}{got}; its fields are: {fields}")
+    return PluginError(f"{kind} '{name}' config field '{field}: {e['msg']}{got}; its fields are: {fields}")
 
 
 def type_name(annotation: Any) -> str:

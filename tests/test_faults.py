@@ -258,3 +258,18 @@ def test_train_failing_on_its_input_leaves_no_out_directory(tmp_path):
     res = CliRunner().invoke(cli, ["train", str(data), "--out", str(tmp_path / "run"), "--quiet"])
     assert res.exit_code == 1 and res.stderr.startswith("Error:"), res.output
     assert not (tmp_path / "run").exists()
+
+
+def test_a_write_error_names_the_output_asked_for_not_its_hidden_temporary(tmp_path, video, monkeypatch):
+    out = tmp_path / "out"
+    out.mkdir()
+
+    def refuse(*args, dir=None, prefix="", suffix="", **kwargs):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), f"{dir}/{prefix}x1y2{suffix}")
+    monkeypatch.setattr(atomic.tempfile, "mkstemp", refuse)
+    res = CliRunner().invoke(cli, ["run", str(video), "-o", str(out / "p.npz")])
+    assert res.exit_code == 1 and f"{out / 'p.npz'}: could not write output (Permission denied)" in res.output
+    assert ".part" not in res.output
+    assert atomic.user_path(str(out / ".p.npz.abc.part"), [out / "q.npz", out / "p.npz"]) == str(out / "p.npz")
+    assert atomic.user_path(str(out / "other.txt"), [out / "p.npz"]) == str(out / "other.txt")
+    assert atomic.user_path(None, [out / "p.npz"]) == str(out / "p.npz")

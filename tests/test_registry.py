@@ -176,7 +176,7 @@ def test_typed_config_extra_fields_forbidden():
     with pytest.raises(PluginError) as info:
         MyInit({"hieght": 0.5})
     msg = str(info.value)
-    assert "initializer 'my-init' config field 'hieght': Extra inputs are not permitted" in msg
+    assert "initializer 'my-init' config field 'hieght' (did you mean 'height'?): Extra inputs are not permitted" in msg
     assert "its fields are: height: float = 0.0" in msg
     with pytest.raises(PluginError, match="config field 'height'.*greater than or equal to 0.*got -1"):
         MyInit({"height": -1})
@@ -184,6 +184,13 @@ def test_typed_config_extra_fields_forbidden():
         MyInit(["height"])
     with pytest.raises(PluginError, match="config field 'reference'"):
         Pipeline(initializer="box-height", initializer_config={"reference": "nope"})
+    with pytest.raises(PluginError, match="config field 'height': Input should be a finite number, got inf"):
+        MyInit({"height": float("inf")})
+    with pytest.raises(PluginError, match="smoother 'rts' config field 'noise_scale': Input should be a finite number"):
+        Pipeline(smoother="rts", smoother_config={"noise_scale": float("inf")})
+    with pytest.raises(PluginError, match=r"refiner 'tcn' config field 'mirror': Input should be a valid boolean.*"
+                                          r"got 'maybe'"):
+        Pipeline(refiner="tcn", refiner_config={"mirror": "maybe"})
 
 
 def test_stage_describe_names_package_and_version():

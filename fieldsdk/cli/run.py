@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from fieldsdk.cli.common import parse_key_values
 from fieldsdk.core.errors import InputError
-from fieldsdk.io import outputs
+from fieldsdk.io import atomic, outputs
 from fieldsdk.stages import STAGE_KINDS
 
 if TYPE_CHECKING:  # torch and kornia load only when a command runs the pipeline
@@ -56,8 +56,8 @@ def write_outputs(results: list[Result], targets: list[Path], fmt: str) -> list[
             return [outputs.write_fifa_submission(results, targets[0])]
         return outputs.write_results(results, targets, fmt)
     except OSError as exc:
-        where = exc.filename or (targets[0] if targets else None)
-        raise InputError(f"could not write output ({exc.strerror or exc})", file=str(where)) from None
+        raise InputError(f"could not write output ({exc.strerror or exc})",
+                         file=atomic.user_path(exc.filename, targets)) from None
 
 
 class _Progress:

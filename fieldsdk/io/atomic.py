@@ -62,6 +62,18 @@ def _temp_beside(target: Path) -> str:
     return tmp
 
 
+def user_path(failed: str | os.PathLike | None, targets: "list[str | os.PathLike]") -> str | None:
+    """The output a user asked for behind an error's file name: the target whose hidden temporary file
+    (:func:`_temp_beside`) ``failed`` is, else ``failed`` itself (else the first target)."""
+    if failed is None:
+        return str(targets[0]) if targets else None
+    f = Path(failed)
+    for t in map(Path, targets):
+        if f == t or (f.parent == t.parent and f.name.startswith(f".{t.name}.")):
+            return str(t)
+    return str(f)
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[str]:
     """Yield a temporary path beside ``target``; on normal exit it replaces ``target``.

@@ -15,11 +15,14 @@ its config, so results equal the serial run's.
 
 from __future__ import annotations
 
+import json
 import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
+
+import numpy as np
 
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import FieldsdkError, InputError, SlowModeWarning
@@ -105,6 +108,38 @@ def is_done(job: Job) -> bool:
         return target.suffix != ".npz" or outputs.is_result_file(target)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile):      # not an archive (a stray or broken file)
         return False
+
+
+#: the stages whose name and config a resumed run must share with the files it keeps
+RESUMED_STAGES = ("calibration_source", "initializer", "refiner", "smoother")
+
+
+def written_by(target: Path) -> dict[str, Any] | None:
+    """The pipeline description stored in a result ``.npz`` (None for other formats or without one)."""
+    if target.suffix != ".npz":
+        return None
+    try:
+        with np.load(target, allow_pickle=False) as z:
+            return json.loads(str(z["metadata"])) if "metadata" in z.files else None
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+
+
+def pipeline_difference(stored: dict[str, Any] | None, current: dict[str, Any]) -> str:
+    """How the pipeline that wrote a file differs from ``current`` (``Pipeline.describe()``), '' when it does not."""
+    if stored is None:
+        return ""
+    out = []
+    for k in RESUMED_STAGES:
+        a, b = stored.get(k), current.get(k)
+        if a is None and b is None:
+            continue
+        pick = (lambda d: None if d is None else (d.get("name"), d.get("config")))
+        if pick(a) != pick(b):
+            an, bn = (d.get("name") if d else None for d in (a, b))
+            out.append(f"{k.replace('_', ' ')} {an} there, {bn} now" if an != bn else
+                       f"{k.replace('_', ' ')} {an} with other settings")
+    return "; ".join(out)
 
 
 _PIPELINES: dict[str, Pipeline] = {}
@@ -193,6 +228,13 @@ def run_jobs(pipeline: Pipeline, jobs: list[Job], *, executor: str = "serial", r
     and the others still run (:func:`run_job`); otherwise the first such error is raised.
     """
     todo = [j for j in jobs if not (resume and is_done(j))]
+    current = pipeline.describe()
+    for j in jobs:                       # a resumed run must not mix pipelines in one output directory
+        if j not in todo:
+            other = pipeline_difference(written_by(Path(j.target)), current)
+            if other:
+                raise InputError(f"written by another pipeline ({other}); --resume continues a run with the same "
+                                 "settings: give them, or another --out", file=j.target)
     for j in jobs:
         if j not in todo:
             yield {"sequence": j.sequence, "target": j.target, "skipped": True}

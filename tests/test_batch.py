@@ -6,7 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from fieldsdk import Pipeline
+from click.testing import CliRunner
+
+from fieldsdk import InputError, Pipeline
+from fieldsdk.cli import cli
 from fieldsdk.batch import is_done, plan_jobs, run_jobs
 from fieldsdk.io.fifa import write_fifa_dir
 from fieldsdk.io.outputs import read_result_npz
@@ -49,6 +52,19 @@ def test_a_directory_of_clips_writes_each_sequence_and_resumes(tmp_path, clips):
     assert sorted(d["sequence"] for d in again if d.get("skipped")) == ["a1", "c1"]
     assert sorted(d["sequence"] for d in again if not d.get("skipped")) == ["a2", "b1"]
     _check(tmp_path / "out", pipe, clips)
+    # resuming with another pipeline would mix them in one directory: refused before any work, naming why
+    for other, why in ((Pipeline(refiner="none", smoother="none"), "refiner tcn there, none now"),
+                       (Pipeline(refiner="tcn", smoother="rts"), "smoother none there, rts now"),
+                       (Pipeline(refiner="tcn", refiner_config={"windowing": "full"}, smoother="none"),
+                        "refiner tcn with other settings")):
+        with pytest.raises(InputError, match=f"c1.npz.*written by another pipeline \\({why}\\)"):
+            list(run_jobs(other, plan_jobs(other, [clips], tmp_path / "out"), resume=True, chunk=30))
+    res = CliRunner().invoke(cli, ["run", str(clips), "-r", "none", "--smoother", "none", "--resume",
+                                   "--out", str(tmp_path / "out")])
+    assert res.exit_code == 1 and "written by another pipeline (refiner tcn there, none now)" in res.output
+    res = CliRunner().invoke(cli, ["run", str(clips), "-r", "tcn", "--smoother", "none", "--resume",
+                                   "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0 and "already written (--resume)" in res.output and "wrote" not in res.output
 
 
 def test_each_video_json_is_parsed_once(tmp_path, clips, monkeypatch):

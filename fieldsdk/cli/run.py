@@ -224,7 +224,8 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         finally:
             progress.close()
     failed_names = {f["sequence"] for f in failed}
-    written = [j.target for j in jobs if j.sequence not in failed_names]
+    skipped = {ln.split(": already written")[0] for ln in lines if ln.endswith("already written (--resume)")}
+    written = [j.target for j in jobs if j.sequence not in failed_names and j.sequence not in skipped]
     if not quiet:
         for line in lines:
             click.echo(line)

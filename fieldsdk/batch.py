@@ -84,7 +84,7 @@ def plan_jobs(pipeline: Pipeline, inputs: list[Path], out: Path, fmt: str = "npz
     jobs, seen = [], {}
     for clip in clip_paths(inputs, pipeline):
         try:
-            names = pipeline.sequence_names(clip)
+            names = pipeline.sequence_names(clip, checked=unreadable is None)   # -k: each fails on its own
         except FieldsdkError as exc:
             if unreadable is None:
                 raise

@@ -116,8 +116,14 @@ class Pipeline(_StageFields):
         with strict_values(self.strict):      # a source may read its data to list its names
             return self.source_for(path).open(path)
 
-    def sequence_names(self, video: str | Path | OpenedInput) -> list[str]:
-        return list(self.open(video).names)
+    def sequence_names(self, video: str | Path | OpenedInput, checked: bool = True) -> list[str]:
+        """The sequences ``video`` holds; ``checked=False``: as listed, without checking that each is
+        complete (:meth:`~fieldsdk.stages.PoseSource.listed_names`)."""
+        if checked or isinstance(video, OpenedInput):
+            return list(self.open(video).names)
+        path = Path(video)
+        with strict_values(self.strict):
+            return list(self.source_for(path).listed_names(path))
 
     def select(self, opened: OpenedInput, sequences: Iterable[str] | None) -> list[str]:
         """``sequences`` checked against what ``opened`` holds (all of them when None), in order, once each."""

@@ -127,6 +127,11 @@ class PoseSource(Stage):
         """Load one sequence (the only one when ``sequence`` is None)."""
         raise NotImplementedError
 
+    def listed_names(self, path: Path) -> list[str]:
+        """The names at ``path`` without checking that each sequence is complete (``--keep-going`` plans
+        them all and lets an incomplete one fail on its own); the default: :meth:`sequence_names`."""
+        return self.sequence_names(path)
+
     def open(self, path: Path) -> "OpenedInput":
         """``path`` bound to this source: its sequence names and a reader.
 

@@ -184,6 +184,27 @@ def test_keep_going_reports_a_bad_sequence_and_runs_the_others(runner, fifa_dir,
     one_line_error(res, "--keep-going", "fifa-submission")
 
 
+@pytest.mark.parametrize("archive", [False, True])
+def test_keep_going_runs_the_sequences_of_a_directory_with_a_missing_file(runner, fifa_dir, tmp_path, archive):
+    """-k: s2 lost its 2D keypoints file; s1 and s3 are still written (alone, or inside a folder of clips),
+    s2 is named with the missing file; without -k the run stops before any work, naming it."""
+    import shutil
+
+    d = tmp_path / "arch" / "m" if archive else tmp_path / "m"
+    shutil.copytree(fifa_dir, d)
+    (d / "skel_2d" / "s2.npy").unlink()
+    top = d.parent if archive else d
+    res = runner.invoke(cli, ["run", str(top), "-o", str(tmp_path / "x"), "--smoother", "none"])
+    one_line_error(res, "s2.npy", "missing file")
+    assert not (tmp_path / "x").exists()
+    res = runner.invoke(cli, ["run", str(top), "-o", str(tmp_path / "out"), "-k", "--smoother", "none"])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["s1.npz", "s3.npz"]
+    failed = [ln for ln in res.stderr.splitlines() if ln.startswith("Failed:")]
+    assert len(failed) == 1 and "s2" in failed[0] and "missing file" in failed[0]
+    one_line_error(res, "1 of 3 sequences failed (s2)", "--resume")
+
+
 def test_keep_going_skips_a_clip_whose_names_cannot_be_read(runner, tmp_path):
     """A folder of video.json files, one of them garbage: without -k nothing runs; with -k the
     good clip is written and the broken file is named with its reason."""

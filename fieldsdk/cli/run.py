@@ -140,8 +140,11 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
             if not Path(data[0]).is_dir():
                 raise
         else:
-            opened = pipe.open(data[0])            # its own errors (a missing file, ...) come first
-            names = pipe.select(opened, sequence or None)
+            if unreadable is not None and not sequence:    # --keep-going: an incomplete sequence fails alone
+                names = pipe.sequence_names(data[0], checked=False)
+            else:
+                opened = pipe.open(data[0])            # its own errors (a missing file, ...) come first
+                names = pipe.select(opened, sequence or None)
             return [Job(str(data[0]), n, str(t)) for n, t in zip(names, output_targets(names, out, fmt))]
     if out is not None and out.suffix:
         raise InputError("several clips need an output directory, not a file", file=str(out))

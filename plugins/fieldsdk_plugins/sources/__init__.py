@@ -60,6 +60,9 @@ class FifaSource(PoseSource):
     def sequence_names(self, path: Path) -> list[str]:
         return fifa.sequence_names(path)
 
+    def listed_names(self, path: Path) -> list[str]:
+        return fifa.sequence_names(path, check_files=False)
+
     def read(self, path: Path, sequence: str | None = None) -> Sequence:
         if sequence is None:
             names = fifa.sequence_names(path)

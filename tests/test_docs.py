@@ -34,8 +34,9 @@ def hook():
 def _commands(group: click.Command, path=("fieldsdk",)):
     yield path, group
     if isinstance(group, click.Group):
-        for name, cmd in group.commands.items():
-            yield from _commands(cmd, path + (name,))
+        ctx = click.Context(group, info_name=path[-1])
+        for name in group.list_commands(ctx):
+            yield from _commands(group.get_command(ctx, name), path + (name,))
 
 
 # -- the build ----------------------------------------------------------------------------------

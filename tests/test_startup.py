@@ -47,3 +47,26 @@ def test_listed_parameter_counts_match_the_shipped_networks():
         m = load_model(default_weights_path(name), name)
         assert cls.parameters == count_parameters(m.net) == m.num_parameters(), name
         assert count_parameters(build_net(name, in_features=m.spec.features.size)) == cls.parameters, name
+
+
+def test_the_lazy_command_list_is_every_command_with_its_own_help():
+    """fieldsdk.cli.COMMANDS names each command's module and keeps its one-line help for --help: both must
+    match the command itself, and --help must read as click would render the loaded commands."""
+    import importlib
+
+    import click
+    from click.testing import CliRunner
+
+    from fieldsdk.cli import COMMANDS, cli
+
+    lazy = CliRunner().invoke(cli, ["--help"]).output
+    for name, (module, attr, short) in COMMANDS.items():
+        cmd = getattr(importlib.import_module(f"fieldsdk.cli.{module}"), attr)
+        assert cmd.name == name
+        assert short == " ".join((cmd.help or "").strip().split("\n\n")[0].split()), name
+    eager = click.Group("fieldsdk", commands={n: cli.get_command(None, n) for n in COMMANDS},
+                        help=cli.help, context_settings=cli.context_settings)
+    eager.params = cli.params
+    want = CliRunner().invoke(eager, ["--help"], prog_name="fieldsdk").output
+    assert lazy.split("Commands:")[1] == want.split("Commands:")[1]
+    assert CliRunner().invoke(cli, ["nope"]).exit_code == 2

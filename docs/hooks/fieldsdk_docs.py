@@ -35,9 +35,10 @@ def walk_commands(group: click.Command | None = None, path: tuple[str, ...] = ("
     if group is None:
         from fieldsdk.cli import cli as group
     yield path, group
-    if isinstance(group, click.Group):
-        for name in sorted(group.commands):
-            yield from walk_commands(group.commands[name], path + (name,))
+    if isinstance(group, click.Group):          # list_commands/get_command: the CLI loads its commands lazily
+        ctx = click.Context(group, info_name=path[-1])
+        for name in sorted(group.list_commands(ctx)):
+            yield from walk_commands(group.get_command(ctx, name), path + (name,))
 
 
 def command_help(path: tuple[str, ...], root: click.Command | None = None) -> str:
@@ -52,7 +53,7 @@ def command_help(path: tuple[str, ...], root: click.Command | None = None) -> st
                         **root.context_settings)
     cmd = root
     for name in path[1:]:
-        cmd = cmd.commands[name]
+        cmd = cmd.get_command(ctx, name)
         ctx = click.Context(cmd, info_name=name, parent=ctx, **cmd.context_settings)
     return cmd.get_help(ctx)
 

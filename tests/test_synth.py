@@ -324,3 +324,17 @@ def test_cli_config_file(tmp_path):
     bad.write_text("{nope")
     r = CliRunner().invoke(cli, ["synth", "--out", str(out), "-q", "--config", str(bad)])
     assert r.exit_code == 1 and "bad.json" in r.output
+
+
+def test_synth_refuses_to_write_another_data_set_into_a_directory_that_holds_one(tmp_path):
+    from click.testing import CliRunner
+
+    from fieldsdk.cli import cli
+
+    out = tmp_path / "s"
+    args = ["synth", "--out", str(out), "-n", "2", "-f", "8", "--clips-per-rig", "1", "-q"]
+    assert CliRunner().invoke(cli, args).exit_code == 0
+    assert CliRunner().invoke(cli, args).exit_code == 0                     # the same settings again: fine
+    res = CliRunner().invoke(cli, args[:-1] + ["--seed", "9", "-q"])
+    assert res.exit_code == 1 and "holds another simulated data set (made with seed 0; different seed now)" in res.output
+    assert "Traceback" not in res.output

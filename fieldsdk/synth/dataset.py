@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from fieldsdk import __version__
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.core.errors import InputError
 from fieldsdk.io.fifa import write_fifa_dir
 from fieldsdk.io.videojson import write_video_json
 from fieldsdk.synth.cameras import CameraRig, load_real_camera, real_rig, sample_rig
@@ -89,6 +90,28 @@ def _sequences_per_split(n: int, rigs: dict[str, list]) -> dict[str, int]:
     return counts
 
 
+#: what makes two simulated data sets the same (the manifest's keys)
+SAME_DATA_KEYS = ("seed", "n_sequences", "frames", "split", "config")
+
+
+def _refuse_another_data_set(out_dir: Path, manifest: dict) -> None:
+    """An error when ``out_dir`` already holds a simulated data set made with other settings: writing into
+    it would leave that set's clips beside the new ones (re-running the same settings is fine)."""
+    path = Path(out_dir) / "synth_manifest.json"
+    if not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        old = {}
+    differ = [k for k in SAME_DATA_KEYS if old.get(k) != manifest[k]]
+    if differ:
+        was = ", ".join(f"{k} {old.get(k)}" for k in differ if k != "config")
+        raise InputError(f"holds another simulated data set (made with {was or 'other simulator settings'}; "
+                         f"different {', '.join(differ)} now): writing into it would mix the two; remove it "
+                         "first or give another --out", file=str(out_dir))
+
+
 def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, seed: int = 0,
                      split: bool = True, config: SynthConfig | None = None, *,
                      cameras_dir: Path | None = None, motions_dir: Path | None = None,
@@ -116,6 +139,7 @@ def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, se
     manifest: dict = {"generator": f"fieldsdk.synth {__version__}", "simulated": True, "seed": int(seed),
                       "n_sequences": int(n_sequences), "frames": int(frames), "split": bool(split),
                       "config": json.loads(cfg.model_dump_json()), "splits": {}}
+    _refuse_another_data_set(out_dir, manifest)
     bar = tqdm(total=n_sequences, desc="simulating", unit="clip", disable=not progress)
     index = 0
     for part, groups in rigs.items():

@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.autograd import gradcheck
 
+from fieldsdk.core import flat_geometry as fg
 from fieldsdk.core import geometry as geo
 from fieldsdk.synth.toy import level_camera
 from fieldsdk.core.validity import Invalid
@@ -475,6 +476,20 @@ class TestIntersectGround:
                                  Invalid.NON_FINITE, Invalid.RAY_PARALLEL]
         assert torch.isnan(qw[[0, 1, 3, 4]]).all() and torch.isnan(qc[[0, 1, 3, 4]]).all()
         torch.testing.assert_close(qw[2, 2], _t(0.0))
+
+    def test_a_grazing_ray_whose_hit_lies_kilometres_away_counts_as_parallel(self):
+        """15 m up: a ray 0.5 px below the horizon would meet the pitch ~80 km away; past MAX_GROUND_DISTANCE_M
+        it is RAY_PARALLEL, in the torch form and the numpy form alike."""
+        C = np.array([0.0, -75.0, 15.0])
+        R, t = level_camera(C, np.array([0.0, 0.0, 15.0]))
+        dy = np.array([15.0 / 990.0, 15.0 / 1010.0, 1.8e-4])     # hits at 990 m, 1,010 m and ~83 km
+        rays = _t(np.stack([np.zeros(3), dy, np.ones(3)], -1))
+        _, _, code = geo.intersect_ground(rays, _t(R), _t(t))
+        assert code.tolist() == [Invalid.OK, Invalid.RAY_PARALLEL, Invalid.RAY_PARALLEL]
+        rows = np.repeat(fg.ground_rows(R[None], t[None]), 3, axis=1)
+        with np.errstate(all="ignore"):
+            _, flat = fg.ground_hit(np.zeros(3), dy, rows)
+        assert flat.tolist() == code.tolist()
 
     def test_invalid_hits_do_not_poison_gradients(self):
         C = np.array([0.0, -75.0, 15.0])

@@ -118,7 +118,8 @@ def ground_hit(x: np.ndarray, y: np.ndarray, rows: np.ndarray,
 
     ``x, y`` ``(M,)`` undistorted normalised coordinates; ``rows`` ``(10, M)`` each point's
     camera as :func:`ground_rows`. The hit in camera axes is ``lam * (x, y, 1)``. ``code``
-    ``(M,)`` uint8 is ``NON_FINITE``, ``RAY_PARALLEL`` (``|d_z| < PARALLEL_EPS |d|``) or
+    ``(M,)`` uint8 is ``NON_FINITE``, ``RAY_PARALLEL`` (``|d_z| < PARALLEL_EPS |d|``, or a hit
+    farther than ``MAX_GROUND_DISTANCE_M`` from the camera) or
     ``BEHIND_CAMERA`` as in :func:`fieldsdk.core.geometry.intersect_ground`; ``lam`` is
     meaningful only where ``code == 0`` (call under ``np.errstate(all="ignore")`` where
     rays may be degenerate).
@@ -128,6 +129,7 @@ def ground_hit(x: np.ndarray, y: np.ndarray, rows: np.ndarray,
     finite = np.isfinite(x + y + norm2)
     parallel = dz * dz < geo.PARALLEL_EPS ** 2 * norm2
     lam = (height - rows[9]) / dz
+    parallel |= (lam > 0) & (lam * lam * (dx * dx + dy * dy) > geo.MAX_GROUND_DISTANCE_M ** 2)   # grazing
     code = np.where(lam > 0, np.uint8(0), np.uint8(Invalid.BEHIND_CAMERA))
     code = np.where(parallel, np.uint8(Invalid.RAY_PARALLEL), code)
     return lam, np.where(finite, code, np.uint8(Invalid.NON_FINITE))

@@ -24,6 +24,9 @@ Tensor = torch.Tensor
 #: ``|d_z| / |d|`` (sine of the elevation angle) below which a world ray counts as parallel
 #: to the pitch plane.
 PARALLEL_EPS = 1e-9
+#: a ray whose pitch hit lies farther than this (metres, horizontally) from the camera grazes the pitch:
+#: no player stands there, and such a hit moves kilometres for a pixel; it counts as ``RAY_PARALLEL``
+MAX_GROUND_DISTANCE_M = 1000.0
 
 
 def _finite_points(x: Tensor) -> tuple[Tensor, Tensor]:
@@ -282,7 +285,8 @@ def intersect_ground(
     Returns:
         ``q_world`` ``(*, N, 3)``, ``q_cam`` ``(*, N, 3)``, and ``code`` ``(*, N)`` uint8 with
         :class:`~fieldsdk.core.validity.Invalid` ``NON_FINITE`` (NaN/inf ray), ``RAY_PARALLEL``
-        (``|d_z| < PARALLEL_EPS |d|``) or ``BEHIND_CAMERA`` where the ray has no forward hit.
+        (``|d_z| < PARALLEL_EPS |d|``, or a hit more than :data:`MAX_GROUND_DISTANCE_M` from the
+        camera horizontally: a grazing ray) or ``BEHIND_CAMERA`` where the ray has no forward hit.
         The points there are NaN, and they pass no gradient (a NaN hit of one player does not
         poison the gradient of the camera shared with the others).
     """
@@ -299,6 +303,8 @@ def intersect_ground(
     lam = (height - C[..., 2]) / torch.where(parallel | ~finite, 1.0, dz)
     lam = lam.expand(dz.shape) if lam.shape != dz.shape else lam
     behind = finite & ~parallel & ~(lam > 0)
+    with torch.no_grad():
+        parallel = parallel | (finite & ~behind & (lam * lam * (dx * dx + dy * dy) > MAX_GROUND_DISTANCE_M**2))
     code = torch.zeros(dz.shape, dtype=torch.uint8, device=dz.device)
     code = code.masked_fill(~finite, int(Invalid.NON_FINITE))
     code = code.masked_fill(parallel, int(Invalid.RAY_PARALLEL))

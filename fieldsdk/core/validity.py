@@ -19,7 +19,7 @@ class Invalid(IntEnum):
     NON_FINITE = 2        #: NaN/inf in the observation needed by the stage
     NO_FOOT = 3           #: no valid ankle/heel/toe keypoint to cast a ray from
     UNDISTORT_FAILED = 4  #: the distortion could not be inverted at that pixel
-    RAY_PARALLEL = 5      #: the ray is (nearly) parallel to the pitch plane
+    RAY_PARALLEL = 5      #: the ray is (nearly) parallel to the pitch plane: its hit would lie > 1 km away
     BEHIND_CAMERA = 6     #: the ray meets the pitch plane behind the camera
     NO_SCALE = 7          #: box-height: too few keypoints or zero extent to measure size
     REFINER = 8           #: the refiner had no valid input for this frame

@@ -124,6 +124,9 @@ def ray_ground_loop(seq: Sequence) -> RootEstimate:
             if not lam > 0:
                 code[t, n] = Invalid.BEHIND_CAMERA
                 continue
+            if lam * math.hypot(d[0], d[1]) > geo.MAX_GROUND_DISTANCE_M:      # a grazing ray
+                code[t, n] = Invalid.RAY_PARALLEL
+                continue
             off = pose[t, n, best].tolist()
             if not all(math.isfinite(x) for x in off):
                 code[t, n] = Invalid.NON_FINITE

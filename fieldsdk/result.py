@@ -65,6 +65,11 @@ class Result(BaseModel):
             return None
         return evaluate(self.joints_world.astype(np.float64), self.joints_world_gt)
 
+    def hip_missing(self) -> int:
+        """Valid player-frames whose skeleton has no hip midpoint (a hip missing in the relative pose):
+        they keep a root (:attr:`root_world`) but the metrics, which score the joints, skip them."""
+        return int((self.valid & ~np.isfinite(root_of(self.joints_world)).all(-1)).sum())
+
     def summary(self) -> dict[str, Any]:
         T, N = self.valid.shape
         present = int((self.invalid_reason != validity.Invalid.ABSENT).sum())
@@ -76,8 +81,7 @@ class Result(BaseModel):
         m = self.metrics()
         if m is not None:
             out["metrics"] = m
-            no_hip = self.valid & ~np.isfinite(root_of(self.joints_world)).all(-1)
-            out["valid_hip_missing"] = int(no_hip.sum())
+            out["valid_hip_missing"] = self.hip_missing()
         return out
 
     def fifa_submission(self) -> np.ndarray:

@@ -190,9 +190,13 @@ class StreamedResult(Result):
     arrays are NaN placeholders, and the ground-truth metrics were accumulated chunk by chunk."""
 
     _metrics: dict[str, float] | None = PrivateAttr(default=None)
+    _hip_missing: int = PrivateAttr(default=0)
 
     def metrics(self) -> dict[str, float] | None:
         return self._metrics
+
+    def hip_missing(self) -> int:
+        return self._hip_missing
 
 
 class _Scores:
@@ -270,6 +274,7 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
         first: Result | None = None
         valid = reason = None
         scores = _Scores()
+        hip_missing = 0
         for start, res in chunks:
             arrays = result_arrays(res)
             if first is None:
@@ -282,6 +287,7 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
             valid[start:start + len(res.valid)] = res.valid
             reason[start:start + len(res.valid)] = res.invalid_reason
             scores.add(start, res, frames)
+            hip_missing += res.hip_missing()
         if first is None:
             raise ValueError("no chunks to write")
         for f in files.values():
@@ -292,6 +298,7 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
             "root_cam": np.broadcast_to(nan, (frames, 3)), "root_init_cam": np.broadcast_to(nan, (frames, 3)),
             "valid": valid, "invalid_reason": reason, "joints_world_gt": None}})
         light._metrics = scores.metrics()
+        light._hip_missing = hip_missing
         meta = json.dumps(result_metadata(light), allow_nan=False)
         with atomic_path(path) as part:
             with zipfile.ZipFile(part, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1,

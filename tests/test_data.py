@@ -211,6 +211,28 @@ def test_out_of_range_box_is_bad_box_in_a_sequence(seq):
                | {"boxes": kw["boxes"]})), field="observations.boxes", frame=2, player=1)
 
 
+@pytest.mark.parametrize("field, change, code, words", [
+    ("keypoints_2d", lambda a: a.__setitem__((2, 1, 4), (1e7, 1e7)), Invalid.BAD_KEYPOINTS, "keypoint 4 at"),
+    ("keypoints_2d", lambda a: a.__setitem__((2, 1, 0, 0), -1e6), Invalid.BAD_KEYPOINTS, "out of range"),
+    ("pose_3d", lambda a: a.__setitem__((2, 1), 1e6), Invalid.BAD_POSE_3D, "every joint within 1 cm"),
+    ("pose_3d", lambda a: a.__setitem__((2, 1, 7), (40.0, 0.0, 0.0)), Invalid.BAD_POSE_3D, "m from the root"),
+])
+def test_keypoints_far_outside_the_image_and_poses_of_no_person_are_marked_bad(seq, field, change, code, words):
+    kw = obs_kw(seq)
+    change(kw[field])
+    s = Sequence(name="x", cameras=seq.cameras, observations=Observations(**kw))
+    assert s.observations.invalid[2, 1] == code and s.observations.invalid.sum() == code
+    assert words in s.observations.bad_values()[0][2].detail
+    with strict_values():
+        expect(words, lambda: Sequence(name="x", cameras=seq.cameras, observations=Observations(**kw)),
+               field=f"observations.{field}", frame=2, player=1)
+    # missing values are not bad: a NaN keypoint or an all-NaN pose stays as it was
+    kw = obs_kw(seq)
+    kw["keypoints_2d"][3, 0, 5] = np.nan
+    kw["pose_3d"][4, 2] = np.nan
+    assert Sequence(name="x", cameras=seq.cameras, observations=Observations(**kw)).observations.invalid.sum() == 0
+
+
 def test_slicing_keeps_the_codes(seq):
     kw = obs_kw(seq)
     kw["boxes"][3, 0, 0] = np.inf

@@ -26,7 +26,9 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator,
 from fieldsdk.core.errors import BadValueWarning, InputError
 from fieldsdk.core.joints import MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
-from fieldsdk.core.values import bad_value_message, is_strict, out_of_range, strict_values  # noqa: F401
+from fieldsdk.core.values import (  # noqa: F401
+    bad_value_message, implausible_poses, is_strict, keypoints_out_of_range, out_of_range, strict_values,
+)
 
 #: Largest ``|R^T R - I|`` entry accepted for a rotation.
 ORTHO_TOL = 1e-3
@@ -373,10 +375,19 @@ class Sequence(_ArrayModel):
         return self
 
     def _check_box_range(self) -> None:
-        """Boxes far outside the image (:data:`~fieldsdk.core.values.BOX_RANGE_MARGIN`) are BAD_BOX."""
-        mask, error = out_of_range(self.observations.boxes, self.cameras.image_size)
+        """Boxes and 2D keypoints far outside the image (:data:`~fieldsdk.core.values.BOX_RANGE_MARGIN`) are
+        BAD_BOX and BAD_KEYPOINTS; relative poses that are no person's
+        (:func:`~fieldsdk.core.values.implausible_poses`) BAD_POSE_3D."""
+        o = self.observations
+        mask, error = out_of_range(o.boxes, self.cameras.image_size)
         if error is not None:
-            self.observations.mark_bad(mask, Invalid.BAD_BOX, error)
+            o.mark_bad(mask, Invalid.BAD_BOX, error)
+        mask, error = keypoints_out_of_range(o.keypoints_2d, self.cameras.image_size)
+        if error is not None:
+            o.mark_bad(mask, Invalid.BAD_KEYPOINTS, error)
+        mask, error = implausible_poses(o.pose_3d)
+        if error is not None:
+            o.mark_bad(mask, Invalid.BAD_POSE_3D, error)
 
     @property
     def num_frames(self) -> int:

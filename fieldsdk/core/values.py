@@ -13,6 +13,8 @@ import contextlib
 import contextvars
 from typing import Iterator
 
+import warnings
+
 import numpy as np
 
 from fieldsdk.core.errors import InputError
@@ -55,6 +57,49 @@ def out_of_range(boxes: np.ndarray, image_size: tuple[int, int],
     f, p = (int(i) for i in np.argwhere(out)[0])
     return out, InputError(f"box {boxes[f, p].tolist()} is out of range; expected coordinates within "
                            f"{margin:g} image size of the {w}x{h} image", field="observations.boxes",
+                           frame=f, player=p)
+
+
+#: A relative 3D pose with a joint farther than this (metres, per axis) from its root, or whose joints
+#: all lie within POSE_MIN_EXTENT_M of each other, is not a person's pose (a lifter's garbage).
+POSE_MAX_OFFSET_M = 3.0
+POSE_MIN_EXTENT_M = 0.01
+
+
+def keypoints_out_of_range(keypoints: np.ndarray, image_size: tuple[int, int],
+                           margin: float = BOX_RANGE_MARGIN) -> tuple[np.ndarray, InputError | None]:
+    """``(T, N)`` mask of player-frames with a 2D keypoint ``(T, N, 25, 2)`` more than ``margin`` image
+    sizes outside the image (NaN keypoints are missing, not out of range), and the first one's error."""
+    w, h = image_size
+    lo, hi = np.array([-margin * w, -margin * h]), np.array([(1 + margin) * w, (1 + margin) * h])
+    with np.errstate(invalid="ignore"):
+        joint_out = ((keypoints < lo) | (keypoints > hi)).any(-1)          # (T, N, 25)
+    out = joint_out.any(-1)
+    if not out.any():
+        return out, None
+    f, p = (int(i) for i in np.argwhere(out)[0])
+    j = int(np.argmax(joint_out[f, p]))
+    return out, InputError(f"keypoint {j} at {keypoints[f, p, j].tolist()} is out of range; expected pixels "
+                           f"within {margin:g} image size of the {w}x{h} image", field="observations.keypoints_2d",
+                           frame=f, player=p)
+
+
+def implausible_poses(pose: np.ndarray) -> tuple[np.ndarray, InputError | None]:
+    """``(T, N)`` mask of relative poses ``(T, N, 25, 3)`` (root-centred) that are no person's: a joint more
+    than :data:`POSE_MAX_OFFSET_M` from the root, or every joint within :data:`POSE_MIN_EXTENT_M`."""
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)             # all-NaN poses: missing, not bad
+        reach = np.nanmax(np.abs(pose), axis=(-1, -2))
+        extent = np.nanmax(pose, axis=-2) - np.nanmin(pose, axis=-2)       # (T, N, 3)
+        tiny = np.nanmax(extent, axis=-1) < POSE_MIN_EXTENT_M
+        far = reach > POSE_MAX_OFFSET_M
+    bad = far | (tiny & (np.isfinite(pose).all(-1).sum(-1) > 1))
+    if not bad.any():
+        return bad, None
+    f, p = (int(i) for i in np.argwhere(bad)[0])
+    what = (f"a joint {float(reach[f, p]):.3g} m from the root (expected within {POSE_MAX_OFFSET_M:g} m)"
+            if far[f, p] else f"every joint within {POSE_MIN_EXTENT_M * 100:g} cm of the others")
+    return bad, InputError(f"relative 3D pose is no person's: {what}", field="observations.pose_3d",
                            frame=f, player=p)
 
 

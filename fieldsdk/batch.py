@@ -119,7 +119,7 @@ def written_by(target: Path) -> dict[str, Any] | None:
     if target.suffix != ".npz":
         return None
     try:
-        with np.load(target, allow_pickle=False) as z:
+        with open(target, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             return json.loads(str(z["metadata"])) if "metadata" in z.files else None
     except (OSError, ValueError, KeyError, zipfile.BadZipFile):
         return None

@@ -111,11 +111,15 @@ class Cameras(_ArrayModel):
 
     @model_validator(mode="after")
     def _check(self) -> "Cameras":
-        T = self.K.shape[0] if self.K.ndim == 3 else None
-        _check_shape(self.K, "cameras.K", (T, 3, 3), "(T, 3, 3)")
-        _check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3) as cameras.K has")
-        _check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3) as cameras.K has")
-        _check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2), T as cameras.K has")
+        _check_shape(self.K, "cameras.K", (None, 3, 3), "(T, 3, 3)")
+        # T: the frame count most of the four arrays agree on, so that the odd one out is the one named
+        frames = [a.shape[0] for a in (self.K, self.R, self.t, self.dist) if a.ndim >= 1]
+        T = max(frames, key=lambda n: (frames.count(n), n == self.K.shape[0]))
+        others = "as the other camera arrays have"
+        _check_shape(self.K, "cameras.K", (T, 3, 3), f"(T={T}, 3, 3) {others}")
+        _check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3) {others}")
+        _check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3) {others}")
+        _check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2), T {others}")
         for name in ("K", "R", "t", "dist"):
             arr = getattr(self, name)
             bad = ~np.isfinite(arr)

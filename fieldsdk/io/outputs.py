@@ -178,7 +178,7 @@ def is_result_file(path: str | Path) -> bool:
     path = Path(path)
     if not (path.is_file() and path.suffix.lower() == ".npz"):
         return False
-    with np.load(path, allow_pickle=False) as z:
+    with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:     # fh closes even if np.load fails
         return "joints_world" in z.files
 
 

@@ -119,7 +119,7 @@ class Result(BaseModel):
 def format_summary(s: dict[str, Any]) -> str:
     """One line from :meth:`Result.summary`'s dict, whose counts add up::
 
-        demo: 300 frames, 20 tracks; 5,552 player-frames present: 5,432 valid (invalid: no_foot 120);
+        demo: 300 frames, 20 tracks; 5,552 player-frames present: 5,432 valid (invalid: no_foot 2, no_pose_3d 118);
         5,177 evaluated against ground truth (255 valid but not scored: a hip missing in the relative
         pose): root error 44.40 cm, ...
     """

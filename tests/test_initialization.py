@@ -396,3 +396,22 @@ class TestBadObservationValues:
         smoothed = Pipeline(initializer=initializer).process(bad)
         assert [smoothed.invalid_reason[f, p] for f, p in ((2, 1), (5, 3), (6, 0))] == \
             [Invalid.BAD_BOX, Invalid.BAD_KEYPOINTS, Invalid.BAD_POSE_3D]
+
+
+def test_a_player_in_view_without_a_relative_pose_is_no_pose_3d_not_no_foot():
+    import warnings
+
+    from fieldsdk.synth.toy import toy_sequence
+
+    seq = toy_sequence(frames=5, players=3, seed=2)
+    o = seq.observations
+    pose = o.pose_3d.copy()
+    pose[2, 1] = np.nan                                  # the lifter gave nothing for this player-frame
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                   # missing data is not warned about
+        obs = Observations(boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=pose)
+    s = seq.model_copy(update={"observations": obs})
+    for init in ("ray-ground", "box-height", "contact-aware"):
+        res = Pipeline(initializer=init, refiner="none", smoother="none").run(s)
+        assert res.invalid_reason[2, 1] == Invalid.NO_POSE_3D, init
+        assert res.summary()["player_frames_present"] == 15 and res.counts()["NO_POSE_3D"] == 1

@@ -318,6 +318,11 @@ class Observations(_ArrayModel):
         """The error :func:`strict_values` would have raised on construction, if any."""
         return next(iter(self._first_bad.values()), None)
 
+    def missing_pose(self) -> np.ndarray:
+        """``(T, N)``: in view (a box) without a relative 3D pose — the lifter gave none, or none with a
+        hip to centre it on. Missing, not bad: such player-frames are ``NO_POSE_3D``, not warned about."""
+        return self.present & ~np.isfinite(self.pose_3d).any(axis=(-1, -2))
+
     @property
     def present(self) -> np.ndarray:
         """``(T, N)`` bool: the player has a box in this frame."""

@@ -24,8 +24,9 @@ class Invalid(IntEnum):
     NO_SCALE = 7          #: box-height: too few keypoints or zero extent to measure size
     REFINER = 8           #: the refiner had no valid input for this frame
     BAD_BOX = 9           #: the box holds inf, is partly NaN, has negative size or is out of range
-    BAD_KEYPOINTS = 10    #: a 2D keypoint holds inf
-    BAD_POSE_3D = 11      #: a 3D joint of the relative pose holds inf
+    BAD_KEYPOINTS = 10    #: a 2D keypoint holds inf or lies more than an image size outside the image
+    BAD_POSE_3D = 11      #: the relative pose holds inf, or is no person's (a joint 3 m out, or all within 1 cm)
+    NO_POSE_3D = 12       #: a player in view without a relative 3D pose (all NaN, or no hip to centre it on)
 
 
 def combine(*codes: np.ndarray) -> np.ndarray:

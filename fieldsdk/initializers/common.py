@@ -53,9 +53,11 @@ def sequence_cameras(seq: Sequence, dtype=torch.float64):
 
 
 def with_observation_codes(seq: Sequence, code: np.ndarray) -> np.ndarray:
-    """``code`` ``(T, N)`` with the observation's own bad-value codes (BAD_BOX, ...) first."""
-    inv = seq.observations.invalid
-    return code if inv is None else combine(inv, code)
+    """``code`` ``(T, N)`` with the observation's own codes first: its bad values (BAD_BOX, ...), then
+    NO_POSE_3D where a player in view has no relative pose (:meth:`~fieldsdk.core.data.Observations.missing_pose`)."""
+    o = seq.observations
+    no_pose = np.where(o.missing_pose(), np.uint8(Invalid.NO_POSE_3D), np.uint8(0))
+    return combine(no_pose, code) if o.invalid is None else combine(o.invalid, no_pose, code)
 
 
 def mark(mask: torch.Tensor, reason: Invalid) -> torch.Tensor:

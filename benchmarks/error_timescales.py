@@ -59,7 +59,7 @@ def set_row(data: str, pipe: Pipeline) -> list[float]:
     acc: list[list[np.ndarray]] = [[] for _ in COLUMNS]
     for seq in load_sequences(data):
         res = pipe.run(seq)
-        w, gt = res.root_world, root_of(seq.joints_world_gt)
+        w, gt = root_of(res.joints_world.astype(np.float64)), root_of(seq.joints_world_gt)   # scored as the metrics do
         snap = hip_ray_roots(seq, w)
         ok = res.valid & np.isfinite(w).all(-1) & np.isfinite(gt).all(-1)
         cam = seq.cameras

@@ -15,14 +15,11 @@ its config, so results equal the serial run's.
 
 from __future__ import annotations
 
-import json
 import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
-
-import numpy as np
 
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import FieldsdkError, InputError, SlowModeWarning
@@ -116,13 +113,11 @@ RESUMED_STAGES = ("calibration_source", "initializer", "refiner", "smoother")
 
 def written_by(target: Path) -> dict[str, Any] | None:
     """The pipeline description stored in a result ``.npz`` (None for other formats or without one)."""
-    if target.suffix != ".npz":
-        return None
-    try:
-        with open(target, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-            return json.loads(str(z["metadata"])) if "metadata" in z.files else None
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
-        return None
+    return outputs.read_result_metadata(target) if target.suffix == ".npz" else None
+
+
+def _stage_key(d: dict[str, Any] | None) -> tuple | None:
+    return None if d is None else (d.get("name"), d.get("config"))
 
 
 def pipeline_difference(stored: dict[str, Any] | None, current: dict[str, Any]) -> str:
@@ -132,10 +127,7 @@ def pipeline_difference(stored: dict[str, Any] | None, current: dict[str, Any]) 
     out = []
     for k in RESUMED_STAGES:
         a, b = stored.get(k), current.get(k)
-        if a is None and b is None:
-            continue
-        pick = (lambda d: None if d is None else (d.get("name"), d.get("config")))
-        if pick(a) != pick(b):
+        if _stage_key(a) != _stage_key(b):
             an, bn = (d.get("name") if d else None for d in (a, b))
             out.append(f"{k.replace('_', ' ')} {an} there, {bn} now" if an != bn else
                        f"{k.replace('_', ' ')} {an} with other settings")
@@ -227,17 +219,16 @@ def run_jobs(pipeline: Pipeline, jobs: list[Job], *, executor: str = "serial", r
     ``keep_going``: a job that fails with a fieldsdk error yields ``{..., "error": message}``
     and the others still run (:func:`run_job`); otherwise the first such error is raised.
     """
-    todo = [j for j in jobs if not (resume and is_done(j))]
+    kept = [j for j in jobs if resume and is_done(j)]
+    todo = [j for j in jobs if j not in kept]
     current = pipeline.describe()
-    for j in jobs:                       # a resumed run must not mix pipelines in one output directory
-        if j not in todo:
-            other = pipeline_difference(written_by(Path(j.target)), current)
-            if other:
-                raise InputError(f"written by another pipeline ({other}); --resume continues a run with the same "
-                                 "settings: give them, or another --out", file=j.target)
-    for j in jobs:
-        if j not in todo:
-            yield {"sequence": j.sequence, "target": j.target, "skipped": True}
+    for j in kept:                       # a resumed run must not mix pipelines in one output directory
+        other = pipeline_difference(written_by(Path(j.target)), current)
+        if other:
+            raise InputError(f"written by another pipeline ({other}); --resume continues a run with the same "
+                             "settings: give them, or another --out", file=j.target)
+    for j in kept:
+        yield {"sequence": j.sequence, "target": j.target, "skipped": True}
     spec = pipeline.model_dump(mode="json")
     if executor == "serial":
         for j in todo:

@@ -205,6 +205,7 @@ class _Scores:
     def __init__(self) -> None:
         self.root: np.ndarray | None = None
         self.joint_sum, self.joint_n, self.gt_only, self.seen = 0.0, 0, 0, False
+        self.hip_missing = 0          # valid player-frames without a hip midpoint (Result.hip_missing)
 
     def add(self, start: int, res: Result, frames: int) -> None:
         gt = res.joints_world_gt
@@ -222,6 +223,7 @@ class _Scores:
         self.joint_sum += float(np.nansum(je))
         self.joint_n += int(np.isfinite(je).sum())
         self.gt_only += int((has_gt & ~has_pred).sum())
+        self.hip_missing += int((res.valid & ~has_pred).sum())
 
     def metrics(self) -> dict[str, float] | None:
         if not self.seen:
@@ -274,7 +276,6 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
         first: Result | None = None
         valid = reason = None
         scores = _Scores()
-        hip_missing = 0
         for start, res in chunks:
             arrays = result_arrays(res)
             if first is None:
@@ -287,7 +288,6 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
             valid[start:start + len(res.valid)] = res.valid
             reason[start:start + len(res.valid)] = res.invalid_reason
             scores.add(start, res, frames)
-            hip_missing += res.hip_missing()
         if first is None:
             raise ValueError("no chunks to write")
         for f in files.values():
@@ -298,7 +298,7 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
             "root_cam": np.broadcast_to(nan, (frames, 3)), "root_init_cam": np.broadcast_to(nan, (frames, 3)),
             "valid": valid, "invalid_reason": reason, "joints_world_gt": None}})
         light._metrics = scores.metrics()
-        light._hip_missing = hip_missing
+        light._hip_missing = scores.hip_missing       # reported with the metrics, so only with ground truth
         meta = json.dumps(result_metadata(light), allow_nan=False)
         with atomic_path(path) as part:
             with zipfile.ZipFile(part, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1,

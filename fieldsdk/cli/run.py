@@ -211,23 +211,24 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         for f in failed:
             _report_failure(f)
         progress = _Progress([j.sequence for j in jobs], quiet)
-        lines = []
+        lines, skipped = [], set()
         try:
             for done in run_jobs(pipe, jobs, executor=executor, ray_address=ray_address, resume=resume,
                                  chunk=chunk_frames, progress=progress.stage_progress, keep_going=keep_going):
                 if "error" in done:
                     failed.append(done)
                     _report_failure(done)
+                elif done.get("skipped"):
+                    skipped.add(done["sequence"])
+                    lines.append(f"{done['sequence']}: already written (--resume)")
                 else:
-                    lines.append(f"{done['sequence']}: already written (--resume)" if done.get("skipped")
-                                 else done["line"])
+                    lines.append(done["line"])
                 progress.close_frames()
                 progress.seqs.set_postfix_str(done["sequence"])
                 progress.seqs.update(1)
         finally:
             progress.close()
     failed_names = {f["sequence"] for f in failed}
-    skipped = {ln.split(": already written")[0] for ln in lines if ln.endswith("already written (--resume)")}
     written = [j.target for j in jobs if j.sequence not in failed_names and j.sequence not in skipped]
     if not quiet:
         for line in lines:

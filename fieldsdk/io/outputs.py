@@ -11,6 +11,7 @@ No pickles anywhere: read with :func:`read_result_npz`.
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
@@ -171,6 +172,16 @@ def attach_ground_truth(result: "Result", sequence) -> "Result":
                          "not belong together", field="sequence")
     return result.model_copy(update={"joints_world_gt": sequence.joints_world_gt,
                                      "player_ids": result.player_ids or sequence.player_ids})
+
+
+def read_result_metadata(path: str | Path) -> dict[str, Any] | None:
+    """The decoded ``metadata`` of a result ``.npz``, without reading its arrays (None when the file is
+    unreadable or holds none)."""
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+            return json.loads(str(z["metadata"])) if "metadata" in z.files else None
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
 
 
 def is_result_file(path: str | Path) -> bool:

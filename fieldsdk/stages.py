@@ -72,16 +72,14 @@ def config_error(kind: str, name: str, config_cls: type[BaseModel], exc: Validat
     loc = e["loc"]
     # ('mirror', 'bool'): pydantic names the branch of a union it tried; the user wrote 'mirror'
     field = str(loc[0]) if loc and loc[0] in config_cls.model_fields else ".".join(str(p) for p in loc) or "(config)"
-    if e["type"] == "extra_forbidden":
-        close = difflib.get_close_matches(field, list(config_cls.model_fields), n=1)
-        field += f"' (did you mean '{close[0]}'?)" if close else "'"
-    else:
-        field += "'"
+    close = (difflib.get_close_matches(field, list(config_cls.model_fields), n=1)
+             if e["type"] == "extra_forbidden" else [])
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
     fields = ", ".join(f"{n}: {type_name(f.annotation)} = {f.default!r}" if not f.is_required()
                        else f"{n}: {type_name(f.annotation)} (required)"
                        for n, f in config_cls.model_fields.items()) or "(none)"
     got = "" if e["type"] in ("missing", "extra_forbidden") else f", got {e.get('input')!r}"
-    return PluginError(f"{kind} '{name}' config field '{field}: {e['msg']}{got}; its fields are: {fields}")
+    return PluginError(f"{kind} '{name}' config field '{field}'{hint}: {e['msg']}{got}; its fields are: {fields}")
 
 
 def type_name(annotation: Any) -> str:

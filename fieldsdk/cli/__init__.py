@@ -106,7 +106,6 @@ class _LazyGroup(_Group):
             formatter.write_dl(rows)
 
 
-
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="fieldsdk")
 def cli() -> None:

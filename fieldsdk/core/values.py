@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-from typing import Iterator
-
 import warnings
+from typing import Iterator
 
 import numpy as np
 

@@ -25,8 +25,8 @@ import numpy as np
 from tqdm import tqdm
 
 from fieldsdk import __version__
-from fieldsdk.io.atomic import atomic_path
 from fieldsdk.core.errors import InputError
+from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.fifa import write_fifa_dir
 from fieldsdk.io.videojson import write_video_json
 from fieldsdk.synth.cameras import CameraRig, load_real_camera, real_rig, sample_rig

@@ -43,7 +43,8 @@ from fieldsdk.refiners.weights import FORMAT, default_weights_path, load_model, 
 from fieldsdk.registry import get_registry
 from fieldsdk.training import adaptation_losses as L
 from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_clip, clip_digest, file_digest,
-                                               prepare_clips, sample_segments, segment_name, segment_starts)
+                                               prepare_clips, sample_segments, segment_clip, segment_name,
+                                               segment_starts)
 from fieldsdk.training.losses import anchored_root
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
@@ -166,10 +167,11 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
         if s.num_frames < cfg.min_frames:
             check_clip(s, np.zeros(s.observations.shape, bool), cfg)
     used = [part for s in seqs for part in sample_segments(s, cfg)]
-    cut = sorted({part.name.rsplit("@", 1)[0] for part in used if "@" in part.name})
+    clips = [segment_clip(part.name) for part in used]
+    cut = sorted({c for c in clips if c is not None})
     if cut:
         log(f"{len(cut)} clip(s) longer than max_frames={cfg.max_frames} ({', '.join(cut[:3])}"
-            f"{', ...' if len(cut) > 3 else ''}): adapting on {sum('@' in p.name for p in used)} evenly spaced "
+            f"{', ...' if len(cut) > 3 else ''}): adapting on {sum(c is not None for c in clips)} evenly spaced "
             f"segments of {cfg.segment_frames} frames; --set max_frames=null adapts on every frame")
     data = prepare_clips(model, used, init_stage, cfg, progress)
     prep_s = time.perf_counter() - t0

@@ -190,6 +190,11 @@ def segment_starts(T: int, cfg: AdaptConfig) -> np.ndarray | None:
     return np.linspace(0, T - cfg.segment_frames, n).astype(int)
 
 
+def segment_clip(name: str) -> str | None:
+    """The clip a segment named by :func:`segment_name` was cut from (None: not a segment)."""
+    return name.rsplit("@", 1)[0] if "@" in name else None
+
+
 def segment_name(name: str, start: int) -> str:
     """The name a segment of clip ``name`` starting at frame ``start`` goes by (in the adapted file's metadata)."""
     return f"{name}@{start}"

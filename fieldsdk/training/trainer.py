@@ -280,10 +280,10 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     training_desc = {"config": cfg.model_dump(mode="json"), "train_data": train_data.description,
                      "val_data": val_data.description, "precision": precision.describe(),
                      "processes": ctx.world}
-    group_slices = [sl for g, sl in cfg.features.slices().items() if g in cfg.data.dropout_groups]
+    dropped = {g: sl for g, sl in cfg.features.slices().items() if g in cfg.data.dropout_groups}
+    group_slices = list(dropped.values())
     if cfg.data.group_dropout > 0:
-        log(f"feature groups blanked with probability {cfg.data.group_dropout:g} per window: "
-            f"{', '.join(g for g in cfg.features.groups if g in cfg.data.dropout_groups)}")
+        log(f"feature groups blanked with probability {cfg.data.group_dropout:g} per window: {', '.join(dropped)}")
     for epoch in range(state["epoch"] + 1, o.epochs):
         if state["bad_epochs"] >= o.patience:
             log(f"early stopping: no better val root error for {o.patience} epochs")

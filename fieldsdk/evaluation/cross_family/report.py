@@ -175,6 +175,11 @@ def _airborne_set(s: dict[str, Any]) -> bool:
     return s.get("jump_rate_per_min") is not None
 
 
+def _held_out_test_set(s: dict[str, Any]) -> bool:
+    """Whether a set of ``doc["sets"]`` is an out-of-family test set (a twin is a reference, not one)."""
+    return s["out_of_family"] and s.get("twin_of") is None
+
+
 def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 11's targets for each model's primary pipeline, reached or not, from ``doc``'s numbers only.
 
@@ -185,11 +190,10 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     their own.
     """
     primary = doc["primary_smoother"]
-    oof = [n for n, s in doc["sets"].items() if s["out_of_family"] and s.get("twin_of") is None]
+    oof = [n for n, s in doc["sets"].items() if _held_out_test_set(s)]
     # the airborne sets (a jump rate of their own) are harder by design, with no in-family twin:
     # they serve the airborne target; the others are read on the protocol's ordinary sets
-    # the twins (training observation families on a held-out set's clips) are references, not test sets
-    ordinary = [n for n in oof if not _airborne_set(doc["sets"][n]) and doc["sets"][n].get("twin_of") is None]
+    ordinary = [n for n in oof if not _airborne_set(doc["sets"][n])]
     models = [m for m in dict.fromkeys(r["model"] for r in doc["rows"]) if m != GEOMETRY]
     out = []
     for m in models:
@@ -271,7 +275,7 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
     if doc["targets"]:
         jumps = [n for n, s in doc["sets"].items() if s["out_of_family"] and _airborne_set(s)]
         r.p(f"Read off the numbers below for each model with the `{doc['primary_smoother']}` smoother; out-of-family "
-            f"sets: {', '.join(n for n, s in doc['sets'].items() if s['out_of_family'] and not s.get('twin_of')) or 'none'}."
+            f"sets: {', '.join(n for n, s in doc['sets'].items() if _held_out_test_set(s)) or 'none'}."
             " The twins are references, not test sets."
             + (f" The airborne sets ({', '.join(jumps)}: more jumps than the simulator's default) serve the "
                f"airborne target only, which is read on sets with at least {MIN_AIRBORNE_PF} airborne "

@@ -8,7 +8,7 @@ Ranges are ``(low, high)`` tuples sampled uniformly unless a field says otherwis
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -86,6 +86,11 @@ class VisibilityConfig(_Cfg):
     box_bottom_margin: float = Field(0.015, description="box bottom below the lowest joint (fraction)")
 
 
+ObservationModel = Literal["families", "blind"]
+#: the simulator's observation models: its error families, or the held-out blind one
+OBSERVATION_MODELS: tuple[str, ...] = get_args(ObservationModel)
+
+
 class NoiseConfig(_Cfg):
     """Upstream errors modelled on a monocular body model (SAM 3D Body-like) and a detector.
 
@@ -128,6 +133,13 @@ class NoiseConfig(_Cfg):
     calib_rot_sd_deg: float = Field(0.0, ge=0, description="published rotation error (sd per axis)")
     calib_pos_sd_m: float = Field(0.0, ge=0, description="published camera-centre error (sd per axis)")
     calib_tau_s: float = Field(2.0, gt=0)
+    model: ObservationModel = Field("families", description=(
+        "families: the error families below; blind: the held-out model of fieldsdk.synth.blind (written "
+        "without reading the families; for test sets only, never for training), which replaces the 2D, 3D "
+        "and box families, outliers and missing joints (only the calibration errors stay this config's)"))
+    blind_id_switches: bool = Field(False, description=(
+        "blind model: let tracks swap players at close encounters (off: the ground truth follows the track, "
+        "so a swap would score the other player)"))
     family2d: Literal["independent", "heatmap", "drift", "randomise"] = Field(
         "independent", description="2D keypoint error family (fieldsdk.synth.families); randomise: one from pool2d per clip")
     family3d: Literal["orient-scale", "depth-scale", "bone-bias", "orientation", "randomise"] = Field(
@@ -143,6 +155,9 @@ class NoiseConfig(_Cfg):
         ["tight", "padded"], min_length=1, description="box conventions that randomise draws from")
     strength: tuple[float, float] = Field(
         (0.6, 1.6), description="randomise: per-clip factor on the drawn family's error magnitudes (uniform)")
+    strength2d: tuple[float, float] | None = Field(None, description="randomise: the 2D family's range (unset: strength)")
+    strength3d: tuple[float, float] | None = Field(None, description="randomise: the 3D family's range (unset: strength)")
+    strength_box: tuple[float, float] | None = Field(None, description="randomise: the box's range (unset: strength)")
     bias2d_body_rel: float = Field(0.0, ge=0, description=(
         "augmentation (training data): sd of a per-track systematic 2D offset of every keypoint, fraction "
         "of box height, times a per-clip factor drawn uniformly in [0, 1]; 0: off"))

@@ -71,16 +71,15 @@ class FamilyDraw:
 
 def draw_families(cfg: NoiseConfig, rng: np.random.Generator) -> FamilyDraw:
     """Resolve ``randomise`` fields (family from the pool, strength in ``cfg.strength``); no draw otherwise."""
-    lo, hi = cfg.strength
-
-    def pick(value: str, pool: tuple[str, ...]) -> tuple[str, float]:
+    def pick(value: str, pool: tuple[str, ...], strength: tuple[float, float] | None) -> tuple[str, float]:
         if value != "randomise":
             return value, 1.0
+        lo, hi = strength or cfg.strength
         return str(pool[int(rng.integers(len(pool)))]), float(rng.uniform(lo, hi))
 
-    f2, s2 = pick(cfg.family2d, tuple(cfg.pool2d))
-    f3, s3 = pick(cfg.family3d, tuple(cfg.pool3d))
-    fb, sb = pick(cfg.box, tuple(cfg.pool_box))
+    f2, s2 = pick(cfg.family2d, tuple(cfg.pool2d), cfg.strength2d)
+    f3, s3 = pick(cfg.family3d, tuple(cfg.pool3d), cfg.strength3d)
+    fb, sb = pick(cfg.box, tuple(cfg.pool_box), cfg.strength_box)
     biased = cfg.bias2d_body_rel > 0 or cfg.bias2d_part_rel > 0 or cfg.bias2d_ramp_rel > 0
     # the biases draw from a child stream, so a biased clip shares every other error with the unbiased one
     return FamilyDraw(f2, f3, fb, s2, s3, sb, float(rng.spawn(1)[0].uniform(0.0, 1.0)) if biased else 0.0)

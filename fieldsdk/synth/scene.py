@@ -20,6 +20,7 @@ from fieldsdk.core.data import Cameras, Observations, Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import NUM_JOINTS, foot_clearance, root_of
 from fieldsdk.core.pitch import pitch_points
+from fieldsdk.synth.blind import blind_observations
 from fieldsdk.synth.cameras import (CameraRig, broadcast_cameras, extend_real_camera, first_view_aim, load_real_camera,
                       project_numpy, real_rig, sample_rig)
 from fieldsdk.synth.config import SynthConfig
@@ -179,11 +180,16 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     nz = cfg.noise
     if nz.enabled:
         bh = np.where(present, boxes[..., 3] - boxes[..., 1], np.nan)
-        fam = draw_families(nz, rngs["noise"])
-        families = asdict(fam)
-        kp, missing = apply_keypoints(uv, bh, nz, fam, fps, rngs["noise"])
-        pose = apply_pose(pose_clean, nz, fam, fps, rngs["noise"])
-        obs_boxes = apply_boxes(boxes, nz, fam, fps, rngs["noise"])
+        if nz.model == "blind":
+            families = {"model": "blind"}
+            kp, missing, pose, obs_boxes = blind_observations(uv, boxes, pose_clean, present, fps, rngs["noise"],
+                                                              id_switches=nz.blind_id_switches)
+        else:
+            fam = draw_families(nz, rngs["noise"])
+            families = asdict(fam)
+            kp, missing = apply_keypoints(uv, bh, nz, fam, fps, rngs["noise"])
+            pose = apply_pose(pose_clean, nz, fam, fps, rngs["noise"])
+            obs_boxes = apply_boxes(boxes, nz, fam, fps, rngs["noise"])
         Kp, Rp, tp = calibration_noise(K, R, t, nz, fps, rngs["noise"])
     else:
         families = None

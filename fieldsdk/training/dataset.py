@@ -8,6 +8,8 @@ indices, so the 41/8 overlap costs no memory.
 
 from __future__ import annotations
 
+import json
+
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,7 +78,21 @@ def split_dir(root: str | Path, split: str) -> Path:
     return d
 
 
+def refuse_held_out_model(root: str | Path) -> None:
+    """Refuse a data set simulated with the held-out ``blind`` observation model: it is for test sets only."""
+    for m in (Path(root) / "synth_manifest.json", Path(root).parent / "synth_manifest.json"):
+        try:
+            model = json.loads(m.read_text())["config"]["noise"].get("model")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue
+        if model == "blind":
+            raise InputError("simulated with the held-out 'blind' observation model (noise.model = blind), "
+                             "which is for test sets only: training or selecting on it would make it "
+                             "no longer held out", file=str(m))
+
+
 def load_split_sequences(root: str | Path, split: str, max_sequences: int | None = None) -> list[Sequence]:
+    refuse_held_out_model(root)
     d = split_dir(root, split)
     names = sequence_names(d)[:max_sequences]
     seqs = [read_sequence(d, n) for n in names]

@@ -46,16 +46,19 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from fieldsdk.core.errors import InputError
-from fieldsdk.synth.config import MotionConfig, NoiseConfig, SynthConfig
+from fieldsdk.synth.config import OBSERVATION_MODELS, MotionConfig, NoiseConfig, SynthConfig
 from fieldsdk.synth.families import BOX_CONVENTIONS, FAMILIES_2D, FAMILIES_3D
 
 #: the families of each kind
 KINDS: dict[str, tuple[str, ...]] = {"family2d": FAMILIES_2D, "family3d": FAMILIES_3D, "box": BOX_CONVENTIONS,
-                                     "camera": ("operator", "real"), "motion": ("procedural", "mocap")}
+                                     "camera": ("operator", "real"), "motion": ("procedural", "mocap"),
+                                     "observations": OBSERVATION_MODELS}
 KIND_LABELS = {"family2d": "2D keypoints", "family3d": "relative 3D pose", "box": "boxes", "camera": "camera",
-               "motion": "motion"}
-#: the kinds the simulator can draw per clip (``randomise``); camera and motion are per data set
+               "motion": "motion", "observations": "observation model"}
+#: the kinds the simulator can draw per clip (``randomise``); camera, motion and the observation model are per data set
 NOISE_KINDS = ("family2d", "family3d", "box")
+#: the kinds whose held-out value a twin replaces (the observation errors; camera and motion stay)
+TWIN_KINDS = NOISE_KINDS + ("observations",)
 RANDOMISE = "randomise"
 #: the real data: ``$FIELDSDK_SHARED_DATA``, default ``../shared/data`` (from the working directory)
 SHARED_DATA_ENV = "FIELDSDK_SHARED_DATA"
@@ -96,6 +99,7 @@ class TrainFamilies(_FamiliesPerKind):
     box: list[str] = Field(default_factory=lambda: ["tight", "padded"])
     camera: list[str] = Field(default_factory=lambda: ["operator"])
     motion: list[str] = Field(default_factory=lambda: ["procedural"])
+    observations: list[str] = Field(default_factory=lambda: ["families"])
 
 
 class HeldOutFamilies(_FamiliesPerKind):
@@ -106,6 +110,7 @@ class HeldOutFamilies(_FamiliesPerKind):
     box: list[str] = Field(default_factory=list)
     camera: list[str] = Field(default_factory=lambda: ["real"])
     motion: list[str] = Field(default_factory=lambda: ["mocap"])
+    observations: list[str] = Field(default_factory=lambda: ["blind"])
 
 
 class EvalSet(_Strict):
@@ -118,6 +123,9 @@ class EvalSet(_Strict):
     box: str | None = None
     camera: str | None = None
     motion: str | None = None
+    observations: str | None = Field(None, description=(
+        "families (the simulator's) or blind (fieldsdk.synth.blind, written without reading them; it "
+        "replaces the 2D, 3D and box families)"))
     sequences: int | None = Field(None, ge=1, description="clips (unset: the protocol's)")
     frames: int | None = Field(None, ge=2, description="frames per clip (unset: the protocol's)")
     jump_rate_per_min: float | None = Field(None, ge=0, description=(
@@ -210,7 +218,8 @@ class Protocol(_Strict):
                                **{k: RANDOMISE for k in NOISE_KINDS if len(getattr(self.train, k)) > 1}))
         held = [(k, f) for k in KINDS for f in getattr(self.held_out, k)]
         out += [EvalSet(name=f, seed=self.seed + len(out) + i, **{k: f}) for i, (k, f) in enumerate(held)]
-        firsts = {k: getattr(self.held_out, k)[0] for k in KINDS if getattr(self.held_out, k)}
+        # a held-out observation model replaces the families, so "all held out" combines the others
+        firsts = {k: getattr(self.held_out, k)[0] for k in KINDS if getattr(self.held_out, k) and k != "observations"}
         if len(firsts) > 1:
             out.append(EvalSet(name="all held out", seed=self.seed + len(out), **firsts))
         return out
@@ -220,7 +229,7 @@ class Protocol(_Strict):
         out = []
         for s in self.sets:
             out.append(s)
-            held = [k for k in NOISE_KINDS if s.family(k) in getattr(self.held_out, k)]
+            held = [k for k in TWIN_KINDS if s.family(k) in getattr(self.held_out, k)]
             if not held or s.twin_of is not None or s.jump_rate_per_min is not None:
                 continue
             name = twin_name(s.name)
@@ -253,7 +262,8 @@ class Protocol(_Strict):
     def noise(self, families: dict[str, str]) -> NoiseConfig:
         """The simulator's observation model for one family per noise kind (``randomise``: the training pools)."""
         return NoiseConfig(family2d=families["family2d"], family3d=families["family3d"], box=families["box"],
-                           pool2d=self.train.family2d, pool3d=self.train.family3d, pool_box=self.train.box)
+                           pool2d=self.train.family2d, pool3d=self.train.family3d, pool_box=self.train.box,
+                           model=families.get("observations", "families"))
 
     def synth_config(self, families: dict[str, str], frames: int, real: "RealData",
                      jump_rate_per_min: float | None = None) -> SynthConfig:
@@ -301,6 +311,10 @@ def default_protocol() -> Protocol:
         # the same observation families on the operator camera with procedural motion: the worst case
         # measured (docs/accuracy.md, "Which combination of held-out families costs most")
         EvalSet(name="all held out", seed=26, family2d="drift", family3d="bone-bias", box="padded"),
+        # an observation model written apart from the families (fieldsdk.synth.blind), on the real rigs
+        # with motion capture and on the operator camera
+        EvalSet(name="blind + real rigs + mocap", seed=27, observations="blind", camera="real", motion="mocap"),
+        EvalSet(name="blind", seed=28, observations="blind"),
         # the airborne sets: the held-out sets again with 16x the jumps (550-750 airborne
         # player-frames each where the sets above have 19-137), for the airborne target
         EvalSet(name="drift, jumps", seed=31, family2d="drift", jump_rate_per_min=AIRBORNE_JUMP_RATE),

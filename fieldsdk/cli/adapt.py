@@ -20,11 +20,14 @@ from fieldsdk.cli.common import parse_key_values
               help="source weights (default: the shipped ones)")
 @click.option("--initializer", default="ray-ground", show_default=True, help="initializer plugin")
 @click.option("--sequence", "sequences", multiple=True, help="adapt on these clips of DATA only (default: all)")
+@click.option("--method", default="label-free", show_default=True, type=click.Choice(["label-free", "simulate"]),
+              help="label-free: fine-tune on label-free losses of these clips; simulate: match the simulator's "
+                   "observation model to these clips and fine-tune on simulated clips of it, with their labels")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="override an adaptation setting, e.g. --set steps=200 --set trust_radius_m=0.2")
+              help="override a setting of the method, e.g. --set steps=200 (label-free), --set minutes=5 (simulate)")
 @click.option("--quiet", is_flag=True, help="no progress bars")
 def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer: str,
-          sequences: tuple[str, ...], sets: tuple[str, ...], quiet: bool) -> None:
+          sequences: tuple[str, ...], method: str, sets: tuple[str, ...], quiet: bool) -> None:
     """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory).
 
     By default the adapted weights are kept only if, on held-out tracks, the data term
@@ -38,15 +41,17 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
 
     from fieldsdk.core.errors import InputError
     from fieldsdk.training.adaptation import AdaptConfig, adapt_refiner
+    from fieldsdk.training.simulated_adaptation import SimulateConfig
 
     try:
-        cfg = AdaptConfig.model_validate(parse_key_values(sets, "--set"))
+        cfg = (SimulateConfig if method == "simulate" else AdaptConfig).model_validate(parse_key_values(sets, "--set"))
     except ValidationError as exc:
         e = exc.errors()[0]
         raise InputError(e["msg"], field=".".join(str(x) for x in e["loc"])) from None
     summary = adapt_refiner(data, out, refiner=refiner, weights=weights, initializer=initializer, config=cfg,
                             sequences=list(sequences) or None, progress=not quiet, log=click.echo)
-    summary.pop("history")
+    for k in ("history", "statistics", "matched_statistics", "distances"):
+        summary.pop(k, None)
     click.echo(json.dumps(summary, indent=1))
     what = "" if summary["adopted"] else " — the source weights unchanged: adaptation was not adopted (see above)"
     click.echo(f"wrote {out}{what} (use: fieldsdk run --refiner {refiner} --refiner-opt weights={out} ...)")

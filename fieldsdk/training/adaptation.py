@@ -265,21 +265,31 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
 def save_adapted(path: str | Path, model: RefinerModel, source_path: str | Path, seqs: list[Sequence],
                  cfg: AdaptConfig, summary: dict[str, Any]) -> Path:
     """Write adapted weights: an ordinary refiner file plus an ``adaptation`` metadata entry."""
-    tensors = {k: v.float() if v.is_floating_point() else v for k, v in model.net.state_dict().items()}
     adaptation = {
+        "method": "label-free",
         "source": {"path": str(source_path), "sha256": file_digest(source_path)},
-        "clips": [{"name": s.name, "source": str(s.source) if s.source else None, "sha256": clip_digest(s)}
-                  for s in seqs],
+        "clips": clip_records(seqs),
         "settings": cfg.model_dump(mode="json"), "initializer": summary["initializer"],
         "best_step": summary["best_step"], "steps_run": summary["steps_run"],
         "adopted": summary["adopted"], "guard": summary["guard"],
         "criterion": {"source": summary["criterion_source"], "adapted": summary["criterion"]},
         "history": summary["history"],
     }
+    return write_adapted(path, model, adaptation)
+
+
+def write_adapted(path: str | Path, model: RefinerModel, adaptation: dict[str, Any]) -> Path:
+    """An ordinary refiner weights file with an ``adaptation`` metadata entry (written atomically)."""
+    tensors = {k: v.float() if v.is_floating_point() else v for k, v in model.net.state_dict().items()}
     meta = {"format": FORMAT, "spec": model.spec.model_dump(mode="json"),
             "training": model.metadata.get("training", {}), "metrics": model.metadata.get("metrics", {}),
             "adaptation": adaptation}
     return save_tensors(path, tensors, meta)
+
+
+def clip_records(seqs: list[Sequence]) -> list[dict[str, Any]]:
+    """Names and SHA-256 digests of the clips adapted on (for the weights' metadata)."""
+    return [{"name": s.name, "source": str(s.source) if s.source else None, "sha256": clip_digest(s)} for s in seqs]
 
 
 def load_sequences(data: str | Path, sequences: list[str] | None = None,
@@ -309,16 +319,31 @@ def load_sequences(data: str | Path, sequences: list[str] | None = None,
 
 
 def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", weights: str | Path | None = None,
-                  initializer: str = "ray-ground", config: AdaptConfig | None = None,
+                  initializer: str = "ray-ground", config: "AdaptConfig | SimulateConfig | None" = None,
                   sequences: list[str] | None = None, progress: bool = True,
                   log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Adapt ``refiner`` (its ``weights``, default the shipped ones) to the clips at ``data``; write ``out``."""
+    """Adapt ``refiner`` (its ``weights``, default the shipped ones) to the clips at ``data``; write ``out``.
+
+    ``config``: an :class:`AdaptConfig` (label-free losses, the default) or a
+    :class:`~fieldsdk.training.simulated_adaptation.SimulateConfig` (adapt by simulating
+    clips matched to these ones, :mod:`fieldsdk.training.simulated_adaptation`).
+    """
+    from fieldsdk.training.simulated_adaptation import SimulateConfig, adapt_by_simulation
+
     cfg = config or AdaptConfig()
     src = Path(weights) if weights is not None else default_weights_path(refiner)
     model = load_model(src, arch=refiner)
-    seqs = load_sequences(data, sequences, cfg)
-    adapted, summary = adapt(model, seqs, cfg, initializer=initializer, progress=progress, log=log)
-    save_adapted(out, adapted, src, seqs, cfg, summary)
+    if isinstance(cfg, SimulateConfig):
+        seqs = load_sequences(data, sequences, AdaptConfig())
+        adapted, summary = adapt_by_simulation(model, seqs, cfg, initializer=initializer, progress=progress, log=log)
+        write_adapted(out, adapted, {
+            "method": "simulate", "source": {"path": str(src), "sha256": file_digest(src)},
+            "clips": clip_records(seqs), "settings": cfg.model_dump(mode="json"),
+            **{k: v for k, v in summary.items() if k != "method"}})
+    else:
+        seqs = load_sequences(data, sequences, cfg)
+        adapted, summary = adapt(model, seqs, cfg, initializer=initializer, progress=progress, log=log)
+        save_adapted(out, adapted, src, seqs, cfg, summary)
     summary["out"] = str(out)
     summary["source"] = str(src)
     return summary

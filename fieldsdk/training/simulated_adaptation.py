@@ -1,0 +1,242 @@
+"""``fieldsdk adapt --method simulate``: adapt a refiner by simulating clips that look like the user's.
+
+The user's clips have no ground truth, but the simulator has, for any observation model it
+can draw. So instead of label-free losses (:mod:`fieldsdk.training.adaptation`, whose terms
+fell while the true error rose on the held-out families of docs/adaptation.md), this method
+
+1. **measures** the user's clips with label-free statistics of their observations
+   (:mod:`fieldsdk.training.observation_stats`: how the 2D keypoints move against the body
+   at several lags, the lifter's body proportions and smoothness, the boxes against the
+   keypoints);
+2. **matches** the simulator's observation model to them: for each kind of upstream output
+   (2D keypoints, relative 3D pose, boxes) the family and strength whose simulated clips,
+   seen through the user's own cameras, give the nearest statistics — every family the
+   simulator has, including those the shipped refiners were never trained on — by
+   coordinate descent over the kinds (``rounds``);
+3. **simulates** labelled clips with that observation model on the user's cameras and
+   **fine-tunes** the refiner on them with the ordinary supervised objective, early-stopped
+   on matched simulated validation clips; the result is kept only if it lowered that
+   validation error by ``min_gain`` (else the source weights are returned, with a message).
+
+It adapts to what the simulator can express: an observation model of another form is only
+approximated by the nearest family (docs/adaptation.md measures it on the held-out ``blind``
+model, written without reading the families).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+from tqdm.auto import tqdm
+
+from fieldsdk.core.data import Sequence
+from fieldsdk.core.errors import InputError
+from fieldsdk.refiners.model import RefinerModel
+from fieldsdk.synth.cameras import RealCamera, real_rig
+from fieldsdk.synth.config import NoiseConfig, SynthConfig
+from fieldsdk.synth.families import BOX_CONVENTIONS, FAMILIES_2D, FAMILIES_3D
+from fieldsdk.synth.scene import simulate
+from fieldsdk.training.config import LossConfig
+from fieldsdk.training.dataset import build_split
+from fieldsdk.training.losses import refiner_loss
+from fieldsdk.training.observation_stats import GROUPS, statistics_with_errors
+from fieldsdk.training.trainer import evaluate_split
+
+#: the kinds matched and the simulator's families of each (held-out ones included)
+KIND_FAMILIES: dict[str, tuple[str, ...]] = {"family2d": FAMILIES_2D, "family3d": FAMILIES_3D, "box": BOX_CONVENTIONS}
+POOL_FIELD = {"family2d": ("pool2d", "strength2d"), "family3d": ("pool3d", "strength3d"),
+              "box": ("pool_box", "strength_box")}
+DEFAULT_MATCH = {"family2d": ("independent", 1.0), "family3d": ("orient-scale", 1.0), "box": ("tight", 1.0)}
+
+
+class SimulateConfig(BaseModel):
+    """Settings of ``fieldsdk adapt --method simulate`` (``--set KEY=VALUE``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    strengths: list[float] = Field([0.6, 1.0, 1.6, 2.2], min_length=1,
+                                   description="strength factors tried for each family")
+    rounds: int = Field(2, ge=1, description="coordinate-descent rounds over the kinds")
+    reference_clips: int = Field(3, ge=2, description="simulated clips per candidate observation model")
+    reference_frames: int = Field(500, ge=50, description="frames of each reference clip (at most the clips')")
+    relative_floor: float = Field(0.03, ge=0, description=(
+        "a statistic's scale is at least this share of its value (its standard error when larger)"))
+    train_clips: int = Field(12, ge=1, description="matched clips to fine-tune on")
+    val_clips: int = Field(3, ge=1, description="matched clips to early-stop on")
+    frames: int = Field(500, ge=50, description="frames of each matched clip")
+    strength_spread: float = Field(1.25, ge=1.0, description=(
+        "the matched clips draw each kind's strength in [s / spread, s * spread] around the matched s"))
+    minutes: float = Field(10.0, gt=0, description="fine-tuning wall-clock budget")
+    max_steps: int | None = Field(None, ge=1, description="stop after this many steps (unset: the time budget)")
+    lr: float = Field(1e-4, gt=0)
+    weight_decay: float = Field(3.2e-4, ge=0)
+    batch_size: int = Field(64, ge=1)
+    eval_every: int = Field(100, ge=1, description="steps between validations")
+    min_gain: float = Field(0.02, ge=0, description=(
+        "keep the fine-tuned weights only if the matched validation error fell by this share"))
+    min_player_frames: int = Field(500, ge=1, description="refuse clips with fewer observed player-frames")
+    seed: int = 0
+
+
+def user_rigs(seqs: list[Sequence]):
+    """A camera rig per clip from its calibration (centre, intrinsics and zoom kept; the simulator aims it)."""
+    rigs = []
+    for s in seqs:
+        c = s.cameras
+        cam = RealCamera(path=Path(s.name), K=np.asarray(c.K, float), dist=np.asarray(c.dist, float)[:, :2],
+                         R0=np.asarray(c.R[0], float), t0=np.asarray(c.t[0], float))
+        rigs.append(real_rig(cam, name=s.name))
+    return rigs
+
+
+def noise_config(match: dict[str, tuple[str, float]], spread: float = 1.0) -> NoiseConfig:
+    """The simulator's observation model for one family and strength per kind."""
+    upd: dict[str, Any] = {}
+    for kind, (family, strength) in match.items():
+        pool, field = POOL_FIELD[kind]
+        upd.update({kind: "randomise", pool: [family], field: (strength / spread, strength * spread)})
+    return NoiseConfig(**upd)
+
+
+def _simulated(seqs: list[Sequence], match, n: int, frames: int, seed: int, spread: float = 1.0) -> list[Sequence]:
+    rigs = user_rigs(seqs)
+    W, H = seqs[0].cameras.image_size
+    base = SynthConfig(frames=frames, noise=noise_config(match, spread))
+    base.camera.image_size = (int(W), int(H))
+    return [simulate(base, seed=seed + i, name=f"matched-{seed + i}", rig=rigs[i % len(rigs)]).sequence
+            for i in range(n)]
+
+
+def _scales(target: dict, target_err: dict, ref_err: dict, keys: list[str], rel_floor: float) -> np.ndarray:
+    """Each statistic's scale: the standard errors of the clips' value and the candidate's, combined,
+    at least ``rel_floor`` of the value (a single clip has no spread to estimate its error from)."""
+    out = []
+    for k in keys:
+        se = np.hypot(np.nan_to_num(target_err[k]), np.nan_to_num(ref_err[k]))
+        out.append(max(se, rel_floor * abs(target[k]), 1e-3))
+    return np.array(out)
+
+
+def match_observation_model(seqs: list[Sequence], cfg: SimulateConfig, *, progress: bool = True,
+                            log: Callable[[str], None] = print) -> dict[str, Any]:
+    """The family and strength per kind whose simulated clips' statistics are nearest the clips'.
+
+    Distance: the root mean square of each statistic's difference in units of its standard
+    error (:func:`_scales`), over the statistics of that kind (:data:`GROUPS`).
+    """
+    target, target_err = statistics_with_errors(seqs)
+    frames = min(cfg.reference_frames, min(s.num_frames for s in seqs))
+    cache: dict[tuple, tuple[dict[str, float], dict[str, float]]] = {}
+    match = dict(DEFAULT_MATCH)
+    n_eval = cfg.rounds * sum(len(f) for f in KIND_FAMILIES.values()) * len(cfg.strengths)
+    bar = tqdm(total=n_eval, desc="matching the observation model", unit="model", disable=not progress, leave=False)
+    distances: dict[str, dict[str, float]] = {}
+    for _ in range(cfg.rounds):
+        for kind, families in KIND_FAMILIES.items():
+            cands = [(f, s) for f in families for s in cfg.strengths]
+            d = []
+            for cand in cands:
+                m = {**match, kind: cand}
+                key = tuple(sorted(m.items()))
+                if key not in cache:
+                    cache[key] = statistics_with_errors(
+                        _simulated(seqs, m, cfg.reference_clips, frames, cfg.seed + 10_000))
+                ref, ref_err = cache[key]
+                keys = [k for k in GROUPS[kind] if np.isfinite(target[k]) and np.isfinite(ref[k])]
+                if not keys:
+                    raise InputError(f"no statistic of the {kind} observations could be measured on these clips")
+                z = (np.array([ref[k] for k in keys]) - np.array([target[k] for k in keys])) / \
+                    _scales(target, target_err, ref_err, keys, cfg.relative_floor)
+                d.append(float(np.sqrt(np.mean(z ** 2))))
+                bar.update()
+            match[kind] = cands[int(np.argmin(d))]
+            distances[kind] = {f"{f}@{s:g}": round(x, 3) for (f, s), x in zip(cands, d)}
+    bar.close()
+    final = cache[tuple(sorted(match.items()))][0]
+    log("matched observation model: " + ", ".join(f"{k} {f} x{s:g}" for k, (f, s) in match.items()) +
+        " (distance " + ", ".join(f"{distances[k][f'{f}@{s:g}']:.2f}" for k, (f, s) in match.items()) + ")")
+    return {"match": {k: {"family": f, "strength": s} for k, (f, s) in match.items()},
+            "statistics": target, "matched_statistics": final, "distances": distances}
+
+
+def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Sequence], cfg: SimulateConfig, *,
+             initializer: str = "ray-ground", progress: bool = True,
+             log: Callable[[str], None] = print) -> tuple[RefinerModel, dict[str, Any]]:
+    """Supervised fine-tuning of ``model`` (its feature and target statistics kept), best on ``val_seqs``."""
+    s = model.spec
+    kw = dict(initializer=initializer, features=s.features, mode=s.mode, window=s.window, stride=s.stride,
+              feature_stats=s.feature_stats, target_stats=s.target_stats)
+    train, _, _ = build_split(train_seqs, name="matched train", progress=progress, **kw)
+    val, _, _ = build_split(val_seqs, name="matched val", progress=progress, **kw)
+    if len(train) == 0 or len(val) == 0:
+        raise InputError("the matched clips gave no training windows (too few frames or players)")
+    model = copy.deepcopy(model)
+    mean, std = torch.tensor(s.target_stats.mean), torch.tensor(s.target_stats.std)
+    opt = torch.optim.AdamW(model.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    source = best = evaluate_split(model, val)["root_error_cm"]
+    best_state, best_step, history = copy.deepcopy(model.net.state_dict()), 0, [(0, source)]
+    rng = np.random.default_rng(cfg.seed)
+    t0, step = time.perf_counter(), 0
+    limit = cfg.max_steps or 10 ** 9
+    bar = tqdm(total=cfg.max_steps, desc="fine-tuning on matched clips", unit="step", disable=not progress, leave=False)
+    while step < limit and time.perf_counter() - t0 < 60 * cfg.minutes:
+        model.net.train()
+        batch = train.batch(rng.integers(0, len(train), cfg.batch_size))
+        loss, _ = refiner_loss(model.net(batch["x"], batch["in_mask"]).float(), batch, mean, std, LossConfig(),
+                               s.mode == "residual")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.net.parameters(), 1.0)
+        opt.step()
+        step += 1
+        bar.update()
+        if step % cfg.eval_every == 0:
+            e = evaluate_split(model, val)["root_error_cm"]
+            history.append((step, e))
+            bar.set_postfix(loss=f"{loss.item():.3f}", val_cm=f"{e:.2f}", best=f"{min(best, e):.2f}")
+            if e < best:
+                best, best_state, best_step = e, copy.deepcopy(model.net.state_dict()), step
+    bar.close()
+    model.net.load_state_dict(best_state)
+    model.net.eval()
+    return model, {"val_source_cm": source, "val_best_cm": best, "best_step": best_step, "steps_run": step,
+                   "seconds": time.perf_counter() - t0, "history": history,
+                   "train_windows": len(train), "val_windows": len(val)}
+
+
+def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: SimulateConfig | None = None, *,
+                        initializer: str = "ray-ground", progress: bool = True,
+                        log: Callable[[str], None] = print) -> tuple[RefinerModel, dict[str, Any]]:
+    """Match, simulate, fine-tune (see the module docstring). Returns the model to keep and a summary."""
+    cfg = cfg or SimulateConfig()
+    if not seqs:
+        raise InputError("no clips to adapt on")
+    for s in seqs:
+        n = int(np.asarray(s.observations.present).sum())
+        if n < cfg.min_player_frames:
+            raise InputError(f"only {n} player-frames are observed; adapting by simulation needs at least "
+                             f"{cfg.min_player_frames} to measure the observations", file=s.name)
+    t0 = time.perf_counter()
+    matched = match_observation_model(seqs, cfg, progress=progress, log=log)
+    match = {k: (v["family"], v["strength"]) for k, v in matched["match"].items()}
+    train = _simulated(seqs, match, cfg.train_clips, cfg.frames, cfg.seed, cfg.strength_spread)
+    val = _simulated(seqs, match, cfg.val_clips, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
+    t_sim = time.perf_counter() - t0
+    tuned, ft = finetune(model, train, val, cfg, initializer=initializer, progress=progress, log=log)
+    gain = 1.0 - ft["val_best_cm"] / ft["val_source_cm"] if ft["val_source_cm"] > 0 else 0.0
+    adopted = ft["best_step"] > 0 and gain >= cfg.min_gain
+    guard = (f"matched validation error {ft['val_source_cm']:.2f} -> {ft['val_best_cm']:.2f} cm "
+             f"({-100 * gain:+.1f} %, step {ft['best_step']} of {ft['steps_run']})")
+    if adopted:
+        log(f"adopted: {guard}")
+    else:
+        log(f"source weights kept: {guard}; a fall of at least {100 * cfg.min_gain:g} % is needed")
+    summary = {"method": "simulate", "initializer": initializer, "adopted": adopted, "guard": guard,
+               **matched, **ft, "simulate_seconds": t_sim}
+    return (tuned if adopted else model), summary

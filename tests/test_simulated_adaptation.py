@@ -64,7 +64,8 @@ class TestObservationStatistics:
 
 # -- matching ---------------------------------------------------------------------------------------
 FAST = SimulateConfig(strengths=[1.0], rounds=1, reference_clips=2, reference_frames=120, train_clips=1,
-                      val_clips=1, frames=100, max_steps=4, eval_every=2, batch_size=8, min_player_frames=50)
+                      val_clips=1, frames=100, max_steps=4, eval_every=2, batch_size=8, min_player_frames=50,
+                      max_distance=None)
 
 
 def test_matching_finds_the_families_of_the_clips():
@@ -124,7 +125,7 @@ def test_cli_writes_weights_whose_metadata_records_the_match(tmp_path):
     args = ["adapt", str(video), "--weights", str(weights), "--out", str(out), "--quiet", "--method", "simulate"]
     fast = ["--set", "strengths=[1.0]", "--set", "rounds=1", "--set", "reference_frames=100", "--set",
             "train_clips=1", "--set", "val_clips=1", "--set", "frames=100", "--set", "max_steps=2", "--set",
-            "eval_every=1", "--set", "batch_size=8", "--set", "min_player_frames=50"]
+            "eval_every=1", "--set", "batch_size=8", "--set", "min_player_frames=50", "--set", "max_distance=null"]
     res = CliRunner().invoke(cli, args + fast)
     assert res.exit_code == 0, res.output
     meta = read_adaptation(out)
@@ -137,3 +138,14 @@ def test_cli_writes_weights_whose_metadata_records_the_match(tmp_path):
     summary = adapt_refiner(video, tmp_path / "b.safetensors", weights=weights, config=SimulateConfig(
         **{**FAST.model_dump(), "reference_frames": 100}), progress=False, log=lambda s: None)
     assert summary["method"] == "simulate"
+
+
+def test_a_match_too_far_from_the_clips_keeps_the_source_without_fine_tuning(tmp_path):
+    model = load_model(_tiny(tmp_path))
+    logs = []
+    kept, s = adapt_by_simulation(model, [_clip(23, frames=100)], FAST.model_copy(update={"max_distance": 1e-6}),
+                                  progress=False, log=logs.append)
+    assert kept is model and not s["adopted"] and s["steps_run"] == 0
+    assert set(s["match_distance"]) == {"family2d", "family3d", "box"}
+    assert "no simulated observation model reproduces these clips" in s["guard"]
+    assert any("source weights kept" in m and "max_distance=null" in m for m in logs)

@@ -18,6 +18,12 @@ fell while the true error rose on the held-out families of docs/adaptation.md), 
    on matched simulated validation clips; the result is kept only if it lowered that
    validation error by ``min_gain`` (else the source weights are returned, with a message).
 
+**Guard**: a kind whose nearest simulated model lies more than ``max_distance`` (2) standard
+errors away (root mean square over its statistics) means the simulator cannot reproduce the
+clips; then nothing is fine-tuned and the source weights are returned with a message. (On the
+held-out ``blind`` model, adapting to the nearest families regardless made the TCN worse,
+docs/adaptation.md; this guard was added after that measurement.)
+
 It adapts to what the simulator can express: an observation model of another form is only
 approximated by the nearest family (docs/adaptation.md measures it on the held-out ``blind``
 model, written without reading the families).
@@ -52,6 +58,7 @@ from fieldsdk.training.trainer import evaluate_split
 KIND_FAMILIES: dict[str, tuple[str, ...]] = {"family2d": FAMILIES_2D, "family3d": FAMILIES_3D, "box": BOX_CONVENTIONS}
 POOL_FIELD = {"family2d": ("pool2d", "strength2d"), "family3d": ("pool3d", "strength3d"),
               "box": ("pool_box", "strength_box")}
+KIND_LABELS = {"family2d": "2D keypoints", "family3d": "relative 3D pose", "box": "boxes"}
 DEFAULT_MATCH = {"family2d": ("independent", 1.0), "family3d": ("orient-scale", 1.0), "box": ("tight", 1.0)}
 
 
@@ -80,6 +87,10 @@ class SimulateConfig(BaseModel):
     eval_every: int = Field(100, ge=1, description="steps between validations")
     min_gain: float = Field(0.02, ge=0, description=(
         "keep the fine-tuned weights only if the matched validation error fell by this share"))
+    max_distance: float | None = Field(2.0, gt=0, description=(
+        "adapt only if every kind's match lies within this distance (root mean square of the statistics' "
+        "differences in standard errors); farther, the simulator cannot reproduce these clips and the "
+        "source weights are kept (null: adapt regardless)"))
     min_player_frames: int = Field(500, ge=1, description="refuse clips with fewer observed player-frames")
     seed: int = 0
 
@@ -225,6 +236,18 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
     t0 = time.perf_counter()
     matched = match_observation_model(seqs, cfg, progress=progress, log=log)
     match = {k: (v["family"], v["strength"]) for k, v in matched["match"].items()}
+    dist = {k: matched["distances"][k][f"{f}@{s:g}"] for k, (f, s) in match.items()}
+    matched["match_distance"] = dist
+    far = {k: d for k, d in dist.items() if cfg.max_distance is not None and d > cfg.max_distance}
+    if far:
+        guard = ("no simulated observation model reproduces these clips: the nearest lies "
+                 + ", ".join(f"{d:.2f}" for d in far.values()) + " standard errors away for the "
+                 + ", ".join(KIND_LABELS[k] for k in far) + f" (at most {cfg.max_distance:g})")
+        log(f"source weights kept: {guard}; fine-tuning on a model that does not match could make it worse "
+            "(--set max_distance=null adapts regardless)")
+        return model, {"method": "simulate", "initializer": initializer, "adopted": False, "guard": guard,
+                       **matched, "steps_run": 0, "best_step": 0, "history": [],
+                       "simulate_seconds": time.perf_counter() - t0}
     train = _simulated(seqs, match, cfg.train_clips, cfg.frames, cfg.seed, cfg.strength_spread)
     val = _simulated(seqs, match, cfg.val_clips, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
     t_sim = time.perf_counter() - t0

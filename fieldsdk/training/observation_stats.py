@@ -30,14 +30,16 @@ LIMB_ENDS = (4, 7, 11, 14)
 LEG_BONES = ((R_HIP, 10), (10, 11), (L_HIP, 13), (13, 14))
 ARM_BONES = ((2, 3), (3, 4), (5, 6), (6, 7))
 LAGS_2D = (1, 5, 25, 75)
-LAGS_3D = (1, 5, 25)
 
-#: the statistics of each kind of upstream output
+#: the statistics of each kind of upstream output. Lags beyond a frame are read only on the 2D
+#: keypoints' residual against the lifted pose (``kp_fit``), where the players' motion, seen by
+#: both, cancels: a simulator's motion is never a user's, and longer-lag changes of the
+#: keypoints themselves are mostly motion.
 GROUPS: dict[str, tuple[str, ...]] = {
-    "family2d": tuple(f"kp_feet_sf{L}" for L in LAGS_2D) + tuple(f"kp_limbs_sf{L}" for L in LAGS_2D[:3])
-    + ("kp_body_sf1", "kp_body_sf25"),
-    "family3d": ("p3_leg_torso", "p3_leg_torso_sd", "p3_arm_torso_sd", "p3_leg_cv", "p3_depth_ratio", "p3_fit")
-    + tuple(f"p3_sf{L}" for L in LAGS_3D),
+    "family2d": ("kp_feet_sf1", "kp_limbs_sf1", "kp_limbs_jitter", "kp_body_sf1")
+    + tuple(f"kp_fit_sf{L}" for L in LAGS_2D),
+    "family3d": ("p3_leg_torso", "p3_leg_torso_sd", "p3_arm_torso_sd", "p3_leg_cv", "p3_depth_ratio", "p3_fit",
+                 "p3_sf1", "p3_jitter"),
     "box": ("box_foot_gap", "box_head_gap", "box_width", "box_height", "box_height_jitter", "box_bottom_jitter",
             "box_centre_jitter", "box_foot_gap_sf25"),
 }
@@ -85,13 +87,10 @@ def _statistics(seq: Sequence) -> dict[str, float]:
     hip = kp[..., MID_HIP, :]
     feet = (foot_v - hip[..., 1]) / ext
     limbs = (kp[..., list(LIMB_ENDS), :] - hip[..., None, :]) / ext[..., None, None]
-    for L in LAGS_2D:
-        s[f"kp_feet_sf{L}"] = _sf(feet, L)
-    for L in LAGS_2D[:3]:
-        s[f"kp_limbs_sf{L}"] = _sf(limbs, L)
+    s["kp_feet_sf1"], s["kp_limbs_sf1"], s["kp_limbs_jitter"] = _sf(feet, 1), _sf(limbs, 1), _jitter(limbs)
     centre = np.stack((0.5 * (b[..., 0] + b[..., 2]), 0.5 * (b[..., 1] + b[..., 3])), -1)
     body = (np.nanmean(kp, -2) - centre) / ext[..., None]
-    s["kp_body_sf1"], s["kp_body_sf25"] = _sf(body, 1), _sf(body, 25)
+    s["kp_body_sf1"] = _sf(body, 1)
     # --- boxes against the keypoints ---
     h, w = b[..., 3] - b[..., 1], b[..., 2] - b[..., 0]
     gap = (b[..., 3] - foot_v) / ext
@@ -114,14 +113,15 @@ def _statistics(seq: Sequence) -> dict[str, float]:
     s["p3_leg_cv"] = float(np.nanmedian(np.nanstd(leg, 0) / t_leg))
     s["p3_depth_ratio"] = float(np.nanmedian(np.nanstd(P[..., 2], -1) / np.nanstd(P[..., 0], -1)))
     ends = P[..., list(LIMB_ENDS), :]
-    for L in LAGS_3D:
-        s[f"p3_sf{L}"] = _sf(ends, L)
+    s["p3_sf1"], s["p3_jitter"] = _sf(ends, 1), _jitter(ends)
     # 2D against 3D: the residual of a weak-perspective fit (scale only) of the pose's x, y to the keypoints
     q = kp - hip[..., None, :]
     X = P[..., :2] - P[..., MID_HIP, None, :2]
     scale = np.nansum(q * X, (-1, -2)) / np.nansum(X * X, (-1, -2))
-    res = np.sqrt(np.nanmean((q - scale[..., None, None] * X) ** 2, (-1, -2)))
-    s["p3_fit"] = float(np.nanmedian(res / ext))
+    r = (q - scale[..., None, None] * X) / ext[..., None, None]                 # (T, N, 25, 2) body extents
+    s["p3_fit"] = float(np.nanmedian(np.sqrt(np.nanmean(r ** 2, (-1, -2)))))
+    for L in LAGS_2D:
+        s[f"kp_fit_sf{L}"] = _sf(r, L)
     return s
 
 

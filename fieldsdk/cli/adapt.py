@@ -30,7 +30,11 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
           sequences: tuple[str, ...], method: str, sets: tuple[str, ...], quiet: bool) -> None:
     """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory).
 
-    By default the adapted weights are kept only if, on held-out tracks, the data term
+    --method simulate measures the clips' observations (no labels), matches the simulator's
+    observation model to them and fine-tunes on simulated clips of it seen through the clips'
+    cameras; it keeps the source weights when no simulated model comes within max_distance.
+
+    With --method label-free (the default) the adapted weights are kept only if, on held-out tracks, the data term
     (reprojection) fell by at least 15 % or the root-motion term by 13 %; otherwise OUT holds
     the source weights and a message says so (--set guard=none keeps them anyway). On
     simulated clips with biased keypoints or lifted poses (drifting 2D, biased bone

@@ -46,6 +46,7 @@ from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_cli
                                                prepare_clips, sample_segments, segment_clip, segment_name,
                                                segment_starts)
 from fieldsdk.training.losses import anchored_root
+from fieldsdk.training.simulated_adaptation import SimulateConfig, adapt_by_simulation
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
            "criterion", "label_free_terms", "adoption_guard", "prepare_clips", "check_clip", "read_adaptation"]
@@ -319,7 +320,7 @@ def load_sequences(data: str | Path, sequences: list[str] | None = None,
 
 
 def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", weights: str | Path | None = None,
-                  initializer: str = "ray-ground", config: "AdaptConfig | SimulateConfig | None" = None,
+                  initializer: str = "ray-ground", config: AdaptConfig | SimulateConfig | None = None,
                   sequences: list[str] | None = None, progress: bool = True,
                   log: Callable[[str], None] = print) -> dict[str, Any]:
     """Adapt ``refiner`` (its ``weights``, default the shipped ones) to the clips at ``data``; write ``out``.
@@ -328,8 +329,6 @@ def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", we
     :class:`~fieldsdk.training.simulated_adaptation.SimulateConfig` (adapt by simulating
     clips matched to these ones, :mod:`fieldsdk.training.simulated_adaptation`).
     """
-    from fieldsdk.training.simulated_adaptation import SimulateConfig, adapt_by_simulation
-
     cfg = config or AdaptConfig()
     src = Path(weights) if weights is not None else default_weights_path(refiner)
     model = load_model(src, arch=refiner)

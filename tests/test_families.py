@@ -167,3 +167,27 @@ def test_systematic_2d_bias_ramp_changes_linearly_through_the_clip():
     rel = np.nanmean(d / h, axis=2)                                               # (T, N, 2)
     second = np.diff(rel, n=2, axis=0)
     assert np.nanmax(np.abs(second)) < 1e-9 and np.nanmax(np.abs(np.diff(rel, axis=0))) > 0
+
+
+def test_systematic_box_bias_is_a_constant_edge_offset_per_track_and_leaves_the_rest():
+    """bias_box_rel: each edge sits off by a per-clip convention plus a per-track offset (constant in
+    time, in box heights, the sides outwards together); jitter, keypoints and poses unchanged."""
+    plain = _clip(seed=4)
+    biased = _clip(seed=4, bias_box_rel=0.06)
+    assert 0.0 < biased.families["bias_box"] <= 1.0 and plain.families["bias_box"] == 0.0
+    ob, op = biased.sequence.observations, plain.sequence.observations
+    np.testing.assert_array_equal(ob.keypoints_2d, op.keypoints_2d)
+    np.testing.assert_array_equal(ob.pose_3d, op.pose_3d)
+    h = (op.boxes[..., 3] - op.boxes[..., 1])[..., None]
+    # away from the image border (where boxes are clipped) the offset is a constant per track and edge
+    W, H = biased.sequence.cameras.image_size
+    inside = (op.boxes[..., 0] > 50) & (op.boxes[..., 2] < W - 50) & (op.boxes[..., 1] > 50) & (op.boxes[..., 3] < H - 50)
+    inside &= (ob.boxes[..., 0] > 50) & (ob.boxes[..., 2] < W - 50) & (ob.boxes[..., 1] > 50) & (ob.boxes[..., 3] < H - 50)
+    rel = np.where(inside[..., None], (ob.boxes - op.boxes) / h, np.nan)                    # (T, N, 4)
+    tracks = np.isfinite(rel[..., 0]).sum(0) > 5
+    assert tracks.sum() >= 3
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_allclose(np.nanstd(rel[:, tracks], axis=0), 0.0, atol=1e-9)
+    per_track = np.nanmean(rel[:, tracks], axis=0)                                         # (n, 4)
+    np.testing.assert_allclose(per_track[:, 0], -per_track[:, 2], atol=1e-9)               # sides symmetric
+    assert np.abs(per_track).max() > 1e-3 and np.std(per_track[:, 3]) > 1e-4               # on, differs per track

@@ -164,6 +164,10 @@ class NoiseConfig(_Cfg):
     bias2d_part_rel: float = Field(0.0, ge=0, description="augmentation: the same per track and body part")
     bias2d_ramp_rel: float = Field(0.0, ge=0, description=(
         "augmentation: sd of a per-track linear change of that offset over 10 s (fraction of box height)"))
+    bias_box_rel: float = Field(0.0, ge=0, description=(
+        "augmentation (training data): sd of a systematic offset of each box edge, fraction of box height: "
+        "one per clip (the detector's convention: bottom and top edge each, the sides symmetric) plus half "
+        "of it per track, times a per-clip factor drawn uniformly in [0, 1], independent of the box jitter; 0: off"))
 
 
 class SynthConfig(_Cfg):

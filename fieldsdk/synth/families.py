@@ -62,11 +62,13 @@ class FamilyDraw:
     strength3d: float = 1.0
     strength_box: float = 1.0
     bias2d: float = 0.0
+    bias_box: float = 0.0
 
     @property
     def is_default(self) -> bool:
         return (self.family2d, self.family3d, self.box) == ("independent", "orient-scale", "tight") and \
-            (self.strength2d, self.strength3d, self.strength_box, self.bias2d) == (1.0, 1.0, 1.0, 0.0)
+            (self.strength2d, self.strength3d, self.strength_box, self.bias2d, self.bias_box) == \
+            (1.0, 1.0, 1.0, 0.0, 0.0)
 
 
 def draw_families(cfg: NoiseConfig, rng: np.random.Generator) -> FamilyDraw:
@@ -82,7 +84,10 @@ def draw_families(cfg: NoiseConfig, rng: np.random.Generator) -> FamilyDraw:
     fb, sb = pick(cfg.box, tuple(cfg.pool_box), cfg.strength_box)
     biased = cfg.bias2d_body_rel > 0 or cfg.bias2d_part_rel > 0 or cfg.bias2d_ramp_rel > 0
     # the biases draw from a child stream, so a biased clip shares every other error with the unbiased one
-    return FamilyDraw(f2, f3, fb, s2, s3, sb, float(rng.spawn(1)[0].uniform(0.0, 1.0)) if biased else 0.0)
+    bias2d = float(rng.spawn(1)[0].uniform(0.0, 1.0)) if biased else 0.0
+    # the box biases from a child stream of their own, spawned only when on (data without them unchanged)
+    bias_box = float(rng.spawn(1)[0].uniform(0.0, 1.0)) if cfg.bias_box_rel > 0 else 0.0
+    return FamilyDraw(f2, f3, fb, s2, s3, sb, bias2d, bias_box)
 
 
 def systematic_bias_2d(kp: np.ndarray, box_h: np.ndarray, cfg: NoiseConfig, fps: float,
@@ -201,6 +206,23 @@ def padded_boxes(boxes: np.ndarray, cfg: NoiseConfig, fps: float, rng: np.random
     return np.concatenate((lo, hi), -1)
 
 
+def systematic_bias_boxes(boxes: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarray:
+    """XYXY boxes ``(T, N, 4)`` with systematic edge offsets of sd ``sd`` (fraction of box height).
+
+    One offset per clip for the bottom edge, one for the top and one for the sides (outwards
+    on both, so the box stays centred), plus each track's own at half that sd: a detector's
+    box convention (how far below the feet, above the head and beside the body its boxes
+    reach), independent of its frame-to-frame jitter.
+    """
+    T, N, _ = boxes.shape
+    h = (boxes[..., 3] - boxes[..., 1])[..., None]
+    side, top, bottom = (rng.normal(0.0, sd, (1, 1, 1)) + rng.normal(0.0, 0.5 * sd, (1, N, 1)) for _ in range(3))
+    out = boxes + np.concatenate((-side, -top, side, bottom), -1) * h
+    lo = np.minimum(out[..., :2], out[..., 2:])
+    hi = np.maximum(out[..., :2], out[..., 2:])
+    return np.concatenate((lo, hi), -1)
+
+
 def _scaled(cfg: NoiseConfig, fields: tuple[str, ...], s: float) -> NoiseConfig:
     return cfg if s == 1.0 else cfg.model_copy(update={f: getattr(cfg, f) * s for f in fields})
 
@@ -231,9 +253,13 @@ def apply_pose(pose, cfg: NoiseConfig, draw: FamilyDraw, fps: float, rng):
 
 
 def apply_boxes(boxes, cfg: NoiseConfig, draw: FamilyDraw, fps: float, rng):
-    """Observed boxes of the clip's box convention."""
+    """Observed boxes of the clip's box convention (with the systematic edge offsets, if any)."""
     if draw.box == "tight":
-        return box_noise(boxes, _scaled(cfg, ("box_jitter_rel",), draw.strength_box), fps, rng)
-    if draw.box == "padded":
-        return padded_boxes(boxes, cfg, fps, rng, draw.strength_box)
-    raise ValueError(f"unknown box convention '{draw.box}' (one of {', '.join(BOX_CONVENTIONS)})")
+        out = box_noise(boxes, _scaled(cfg, ("box_jitter_rel",), draw.strength_box), fps, rng)
+    elif draw.box == "padded":
+        out = padded_boxes(boxes, cfg, fps, rng, draw.strength_box)
+    else:
+        raise ValueError(f"unknown box convention '{draw.box}' (one of {', '.join(BOX_CONVENTIONS)})")
+    if draw.bias_box > 0:
+        return systematic_bias_boxes(out, cfg.bias_box_rel * draw.bias_box, rng.spawn(1)[0])
+    return out

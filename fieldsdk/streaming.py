@@ -142,34 +142,55 @@ def _refined_chunks(pipeline: Pipeline, read: Reader, frames: int, chunk: int, m
     clip passed on where the refiner needs them)."""
     init_stage, ref_stage = pipeline.initializer_stage, pipeline.refiner_stage
     bounds = chunk_bounds(frames, chunk)
-    spans = None
-    if getattr(ref_stage, "needs_track_spans", False):
-        spans = _spans(init_stage, read, frames, bounds, stage_context(init_stage), progress)
+    whole: dict[str, Any] = {}
+    want_spans = getattr(ref_stage, "needs_track_spans", False)
+    want_boxes = getattr(ref_stage, "needs_box_convention", False)
+    if want_spans or want_boxes:
+        whole = _whole_clip_pass(init_stage, read, frames, bounds, stage_context(init_stage), progress,
+                                 spans=want_spans, boxes=want_boxes)
     pipeline._check_trained_initializer()
     for s, e in tqdm(bounds, desc="chunks", disable=not progress, leave=False):
         lo, hi = max(0, s - margin), min(frames, e + margin)
         sub = read(slice(lo, hi))
         init = init_stage.initialize(sub)
-        if spans is not None:
-            init.extras.update(track_spans=spans, frame_offset=lo)
+        if "track_spans" in whole:
+            init.extras.update(track_spans=whole["track_spans"], frame_offset=lo)
+        if "box_convention" in whole:
+            init.extras.update(box_convention=whole["box_convention"])
         yield s, e, lo, sub, init, ref_stage.refine(sub, init)
 
 
-def _spans(init_stage, read: Reader, frames: int, bounds, ci: int, progress: bool) -> np.ndarray:
-    """First and one-past-last valid frame of each track over the whole clip (a pass of the initializer)."""
-    spans = None
-    for s, e in tqdm(bounds, desc="track spans", disable=not progress, leave=False):
-        lo, hi = max(0, s - ci), min(frames, e + ci)
-        valid = init_stage.initialize(read(slice(lo, hi))).valid[s - lo:e - lo]
+def _whole_clip_pass(init_stage, read: Reader, frames: int, bounds, ci: int, progress: bool, *,
+                     spans: bool = True, boxes: bool = False) -> dict[str, Any]:
+    """What the refiner needs of the whole clip, in one pass over its chunks: each track's first
+    and one-past-last valid frame (``track_spans``, a pass of the initializer) and the clip's box
+    convention (``box_convention``, :mod:`fieldsdk.refiners.box_convention`)."""
+    from fieldsdk.refiners.box_convention import BoxConvention, GapHistogram, edge_gaps
+
+    out: dict[str, Any] = {}
+    sp = None
+    hist = GapHistogram() if boxes else None
+    for s, e in tqdm(bounds, desc="whole-clip pass", disable=not progress, leave=False):
+        lo, hi = (max(0, s - ci), min(frames, e + ci)) if spans else (s, e)
+        sub = read(slice(lo, hi))
+        if hist is not None:
+            hist.add(edge_gaps(sub.observations)[s - lo:e - lo])
+        if not spans:
+            continue
+        valid = init_stage.initialize(sub).valid[s - lo:e - lo]
         local = track_spans(valid) + s
         has = valid.any(0)
-        if spans is None:
-            spans = np.where(has[:, None], local, [frames, 0])
+        if sp is None:
+            sp = np.where(has[:, None], local, [frames, 0])
         else:
-            spans[:, 0] = np.where(has, np.minimum(spans[:, 0], local[:, 0]), spans[:, 0])
-            spans[:, 1] = np.where(has, np.maximum(spans[:, 1], local[:, 1]), spans[:, 1])
-    spans[spans[:, 1] == 0] = 0
-    return spans
+            sp[:, 0] = np.where(has, np.minimum(sp[:, 0], local[:, 0]), sp[:, 0])
+            sp[:, 1] = np.where(has, np.maximum(sp[:, 1], local[:, 1]), sp[:, 1])
+    if sp is not None:
+        sp[sp[:, 1] == 0] = 0
+        out["track_spans"] = sp
+    if hist is not None:
+        out["box_convention"] = BoxConvention.of_histogram(hist)
+    return out
 
 
 def run_streaming(pipeline: Pipeline, read: Reader, frames: int, chunk: int = DEFAULT_CHUNK,

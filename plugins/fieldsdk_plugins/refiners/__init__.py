@@ -42,6 +42,11 @@ class LearnedRefinerConfig(StageConfig):
         "the halfway line, image flipped, left/right swapped) and average the two answers, at twice "
         "the network's work; auto = on with the exact windowing, off with the fast ones (stride, "
         "full), on for the frame-wise mlp whatever its windowing (docs/refiners.md)"))
+    box_convention: Literal["match", "as-given"] = Field("as-given", description=(
+        "match: measure the clip's box convention against its own 2D keypoints (how far the boxes reach "
+        "below the feet, above the head, beside the body) and move the box edges to the convention the "
+        "weights were trained on before the network sees them (label-free, per clip; "
+        "fieldsdk.refiners.box_convention); as-given: use the boxes as they are"))
     device: str = Field("cpu", description="torch device, e.g. cpu, cuda, cuda:1 ('cuda' needs a GPU build)")
     bf16: bool | Literal["auto"] = Field("auto", description=(
         "bfloat16 autocast for inference: auto = only where this CPU/GPU runs it faster "
@@ -119,8 +124,19 @@ class LearnedRefiner(Refiner):
             return self.config.windowing == "exact" or self.frame_wise
         return bool(m)
 
+    @property
+    def needs_box_convention(self) -> bool:
+        """Whether the clip's box convention is measured (streaming measures it over the whole clip
+        first and passes it in ``init.extras['box_convention']``)."""
+        return self.config.box_convention == "match"
+
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         c = self.config
+        if self.needs_box_convention:
+            from fieldsdk.refiners.box_convention import BoxConvention, match_boxes
+
+            conv = init.extras.get("box_convention") or BoxConvention.of_observations(sequence.observations)
+            sequence = sequence.model_copy(update={"observations": match_boxes(sequence.observations, conv)})
         return self.model.refine(sequence, init, batch_size=c.batch_size, windowing=c.windowing,
                                  device=c.device, bf16=self.bf16, progress=self.report_progress,
                                  mirror=self.mirror)

@@ -1,0 +1,118 @@
+"""fieldsdk.refiners.box_convention: a clip's box convention measured against its keypoints and
+mapped to the training one; the same chunk by chunk; the learned refiners' ``box_convention`` option."""
+
+import numpy as np
+import pytest
+
+from fieldsdk import Observations, Pipeline
+from fieldsdk.refiners.box_convention import (
+    GAP_BIN, MIN_PLAYER_FRAMES, TRAINING_CONVENTION, BoxConvention, GapHistogram, edge_gaps, keypoint_extent,
+    match_boxes,
+)
+from fieldsdk.streaming import reader_of, run_streaming
+from fieldsdk.synth import SynthConfig
+from fieldsdk.synth.scene import simulate
+
+from refiner_data import noisy_toy
+
+
+def _with_boxes(seq, boxes):
+    o = seq.observations
+    return seq.model_copy(update={"observations": Observations(
+        boxes=boxes, keypoints_2d=o.keypoints_2d, pose_3d=o.pose_3d, joint_valid=o.joint_valid)})
+
+
+def _shifted(seq, bottom=0.0, top=0.0, side=0.0):
+    """``seq`` with each box edge moved outwards by these many of the frame's keypoint extent."""
+    ext = keypoint_extent(seq.observations)[4]
+    ext = np.where(np.isfinite(ext), ext, 0.0)
+    b = np.array(seq.observations.boxes)
+    b += np.stack((-side * ext, -top * ext, side * ext, bottom * ext), -1)
+    return _with_boxes(seq, b)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return simulate(SynthConfig(frames=300), seed=91).sequence
+
+
+class TestGapHistogram:
+    def test_chunks_add_up_to_the_whole(self, clip):
+        g = edge_gaps(clip.observations)
+        whole, parts = GapHistogram(), GapHistogram()
+        whole.add(g)
+        for a in range(0, len(g), 70):
+            parts.add(g[a:a + 70])
+        np.testing.assert_array_equal(whole.counts, parts.counts)
+
+    def test_median_within_a_bin_of_numpy(self, clip):
+        g = edge_gaps(clip.observations).reshape(-1, 3)
+        h = GapHistogram()
+        h.add(g)
+        ok = np.isfinite(g[:, 0])
+        assert h.count == ok.sum() > 1000
+        for k in range(3):
+            x = g[:, k][np.isfinite(g[:, k])]
+            assert abs(h.median()[k] - np.median(x)) <= GAP_BIN
+
+    def test_empty_is_nan(self):
+        assert np.isnan(GapHistogram().median()).all() and GapHistogram().count == 0
+
+
+class TestConvention:
+    def test_training_convention_is_the_simulators_default_boxes(self):
+        """Re-measured on other simulated clips with the default observations."""
+        h = GapHistogram()
+        for seed in (92, 93, 94):
+            h.add(edge_gaps(simulate(SynthConfig(frames=300), seed=seed).sequence.observations))
+        np.testing.assert_allclose(h.median(), TRAINING_CONVENTION, atol=0.004)
+
+    def test_shifted_boxes_are_measured_and_mapped_back(self, clip):
+        base = BoxConvention.of_observations(clip.observations)
+        moved = _shifted(clip, bottom=0.04, top=-0.02, side=0.03)
+        conv = BoxConvention.of_observations(moved.observations)
+        np.testing.assert_allclose(np.subtract(conv.measured, base.measured), [0.04, -0.02, 0.03], atol=2 * GAP_BIN)
+        fixed = match_boxes(moved.observations, conv)
+        np.testing.assert_allclose(BoxConvention.of_observations(fixed).measured, TRAINING_CONVENTION,
+                                   atol=2 * GAP_BIN)
+        np.testing.assert_array_equal(fixed.keypoints_2d, moved.observations.keypoints_2d)
+        np.testing.assert_array_equal(fixed.pose_3d, moved.observations.pose_3d)
+
+    def test_too_few_player_frames_change_nothing(self, clip):
+        short = clip.observations
+        few = Observations(boxes=short.boxes[:2, :2], keypoints_2d=short.keypoints_2d[:2, :2],
+                           pose_3d=short.pose_3d[:2, :2])
+        conv = BoxConvention.of_observations(few)
+        assert conv.player_frames < MIN_PLAYER_FRAMES and not conv.estimated
+        assert not conv.offsets.any() and match_boxes(few, conv) is few
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return noisy_toy(7, frames=330, players=4)
+
+
+class TestRefinerOption:
+    def test_match_makes_the_refiner_blind_to_a_box_convention(self, seq):
+        """With ``match`` a clip whose boxes all reach 4 % lower and 3 % wider refines (nearly) as
+        the original; with ``as-given`` it does not."""
+        moved = _shifted(seq, bottom=0.04, side=0.03)
+        match = Pipeline(refiner="tcn", refiner_config={"box_convention": "match"}, smoother="none")
+        given = Pipeline(refiner="tcn", refiner_config={"box_convention": "as-given"}, smoother="none")
+        d_match = np.nanmean(np.linalg.norm(match.process(moved).root_cam - match.process(seq).root_cam, axis=-1))
+        d_given = np.nanmean(np.linalg.norm(given.process(moved).root_cam - given.process(seq).root_cam, axis=-1))
+        assert d_given > 0.02 and d_match < 0.2 * d_given
+
+    def test_streamed_chunks_measure_the_whole_clip(self, seq):
+        """The convention is measured over the whole clip first, so a streamed run equals the
+        whole-clip run even where the boxes' convention changes through the clip."""
+        moved = _shifted(seq, bottom=0.06)
+        b = np.array(moved.observations.boxes)
+        b[:100] = seq.observations.boxes[:100]                      # the first 100 frames as they were
+        mixed = _with_boxes(seq, b)
+        pipe = Pipeline(refiner="tcn", refiner_config={"box_convention": "match"}, smoother="none")
+        whole = pipe.process(mixed)
+        streamed = run_streaming(pipe, reader_of(mixed), mixed.num_frames, chunk=70)
+        np.testing.assert_allclose(streamed.root_cam, whole.root_cam, atol=1e-5, equal_nan=True)
+        as_given = Pipeline(refiner="tcn", refiner_config={"box_convention": "as-given"}, smoother="none")
+        assert np.nanmax(np.abs(as_given.process(mixed).root_cam - whole.root_cam)) > 1e-3

@@ -41,6 +41,7 @@ from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.spill import Spill
 from fieldsdk.io.outputs import result_arrays, result_metadata
 from fieldsdk.pipeline import Pipeline, assemble_result
+from fieldsdk.refiners.box_convention import BoxConvention, GapHistogram, edge_gaps
 from fieldsdk.refiners.windows import track_spans
 from fieldsdk.result import Result
 from fieldsdk.stages import RootEstimate, SmootherStream
@@ -165,8 +166,6 @@ def _whole_clip_pass(init_stage, read: Reader, frames: int, bounds, ci: int, pro
     """What the refiner needs of the whole clip, in one pass over its chunks: each track's first
     and one-past-last valid frame (``track_spans``, a pass of the initializer) and the clip's box
     convention (``box_convention``, :mod:`fieldsdk.refiners.box_convention`)."""
-    from fieldsdk.refiners.box_convention import BoxConvention, GapHistogram, edge_gaps
-
     out: dict[str, Any] = {}
     sp = None
     hist = GapHistogram() if boxes else None

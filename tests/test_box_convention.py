@@ -116,3 +116,35 @@ class TestRefinerOption:
         np.testing.assert_allclose(streamed.root_cam, whole.root_cam, atol=1e-5, equal_nan=True)
         as_given = Pipeline(refiner="tcn", refiner_config={"box_convention": "as-given"}, smoother="none")
         assert np.nanmax(np.abs(as_given.process(mixed).root_cam - whole.root_cam)) > 1e-3
+
+
+class TestTrainingWithMatchedBoxes:
+    def test_the_flag_builds_the_features_of_matched_copies(self, seq):
+        """``features.box_convention = match`` in training equals training on copies whose boxes
+        were mapped beforehand (how the flag's first model was trained)."""
+        from fieldsdk.refiners.box_convention import matched_sequence
+        from fieldsdk.refiners.features import FeatureConfig
+        from fieldsdk.training.dataset import build_split
+
+        moved = _shifted(seq, bottom=0.05, side=0.02)
+        flag, _, _ = build_split([moved], features=FeatureConfig(box_convention="match"))
+        copy, _, _ = build_split([matched_sequence(moved)], features=FeatureConfig())
+        plain, _, _ = build_split([moved], features=FeatureConfig())
+        np.testing.assert_array_equal(flag.arrays["x"].numpy(), copy.arrays["x"].numpy())
+        assert not np.array_equal(flag.arrays["x"].numpy(), plain.arrays["x"].numpy())
+
+    def test_auto_follows_the_weights(self, seq, tmp_path):
+        from fieldsdk.refiners.weights import default_weights_path, load_model, save_model
+
+        model = load_model(default_weights_path("tcn"))
+        assert model.spec.features.box_convention == "as-given"
+        model.spec = model.spec.model_copy(update={"features": model.spec.features.model_copy(
+            update={"box_convention": "match"})})
+        path = save_model(tmp_path / "m.safetensors", model)
+        auto = Pipeline(refiner="tcn", refiner_config={"weights": str(path)}, smoother="none")
+        assert auto.refiner_stage.box_convention == "match" and auto.refiner_stage.needs_box_convention
+        forced = Pipeline(refiner="tcn", refiner_config={"weights": str(path), "box_convention": "match"},
+                          smoother="none")
+        moved = _shifted(seq, bottom=0.05)
+        np.testing.assert_array_equal(auto.process(moved).root_cam, forced.process(moved).root_cam)
+        assert Pipeline(refiner="tcn", smoother="none").refiner_stage.box_convention == "as-given"

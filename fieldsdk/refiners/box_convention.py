@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fieldsdk.core.data import Observations
+from fieldsdk.core.data import Observations, Sequence
 from fieldsdk.core.joints import FOOT_JOINTS
 
 #: BODY_25 head keypoints: nose, eyes, ears
@@ -150,3 +150,10 @@ def match_boxes(obs: Observations, convention: BoxConvention) -> Observations:
     moved = np.concatenate((lo, hi), -1)
     return Observations.model_construct(boxes=moved, keypoints_2d=obs.keypoints_2d, pose_3d=obs.pose_3d,
                                         joint_valid=obs.joint_valid, invalid=obs.invalid)
+
+
+def matched_sequence(seq: Sequence, convention: BoxConvention | None = None) -> Sequence:
+    """``seq`` with its boxes mapped to the training convention (``convention``: the clip's, measured
+    on ``seq`` itself when not given)."""
+    conv = convention or BoxConvention.of_observations(seq.observations)
+    return seq.model_copy(update={"observations": match_boxes(seq.observations, conv)})

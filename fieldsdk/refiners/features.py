@@ -26,6 +26,8 @@ every non-finite value into 0 (the training mean), so NaN/inf never reach a netw
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict
@@ -55,6 +57,9 @@ class FeatureConfig(BaseModel):
     ground: bool = True
     joint_mask: bool = True
     pitch: bool = True
+    #: the boxes the features are computed from: as given, or each clip's mapped to the training
+    #: convention first (:mod:`fieldsdk.refiners.box_convention`; not a feature group)
+    box_convention: Literal["as-given", "match"] = "as-given"
 
     @property
     def groups(self) -> list[str]:

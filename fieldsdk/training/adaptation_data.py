@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
+from fieldsdk.refiners.box_convention import matched_sequence
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.windows import overlap_average
 from fieldsdk.training.adaptation_losses import FEET
@@ -217,6 +218,8 @@ def prepare_clips(model: RefinerModel, seqs: list[Sequence], initializer, cfg: A
     mean, std = np.asarray(ts.mean), np.asarray(ts.std)
     residual = model.spec.mode == "residual"
     for seq in tqdm(seqs, desc="preparing clips", disable=not progress, leave=False):
+        if model.spec.features.box_convention == "match":
+            seq = matched_sequence(seq)
         init = initializer.initialize(seq)
         check_clip(seq, init.valid, cfg)
         o, c = seq.observations, seq.cameras

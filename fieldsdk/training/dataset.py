@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
+from fieldsdk.refiners.box_convention import matched_sequence
 from fieldsdk.refiners.features import FeatureConfig, FeatureStats, sequence_features
 from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.core.joints import AIRBORNE_M, foot_clearance, root_of
@@ -112,6 +113,8 @@ def ground_truth_camera(seq: Sequence) -> np.ndarray:
 
 def sequence_arrays(seq: Sequence, initializer, features: FeatureConfig) -> dict[str, np.ndarray]:
     """The per player-frame arrays of one sequence, flattened to ``(T*N, ...)`` (raw features)."""
+    if features.box_convention == "match":
+        seq = matched_sequence(seq)
     o, c = seq.observations, seq.cameras
     T, N = o.shape
     init = initializer.initialize(seq)

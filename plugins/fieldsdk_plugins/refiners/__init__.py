@@ -42,11 +42,12 @@ class LearnedRefinerConfig(StageConfig):
         "the halfway line, image flipped, left/right swapped) and average the two answers, at twice "
         "the network's work; auto = on with the exact windowing, off with the fast ones (stride, "
         "full), on for the frame-wise mlp whatever its windowing (docs/refiners.md)"))
-    box_convention: Literal["match", "as-given"] = Field("as-given", description=(
+    box_convention: Literal["auto", "match", "as-given"] = Field("auto", description=(
         "match: measure the clip's box convention against its own 2D keypoints (how far the boxes reach "
-        "below the feet, above the head, beside the body) and move the box edges to the convention the "
-        "weights were trained on before the network sees them (label-free, per clip; "
-        "fieldsdk.refiners.box_convention); as-given: use the boxes as they are"))
+        "below the feet, above the head, beside the body) and move the box edges to the training "
+        "convention before the network sees them (label-free, per clip; fieldsdk.refiners.box_convention); "
+        "as-given: use the boxes as they are; auto: what the weights were trained with "
+        "(their features.box_convention)"))
     device: str = Field("cpu", description="torch device, e.g. cpu, cuda, cuda:1 ('cuda' needs a GPU build)")
     bf16: bool | Literal["auto"] = Field("auto", description=(
         "bfloat16 autocast for inference: auto = only where this CPU/GPU runs it faster "
@@ -125,18 +126,23 @@ class LearnedRefiner(Refiner):
         return bool(m)
 
     @property
+    def box_convention(self) -> str:
+        """The boxes the network sees: ``match`` or ``as-given`` (``auto`` resolved from the weights)."""
+        c = self.config.box_convention
+        return self.model.spec.features.box_convention if c == "auto" else c
+
+    @property
     def needs_box_convention(self) -> bool:
         """Whether the clip's box convention is measured (streaming measures it over the whole clip
         first and passes it in ``init.extras['box_convention']``)."""
-        return self.config.box_convention == "match"
+        return self.box_convention == "match"
 
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         c = self.config
         if self.needs_box_convention:
-            from fieldsdk.refiners.box_convention import BoxConvention, match_boxes
+            from fieldsdk.refiners.box_convention import matched_sequence
 
-            conv = init.extras.get("box_convention") or BoxConvention.of_observations(sequence.observations)
-            sequence = sequence.model_copy(update={"observations": match_boxes(sequence.observations, conv)})
+            sequence = matched_sequence(sequence, init.extras.get("box_convention"))
         return self.model.refine(sequence, init, batch_size=c.batch_size, windowing=c.windowing,
                                  device=c.device, bf16=self.bf16, progress=self.report_progress,
                                  mirror=self.mirror)
@@ -155,7 +161,8 @@ class LearnedRefiner(Refiner):
         out = super().describe()
         m = self.model
         out.update(weights=m.metadata.get("path"), mode=m.spec.mode, trained_initializer=m.spec.initializer,
-                   parameters=m.num_parameters(), bf16=self.bf16, mirror=self.mirror)
+                   parameters=m.num_parameters(), bf16=self.bf16, mirror=self.mirror,
+                   box_convention=self.box_convention)
         return out
 
     @classmethod

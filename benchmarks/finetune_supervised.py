@@ -14,19 +14,14 @@ Simulator data only (``fieldsdk synth`` with the condition's settings).
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from fieldsdk.refiners.weights import default_weights_path, load_model, save_model
-from fieldsdk.training.config import LossConfig
-from fieldsdk.training.dataset import build_split, load_split_sequences
-from fieldsdk.training.losses import refiner_loss
-from fieldsdk.training.trainer import evaluate_split
+from fieldsdk.training.dataset import load_split_sequences
+from fieldsdk.training.simulated_adaptation import SimulateConfig, finetune
 
 
 def main(argv=None) -> int:
@@ -42,39 +37,18 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     model = load_model(args.weights)
-    s = model.spec
-    kw = dict(initializer=s.initializer, features=s.features, mode=s.mode, window=s.window, stride=s.stride,
-              feature_stats=s.feature_stats, target_stats=s.target_stats)
-    train, _, _ = build_split(load_split_sequences(args.data, "train"), name="train", progress=True, **kw)
-    val, _, _ = build_split(load_split_sequences(args.data, "val", args.max_val_sequences), name="val", **kw)
-    mean, std = torch.tensor(s.target_stats.mean), torch.tensor(s.target_stats.std)
-    opt = torch.optim.AdamW(model.net.parameters(), lr=args.lr, weight_decay=3.2e-4)
-    best = evaluate_split(model, val)["root_error_cm"]
-    best_state, best_step = copy.deepcopy(model.net.state_dict()), 0
-    print(f"step 0: val root error {best:.2f} cm (source)")
-    rng = np.random.default_rng(0)
-    t0, step = time.perf_counter(), 0
-    while time.perf_counter() - t0 < 60 * args.minutes:
-        model.net.train()
-        batch = train.batch(rng.integers(0, len(train), args.batch_size))
-        loss, _ = refiner_loss(model.net(batch["x"], batch["in_mask"]).float(), batch, mean, std, LossConfig(),
-                               s.mode == "residual")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.net.parameters(), 1.0)
-        opt.step()
-        step += 1
-        if step % args.eval_every == 0:
-            e = evaluate_split(model, val)["root_error_cm"]
-            print(f"step {step}: val root error {e:.2f} cm ({time.perf_counter() - t0:.0f} s)", flush=True)
-            if e < best:
-                best, best_state, best_step = e, copy.deepcopy(model.net.state_dict()), step
-    model.net.load_state_dict(best_state)
-    save_model(args.out, model, training={**model.metadata.get("training", {}),
-                                          "supervised_finetune": {"data": str(args.data), "steps": step,
-                                                                  "best_step": best_step, "lr": args.lr}},
-               metrics={"val_root_error_cm": best})
-    print(f"best step {best_step} of {step}: val root error {best:.2f} cm -> {args.out}")
+    # the fine-tuning loop of adapt --method simulate, here on the condition's labelled clips
+    cfg = SimulateConfig(minutes=args.minutes, lr=args.lr, batch_size=args.batch_size, eval_every=args.eval_every)
+    tuned, ft = finetune(model, load_split_sequences(args.data, "train"),
+                         load_split_sequences(args.data, "val", args.max_val_sequences), cfg,
+                         initializer=model.spec.initializer, name="labelled")
+    for step, e in ft["history"]:
+        print(f"step {step}: val root error {e:.2f} cm" + (" (source)" if step == 0 else ""))
+    save_model(args.out, tuned, training={**model.metadata.get("training", {}),
+                                          "supervised_finetune": {"data": str(args.data), "steps": ft["steps_run"],
+                                                                  "best_step": ft["best_step"], "lr": args.lr}},
+               metrics={"val_root_error_cm": ft["val_best_cm"]})
+    print(f"best step {ft['best_step']} of {ft['steps_run']}: val root error {ft['val_best_cm']:.2f} cm -> {args.out}")
     return 0
 
 

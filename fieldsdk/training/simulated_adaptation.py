@@ -177,16 +177,17 @@ def match_observation_model(seqs: list[Sequence], cfg: SimulateConfig, *, progre
 
 
 def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Sequence], cfg: SimulateConfig, *,
-             initializer: str = "ray-ground", progress: bool = True,
+             initializer: str = "ray-ground", progress: bool = True, name: str = "matched",
              log: Callable[[str], None] = print) -> tuple[RefinerModel, dict[str, Any]]:
-    """Supervised fine-tuning of ``model`` (its feature and target statistics kept), best on ``val_seqs``."""
+    """Supervised fine-tuning of ``model`` (its feature and target statistics kept), best on ``val_seqs``
+    (``name``: what the clips are, in the progress bars)."""
     s = model.spec
     kw = dict(initializer=initializer, features=s.features, mode=s.mode, window=s.window, stride=s.stride,
               feature_stats=s.feature_stats, target_stats=s.target_stats)
-    train, _, _ = build_split(train_seqs, name="matched train", progress=progress, **kw)
-    val, _, _ = build_split(val_seqs, name="matched val", progress=progress, **kw)
+    train, _, _ = build_split(train_seqs, name=f"{name} train", progress=progress, **kw)
+    val, _, _ = build_split(val_seqs, name=f"{name} val", progress=progress, **kw)
     if len(train) == 0 or len(val) == 0:
-        raise InputError("the matched clips gave no training windows (too few frames or players)")
+        raise InputError(f"the {name} clips gave no training windows (too few frames or players)")
     model = copy.deepcopy(model)
     mean, std = torch.tensor(s.target_stats.mean), torch.tensor(s.target_stats.std)
     opt = torch.optim.AdamW(model.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -195,7 +196,7 @@ def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Seq
     rng = np.random.default_rng(cfg.seed)
     t0, step = time.perf_counter(), 0
     limit = cfg.max_steps or 10 ** 9
-    bar = tqdm(total=cfg.max_steps, desc="fine-tuning on matched clips", unit="step", disable=not progress, leave=False)
+    bar = tqdm(total=cfg.max_steps, desc=f"fine-tuning on {name} clips", unit="step", disable=not progress, leave=False)
     while step < limit and time.perf_counter() - t0 < 60 * cfg.minutes:
         model.net.train()
         batch = train.batch(rng.integers(0, len(train), cfg.batch_size))

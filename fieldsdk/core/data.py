@@ -53,6 +53,11 @@ def _as_array(value: Any, field: str, dtype=np.float64) -> np.ndarray:
         raise InputError(f"expected a numeric array ({exc})", field=field) from None
 
 
+def ordered_xyxy(boxes: np.ndarray) -> np.ndarray:
+    """XYXY boxes ``(*, 4)`` with each pair of edges in order (``x1 <= x2``, ``y1 <= y2``)."""
+    return np.concatenate((np.minimum(boxes[..., :2], boxes[..., 2:]), np.maximum(boxes[..., :2], boxes[..., 2:])), -1)
+
+
 def pose_root(pose: np.ndarray) -> np.ndarray:
     """Root (hip midpoint) of poses ``(*, 25, 3)`` -> ``(*, 3)``.
 

@@ -22,6 +22,8 @@ ROOT_PAIR: tuple[int, int] = (R_HIP, L_HIP)
 
 #: Lower-limb keypoints that may touch the ground: ankles, heels, toes.
 FOOT_JOINTS: tuple[int, ...] = (11, 14, 19, 20, 21, 22, 23, 24)
+#: Head keypoints: nose, eyes, ears.
+HEAD_JOINTS: tuple[int, ...] = (0, 15, 16, 17, 18)
 
 #: The FIFA Skeletal Tracking Light challenge's 15-joint subset of BODY_25.
 FIFA15_INDICES: tuple[int, ...] = (0, 2, 5, 3, 6, 4, 7, 9, 12, 10, 13, 11, 14, 22, 19)

@@ -28,11 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fieldsdk.core.data import Observations, Sequence
-from fieldsdk.core.joints import FOOT_JOINTS
+from fieldsdk.core.data import Observations, Sequence, ordered_xyxy
+from fieldsdk.core.joints import FOOT_JOINTS, HEAD_JOINTS
 
-#: BODY_25 head keypoints: nose, eyes, ears
-HEAD_JOINTS: tuple[int, ...] = (0, 15, 16, 17, 18)
 #: the simulator's convention (default ``tight`` boxes): median edge gaps (bottom, top, side) in
 #: keypoint extents, measured on 12 simulated clips of 500 frames with the default observations
 #: (tests/test_box_convention.py re-measures it on other clips)
@@ -145,9 +143,7 @@ def match_boxes(obs: Observations, convention: BoxConvention) -> Observations:
     ext = keypoint_extent(obs)[4]
     h = b[..., 3] - b[..., 1]
     scale = np.where(np.isfinite(ext), ext, h / (1.0 + convention.measured[0] + convention.measured[1]))
-    moved = b + np.stack((-d[2] * scale, -d[1] * scale, d[2] * scale, d[0] * scale), -1)
-    lo, hi = np.minimum(moved[..., :2], moved[..., 2:]), np.maximum(moved[..., :2], moved[..., 2:])
-    moved = np.concatenate((lo, hi), -1)
+    moved = ordered_xyxy(b + np.stack((-d[2] * scale, -d[1] * scale, d[2] * scale, d[0] * scale), -1))
     return Observations.model_construct(boxes=moved, keypoints_2d=obs.keypoints_2d, pose_3d=obs.pose_3d,
                                         joint_valid=obs.joint_valid, invalid=obs.invalid)
 

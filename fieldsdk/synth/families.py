@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fieldsdk.core.data import ordered_xyxy
 from fieldsdk.core.joints import BONES, FOOT_JOINTS, NUM_JOINTS, root_of
 from fieldsdk.synth.config import NoiseConfig
 from fieldsdk.synth.noise import PARTS, _PART_OF, _rotations, box_noise, keypoint_noise, outliers_and_missing, pose_noise
@@ -201,9 +202,7 @@ def padded_boxes(boxes: np.ndarray, cfg: NoiseConfig, fps: float, rng: np.random
     out = boxes + np.array([-1.0, -1.0, 1.0, 1.0]) * pad * h
     out = out + rng.normal(0.0, 0.03 * strength, (1, N, 4)) * h
     out = out + (ar1(rng, boxes.shape, 0.1 * fps, 0.03) + rng.normal(0.0, 0.02, boxes.shape)) * strength * h
-    lo = np.minimum(out[..., :2], out[..., 2:])
-    hi = np.maximum(out[..., :2], out[..., 2:])
-    return np.concatenate((lo, hi), -1)
+    return ordered_xyxy(out)
 
 
 def systematic_bias_boxes(boxes: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarray:
@@ -217,10 +216,7 @@ def systematic_bias_boxes(boxes: np.ndarray, sd: float, rng: np.random.Generator
     T, N, _ = boxes.shape
     h = (boxes[..., 3] - boxes[..., 1])[..., None]
     side, top, bottom = (rng.normal(0.0, sd, (1, 1, 1)) + rng.normal(0.0, 0.5 * sd, (1, N, 1)) for _ in range(3))
-    out = boxes + np.concatenate((-side, -top, side, bottom), -1) * h
-    lo = np.minimum(out[..., :2], out[..., 2:])
-    hi = np.maximum(out[..., :2], out[..., 2:])
-    return np.concatenate((lo, hi), -1)
+    return ordered_xyxy(boxes + np.concatenate((-side, -top, side, bottom), -1) * h)
 
 
 def _scaled(cfg: NoiseConfig, fields: tuple[str, ...], s: float) -> NoiseConfig:

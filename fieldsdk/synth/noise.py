@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fieldsdk.core.data import ordered_xyxy
 from fieldsdk.core.joints import FOOT_JOINTS, NUM_JOINTS
 from fieldsdk.synth.config import NoiseConfig
 from fieldsdk.synth.processes import ar1, episodes
@@ -69,11 +70,7 @@ def box_noise(boxes: np.ndarray, cfg: NoiseConfig, fps: float, rng: np.random.Ge
     """Detector jitter on XYXY boxes ``(T, N, 4)``: correlated edge noise proportional to the height."""
     h = (boxes[..., 3] - boxes[..., 1])[..., None]
     jit = ar1(rng, boxes.shape, cfg.box_tau_s * fps) * cfg.box_jitter_rel * h
-    out = boxes + jit
-    # keep a valid box (x2 >= x1, y2 >= y1)
-    lo = np.minimum(out[..., :2], out[..., 2:])
-    hi = np.maximum(out[..., :2], out[..., 2:])
-    return np.concatenate((lo, hi), -1)
+    return ordered_xyxy(boxes + jit)             # keep a valid box (x2 >= x1, y2 >= y1)
 
 
 def _rotations(angles: np.ndarray) -> np.ndarray:

@@ -23,9 +23,8 @@ import warnings
 import numpy as np
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.joints import FOOT_JOINTS, L_HIP, MID_HIP, R_HIP
+from fieldsdk.core.joints import FOOT_JOINTS, HEAD_JOINTS, L_HIP, MID_HIP, R_HIP
 
-HEAD = (0, 15, 16, 17, 18)
 LIMB_ENDS = (4, 7, 11, 14)
 LEG_BONES = ((R_HIP, 10), (10, 11), (L_HIP, 13), (13, 14))
 ARM_BONES = ((2, 3), (3, 4), (5, 6), (6, 7))
@@ -80,7 +79,7 @@ def _statistics(seq: Sequence) -> dict[str, float]:
     P = np.where(o.joint_valid[..., None], o.pose_3d, np.nan).astype(float)
     s: dict[str, float] = {}
     foot_v = np.nanmax(kp[..., list(FOOT_JOINTS), 1], -1)
-    head_v = np.nanmin(kp[..., list(HEAD), 1], -1)
+    head_v = np.nanmin(kp[..., list(HEAD_JOINTS), 1], -1)
     ext = np.nanmedian(foot_v - head_v, 0)                       # (N,) each track's 2D body extent, px
     ext = np.where(ext > 1.0, ext, np.nan)[None]                 # (1, N)
     # --- 2D keypoints, in body extents ---

@@ -14,6 +14,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import Field, field_validator
 
 import fieldsdk.refiners
+from fieldsdk.refiners.box_convention import matched_sequence
 from fieldsdk import PluginError, Refiner, RootEstimate, Sequence, StageConfig, hookimpl
 
 
@@ -140,8 +141,6 @@ class LearnedRefiner(Refiner):
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         c = self.config
         if self.needs_box_convention:
-            from fieldsdk.refiners.box_convention import matched_sequence
-
             sequence = matched_sequence(sequence, init.extras.get("box_convention"))
         return self.model.refine(sequence, init, batch_size=c.batch_size, windowing=c.windowing,
                                  device=c.device, bf16=self.bf16, progress=self.report_progress,

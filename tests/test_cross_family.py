@@ -100,10 +100,10 @@ def test_the_documented_protocol_file_is_valid(tmp_path):
 def test_derived_sets_cover_every_held_out_family():
     p = Protocol()
     names = [s.name for s in p.sets]
-    assert names == ["in-family", "randomised", "drift", "drift, twin", "bone-bias", "bone-bias, twin", "real",
-                     "mocap", "blind", "blind, twin", "all held out", "all held out, twin"]
+    assert names == ["in-family", "randomised", "drift", "drift, twin", "bone-bias", "bone-bias, twin", "broadcast",
+                     "broadcast, twin", "real", "mocap", "blind", "blind, twin", "all held out", "all held out, twin"]
     last = p.sets[-2]
-    assert [last.family(k) for k in KINDS] == ["drift", "bone-bias", "tight", "real", "mocap", "families"]
+    assert [last.family(k) for k in KINDS] == ["drift", "bone-bias", "broadcast", "real", "mocap", "families"]
     assert p.sets[-4].family("observations") == "blind" and p.sets[-3].family("observations") == "families"
     plain = [s for s in p.sets if s.twin_of is None]
     assert len({s.seed for s in plain}) == len(plain)

@@ -191,3 +191,29 @@ def test_systematic_box_bias_is_a_constant_edge_offset_per_track_and_leaves_the_
     per_track = np.nanmean(rel[:, tracks], axis=0)                                         # (n, 4)
     np.testing.assert_allclose(per_track[:, 0], -per_track[:, 2], atol=1e-9)               # sides symmetric
     assert np.abs(per_track).max() > 1e-3 and np.std(per_track[:, 3]) > 1e-4               # on, differs per track
+
+
+def test_broadcast_boxes_are_taller_and_smoother_than_tight(default):
+    """``broadcast``: the real FIFA boxes' convention — ~10 % taller than the clean boxes, and
+    far less frame-to-frame jitter than ``tight``."""
+    clip = _clip(box="broadcast")
+
+    def ratio(c):
+        b = c.sequence.observations.boxes
+        return np.nanmedian((b[..., 3] - b[..., 1]) / (c.boxes_clean[..., 3] - c.boxes_clean[..., 1]))
+
+    def jitter(c):
+        d = c.sequence.observations.boxes - c.boxes_clean
+        h = c.boxes_clean[..., 3] - c.boxes_clean[..., 1]
+        return np.nanmedian(np.abs(np.diff(d[..., 3], axis=0)) / h[1:])
+
+    assert 1.05 < ratio(clip) < 1.16
+    assert jitter(clip) < 0.3 * jitter(default)
+    b, c = clip.sequence.observations.boxes, clip.boxes_clean
+    ok = np.isfinite(b).all(-1) & np.isfinite(c).all(-1)
+    assert (b[ok][:, 3] >= c[ok][:, 3] - 0.05 * (c[ok][:, 3] - c[ok][:, 1])).mean() > 0.95   # reaches below the feet
+
+
+def test_randomise_can_draw_broadcast_boxes():
+    cfg = NoiseConfig(box="randomise", pool_box=["broadcast"])
+    assert {draw_families(cfg, np.random.default_rng(s)).box for s in range(5)} == {"broadcast"}

@@ -144,14 +144,14 @@ class NoiseConfig(_Cfg):
         "independent", description="2D keypoint error family (fieldsdk.synth.families); randomise: one from pool2d per clip")
     family3d: Literal["orient-scale", "depth-scale", "bone-bias", "orientation", "randomise"] = Field(
         "orient-scale", description="relative 3D pose error family; randomise: one from pool3d per clip")
-    box: Literal["tight", "padded", "randomise"] = Field(
+    box: Literal["tight", "padded", "broadcast", "randomise"] = Field(
         "tight", description="box convention; randomise: one from pool_box per clip")
     pool2d: list[Literal["independent", "heatmap", "drift"]] = Field(
         ["independent", "heatmap", "drift"], min_length=1, description="2D families that randomise draws from")
     pool3d: list[Literal["orient-scale", "depth-scale", "bone-bias", "orientation"]] = Field(
         ["orient-scale", "depth-scale", "bone-bias", "orientation"], min_length=1,
         description="3D families that randomise draws from")
-    pool_box: list[Literal["tight", "padded"]] = Field(
+    pool_box: list[Literal["tight", "padded", "broadcast"]] = Field(
         ["tight", "padded"], min_length=1, description="box conventions that randomise draws from")
     strength: tuple[float, float] = Field(
         (0.6, 1.6), description="randomise: per-clip factor on the drawn family's error magnitudes (uniform)")

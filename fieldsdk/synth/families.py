@@ -15,8 +15,10 @@ upstream output has its own families, chosen in :class:`~fieldsdk.synth.config.N
   (per-track bone-length bias of legs, arms and torso, over-smoothed in time: the pose
   lags the motion); ``orientation`` (large global orientation error about the root,
   jittery).
-* boxes (``box``): ``tight`` (the default, :func:`fieldsdk.synth.noise.box_noise`) or
-  ``padded`` (a per-clip padding on every side, a per-track offset and strong jitter).
+* boxes (``box``): ``tight`` (the default, :func:`fieldsdk.synth.noise.box_noise`),
+  ``padded`` (a per-clip padding on every side, a per-track offset and strong jitter) or
+  ``broadcast`` (calibrated on the real FIFA broadcast boxes of ``../shared/data``: about 10 %
+  taller than ``tight`` and almost free of jitter, :func:`broadcast_boxes`).
 
 ``randomise`` draws a family per clip from the matching ``pool`` and a strength factor
 (domain randomisation). On top of any 2D family, training data can carry *systematic 2D
@@ -41,7 +43,7 @@ from fieldsdk.synth.processes import ar1, episodes
 
 FAMILIES_2D: tuple[str, ...] = ("independent", "heatmap", "drift")
 FAMILIES_3D: tuple[str, ...] = ("orient-scale", "depth-scale", "bone-bias", "orientation")
-BOX_CONVENTIONS: tuple[str, ...] = ("tight", "padded")
+BOX_CONVENTIONS: tuple[str, ...] = ("tight", "padded", "broadcast")
 
 #: Left/right pairs below the hips (knees, ankles, toes, heels) that a heatmap decoder swaps.
 LEG_SWAPS = ((10, 13), (11, 14), (22, 19), (23, 20), (24, 21))
@@ -205,6 +207,39 @@ def padded_boxes(boxes: np.ndarray, cfg: NoiseConfig, fps: float, rng: np.random
     return ordered_xyxy(out)
 
 
+#: ``broadcast`` boxes, fractions of the box height: the per-clip extra height (uniform range; the
+#: real FIFA boxes stand ~10 % taller on the player than ``tight``), the share of it below the feet
+#: (uniform range: boxes alone cannot tell top from bottom), the per-clip extra on each side, the
+#: per-track offset sd of each edge and the jitter (sd, time constant in s): the real boxes'
+#: frame-to-frame change is that of noise-free ones (benchmarks/real_boxes.py)
+BROADCAST_EXTRA_H = (0.06, 0.14)
+BROADCAST_BOTTOM_SHARE = (0.15, 0.5)
+BROADCAST_EXTRA_SIDE = (0.0, 0.02)
+BROADCAST_TRACK_SD = 0.01
+BROADCAST_JITTER = (0.003, 0.3)
+
+
+def broadcast_boxes(boxes: np.ndarray, cfg: NoiseConfig, fps: float, rng: np.random.Generator,
+                    strength: float = 1.0) -> np.ndarray:
+    """Boxes of the convention seen on real broadcast data: taller than the body, smooth in time.
+
+    Per clip an extra height (split between head and feet in a random share) and an extra
+    width; per track a small constant offset of each edge; a slow jitter far below ``tight``'s.
+    ``strength`` scales the offsets and the jitter, not the extra height (a convention, not
+    an error).
+    """
+    T, N, _ = boxes.shape
+    h = (boxes[..., 3] - boxes[..., 1])[..., None]
+    extra = rng.uniform(*BROADCAST_EXTRA_H)
+    below = rng.uniform(*BROADCAST_BOTTOM_SHARE)
+    side = rng.uniform(*BROADCAST_EXTRA_SIDE)
+    out = boxes + np.array([-side, -extra * (1.0 - below), side, extra * below]) * h
+    out = out + rng.normal(0.0, BROADCAST_TRACK_SD * strength, (1, N, 4)) * h
+    sd, tau = BROADCAST_JITTER
+    out = out + ar1(rng, boxes.shape, tau * fps) * sd * strength * h
+    return ordered_xyxy(out)
+
+
 def systematic_bias_boxes(boxes: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarray:
     """XYXY boxes ``(T, N, 4)`` with systematic edge offsets of sd ``sd`` (fraction of box height).
 
@@ -254,6 +289,8 @@ def apply_boxes(boxes, cfg: NoiseConfig, draw: FamilyDraw, fps: float, rng):
         out = box_noise(boxes, _scaled(cfg, ("box_jitter_rel",), draw.strength_box), fps, rng)
     elif draw.box == "padded":
         out = padded_boxes(boxes, cfg, fps, rng, draw.strength_box)
+    elif draw.box == "broadcast":
+        out = broadcast_boxes(boxes, cfg, fps, rng, draw.strength_box)
     else:
         raise ValueError(f"unknown box convention '{draw.box}' (one of {', '.join(BOX_CONVENTIONS)})")
     if draw.bias_box > 0:

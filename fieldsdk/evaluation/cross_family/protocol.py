@@ -107,7 +107,7 @@ class HeldOutFamilies(_FamiliesPerKind):
 
     family2d: list[str] = Field(default_factory=lambda: ["drift"])
     family3d: list[str] = Field(default_factory=lambda: ["bone-bias"])
-    box: list[str] = Field(default_factory=list)
+    box: list[str] = Field(default_factory=lambda: ["broadcast"])
     camera: list[str] = Field(default_factory=lambda: ["real"])
     motion: list[str] = Field(default_factory=lambda: ["mocap"])
     observations: list[str] = Field(default_factory=lambda: ["blind"])

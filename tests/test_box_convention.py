@@ -6,7 +6,7 @@ import pytest
 
 from fieldsdk import Observations, Pipeline
 from fieldsdk.refiners.box_convention import (
-    GAP_BIN, MIN_PLAYER_FRAMES, TRAINING_CONVENTION, BoxConvention, GapHistogram, edge_gaps, keypoint_extent,
+    GAP_BIN, MIN_PLAYER_FRAMES, N_ROWS, PADDED_JITTER, TRAINING_CONVENTION, BoxConvention, GapHistogram, edge_gaps,
     match_boxes,
 )
 from fieldsdk.streaming import reader_of, run_streaming
@@ -23,11 +23,10 @@ def _with_boxes(seq, boxes):
 
 
 def _shifted(seq, bottom=0.0, top=0.0, side=0.0):
-    """``seq`` with each box edge moved outwards by these many of the frame's keypoint extent."""
-    ext = keypoint_extent(seq.observations)[4]
-    ext = np.where(np.isfinite(ext), ext, 0.0)
+    """``seq`` with each box edge moved outwards by these many of the box's height."""
     b = np.array(seq.observations.boxes)
-    b += np.stack((-side * ext, -top * ext, side * ext, bottom * ext), -1)
+    h = np.nan_to_num(b[..., 3] - b[..., 1])
+    b += np.stack((-side * h, -top * h, side * h, bottom * h), -1)
     return _with_boxes(seq, b)
 
 
@@ -46,12 +45,12 @@ class TestGapHistogram:
         np.testing.assert_array_equal(whole.counts, parts.counts)
 
     def test_median_within_a_bin_of_numpy(self, clip):
-        g = edge_gaps(clip.observations).reshape(-1, 3)
+        g = edge_gaps(clip.observations).reshape(-1, N_ROWS)
         h = GapHistogram()
         h.add(g)
-        ok = np.isfinite(g[:, 0])
+        ok = np.isfinite(g[:, :8]).any(1)
         assert h.count == ok.sum() > 1000
-        for k in range(3):
+        for k in range(N_ROWS):
             x = g[:, k][np.isfinite(g[:, k])]
             assert abs(h.median()[k] - np.median(x)) <= GAP_BIN
 
@@ -65,16 +64,20 @@ class TestConvention:
         h = GapHistogram()
         for seed in (92, 93, 94):
             h.add(edge_gaps(simulate(SynthConfig(frames=300), seed=seed).sequence.observations))
-        np.testing.assert_allclose(h.median(), TRAINING_CONVENTION, atol=0.004)
+        conv = BoxConvention.of_histogram(h)
+        np.testing.assert_allclose(conv.measured, TRAINING_CONVENTION, atol=0.005)
+        assert conv.smooth
 
     def test_shifted_boxes_are_measured_and_mapped_back(self, clip):
         base = BoxConvention.of_observations(clip.observations)
         moved = _shifted(clip, bottom=0.04, top=-0.02, side=0.03)
         conv = BoxConvention.of_observations(moved.observations)
-        np.testing.assert_allclose(np.subtract(conv.measured, base.measured), [0.04, -0.02, 0.03], atol=2 * GAP_BIN)
+        # gaps in units of the (now 2 % taller) box
+        np.testing.assert_allclose(conv.measured, (np.add(base.measured, [0.04, -0.02])) / 1.02, atol=2 * GAP_BIN)
         fixed = match_boxes(moved.observations, conv)
         np.testing.assert_allclose(BoxConvention.of_observations(fixed).measured, TRAINING_CONVENTION,
-                                   atol=2 * GAP_BIN)
+                                   atol=4 * GAP_BIN)
+        np.testing.assert_array_equal(fixed.boxes[..., [0, 2]], moved.observations.boxes[..., [0, 2]])
         np.testing.assert_array_equal(fixed.keypoints_2d, moved.observations.keypoints_2d)
         np.testing.assert_array_equal(fixed.pose_3d, moved.observations.pose_3d)
 
@@ -86,6 +89,27 @@ class TestConvention:
         assert conv.player_frames < MIN_PLAYER_FRAMES and not conv.estimated
         assert not conv.offsets.any() and match_boxes(few, conv) is few
 
+    def test_insensitive_to_the_keypoints_white_noise(self):
+        """Per-keypoint medians, not the extremes of noisy points: a third of the default 2D noise
+        (a detector steadier than the training data's) measures the same convention."""
+        def measured(scale):
+            cfg = SynthConfig(frames=300, noise={"kp_sigma_px": 0.8 * scale, "kp_sigma_rel": 0.029 * scale})
+            return BoxConvention.of_observations(simulate(cfg, seed=95).sequence.observations).measured
+        np.testing.assert_allclose(measured(1 / 3), measured(1.0), atol=0.002)
+
+    def test_jittery_loose_boxes_are_left_as_they_are(self):
+        """``padded`` boxes (loose and jittery, a family the refiners were trained on) are not mapped;
+        smooth loose ones (``broadcast``) are."""
+        padded = simulate(SynthConfig(frames=300, noise={"box": "padded"}), seed=96).sequence.observations
+        conv = BoxConvention.of_observations(padded)
+        assert conv.jitter >= PADDED_JITTER and conv.estimated and not conv.offsets.any()
+        assert match_boxes(padded, conv) is padded
+        smooth = simulate(SynthConfig(frames=300, noise={"box": "broadcast"}), seed=96).sequence.observations
+        conv = BoxConvention.of_observations(smooth)
+        assert conv.jitter < PADDED_JITTER and conv.measured[0] > TRAINING_CONVENTION[0] + 0.01
+        fixed = BoxConvention.of_observations(match_boxes(smooth, conv))
+        np.testing.assert_allclose(fixed.measured, TRAINING_CONVENTION, atol=4 * GAP_BIN)
+
 
 @pytest.fixture(scope="module")
 def seq():
@@ -94,9 +118,9 @@ def seq():
 
 class TestRefinerOption:
     def test_match_makes_the_refiner_blind_to_a_box_convention(self, seq):
-        """With ``match`` a clip whose boxes all reach 4 % lower and 3 % wider refines (nearly) as
+        """With ``match`` a clip whose boxes all reach 4 % lower and 3 % higher refines (nearly) as
         the original; with ``as-given`` it does not."""
-        moved = _shifted(seq, bottom=0.04, side=0.03)
+        moved = _shifted(seq, bottom=0.04, top=0.03)
         match = Pipeline(refiner="tcn", refiner_config={"box_convention": "match"}, smoother="none")
         given = Pipeline(refiner="tcn", refiner_config={"box_convention": "as-given"}, smoother="none")
         d_match = np.nanmean(np.linalg.norm(match.process(moved).root_cam - match.process(seq).root_cam, axis=-1))

@@ -1,24 +1,37 @@
 """A detector's box convention, measured on a clip against its keypoints and mapped to the training one.
 
-Detectors differ in how far their boxes reach below the feet, above the head and beside the
-body. A learned refiner reads the box (its own feature group, and the box-normalised 2D
-pose) and takes a box that reaches lower or stands taller than the boxes it was trained on
-for a player nearer the camera. The convention can be measured without labels: against the
-clip's own 2D keypoints, each player-frame gives three **edge gaps** in units of that
-frame's keypoint extent (lowest foot keypoint minus highest head keypoint, in pixels):
+Detectors differ in how far their boxes reach below the feet and above the head. A learned
+refiner reads the box (its own feature group, and the box-normalised 2D pose) and takes a
+box that reaches lower or stands taller than the boxes it was trained on for a player nearer
+the camera. The convention can be measured without labels, against the clip's own 2D
+keypoints. Per player-frame and keypoint, its **edge gap** is in units of the box height:
 
-* bottom: box bottom minus the lowest foot keypoint;
-* top: the highest head keypoint minus the box top;
-* side: the mean of the box's reach beyond the leftmost and rightmost keypoints.
+* bottom, per foot keypoint: the box bottom minus the keypoint;
+* top, per head keypoint: the keypoint minus the box top.
 
-Their medians over the clip are its convention; :data:`TRAINING_CONVENTION` is the
-simulator's (default ``tight`` boxes, the convention the shipped refiners' training mixtures
-are centred on). :func:`match_boxes` moves every box edge by the difference, so the refiner
-sees boxes of the convention it knows; keypoints and poses are untouched.
+Each keypoint's mean over the clip, averaged over the foot (head) keypoints, is the clip's
+bottom (top) convention. Means per keypoint, not medians nor the lowest foot or highest head
+point of each frame, because zero-mean keypoint noise leaves a mean where it was: an extreme
+of noisy points moves with the noise (the lowest of eight noisy feet sits lower the noisier
+they are), and so does the median of a skewed quantity (a foot's gap is skewed: lifted feet
+make a long tail), so with either a detector steadier than the training data's would
+measure as a looser box. (Gaps beyond the histogram's range count at its ends, which bounds
+what a gross outlier can move.) :data:`TRAINING_CONVENTION` is the simulator's
+(default ``tight`` boxes, the convention the shipped refiners' training mixtures are centred
+on). The clip's **box jitter** is the median absolute second difference of the bottom edge
+over the box height.
 
-The medians come from a fixed-bin histogram (:class:`GapHistogram`): it adds chunk by chunk
-with the same result as the whole clip at once, so a streamed clip is corrected exactly as a
-whole-clip run (:mod:`fieldsdk.streaming`), in constant memory.
+:func:`match_boxes` moves the bottom and top edges by the difference so the refiner sees
+boxes of the convention it knows; sides, keypoints and poses are untouched. Only a clip
+whose boxes are **smooth** (jitter below :data:`PADDED_JITTER`) is mapped: the training data
+have loose boxes only in the jittery ``padded`` family, which the refiners know as they are,
+while smooth boxes in training are ``tight`` — a smooth loose box (a broadcast detector's,
+a tracker's) is mapped to tight.
+
+The means and the median come from fixed-bin histograms (:class:`GapHistogram`): they add chunk by chunk
+with the same result as the whole clip at once (a chunk passes one frame of context each
+side for the jitter), so a streamed clip is corrected exactly as a whole-clip run
+(:mod:`fieldsdk.streaming`), in constant memory.
 """
 
 from __future__ import annotations
@@ -31,69 +44,99 @@ import numpy as np
 from fieldsdk.core.data import Observations, Sequence, ordered_xyxy
 from fieldsdk.core.joints import FOOT_JOINTS, HEAD_JOINTS
 
-#: the simulator's convention (default ``tight`` boxes): median edge gaps (bottom, top, side) in
-#: keypoint extents, measured on 12 simulated clips of 500 frames with the default observations
+#: the simulator's convention (default ``tight`` boxes): (bottom, top) in box heights,
+#: measured on 12 simulated clips of 500 frames with the default observations
 #: (tests/test_box_convention.py re-measures it on other clips)
-TRAINING_CONVENTION: tuple[float, float, float] = (-0.007, 0.053, 0.045)
-#: a player-frame's gaps count only when its keypoint extent is at least this many pixels
-MIN_EXTENT_PX = 10.0
+TRAINING_CONVENTION: tuple[float, float] = (0.086, 0.073)
+#: a clip whose box jitter is at least this is left as it is (the ``padded`` family's jitter
+#: starts near 0.018 at its weakest, ``tight`` boxes measure 0.011, the real FIFA boxes 0.0015)
+PADDED_JITTER = 0.015
+#: a player-frame's gaps count only when its box is at least this many pixels tall
+MIN_HEIGHT_PX = 10.0
 #: fewer measured player-frames than this: the convention is not estimated (no correction)
 MIN_PLAYER_FRAMES = 200
-#: histogram range and bin width of the gaps, keypoint extents
+#: histogram range and bin width of the gaps and of the jitter (box heights)
 GAP_RANGE = (-0.5, 0.5)
 GAP_BIN = 0.0005
+#: rows of :func:`edge_gaps` and :class:`GapHistogram`: one per foot keypoint, one per head
+#: keypoint, then the jitter
+N_FOOT, N_HEAD = len(FOOT_JOINTS), len(HEAD_JOINTS)
+N_ROWS = N_FOOT + N_HEAD + 1
 
 
-def keypoint_extent(obs: Observations) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per player-frame ``(foot_v, head_v, x_min, x_max, extent)``, each ``(T, N)`` pixels (NaN where unseen)."""
-    kp = np.where(obs.joint_valid[..., None], obs.keypoints_2d, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        foot = np.nanmax(kp[..., list(FOOT_JOINTS), 1], -1)
-        head = np.nanmin(kp[..., list(HEAD_JOINTS), 1], -1)
-        x_min, x_max = np.nanmin(kp[..., 0], -1), np.nanmax(kp[..., 0], -1)
-    ext = foot - head
-    ext = np.where(ext >= MIN_EXTENT_PX, ext, np.nan)
-    return foot, head, x_min, x_max, ext
+def keypoint_rows(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+    """``(foot_v, head_v)``: image rows of the foot ``(T, N, 8)`` and head ``(T, N, 5)`` keypoints
+    (pixels; NaN where unseen)."""
+    v = np.where(obs.joint_valid, obs.keypoints_2d[..., 1], np.nan)
+    return v[..., list(FOOT_JOINTS)], v[..., list(HEAD_JOINTS)]
+
+
+def _heights(b: np.ndarray) -> np.ndarray:
+    h = b[..., 3] - b[..., 1]
+    return np.where(h >= MIN_HEIGHT_PX, h, np.nan)
+
+
+def box_jitter(boxes: np.ndarray) -> np.ndarray:
+    """``(T, N)`` the bottom edge's absolute second difference over the box height at each frame
+    (NaN at the first and last frame and where a box of the three is missing)."""
+    b = np.asarray(boxes, dtype=np.float64)
+    out = np.full(b.shape[:2], np.nan)
+    if len(b) >= 3:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[1:-1] = np.abs(b[2:, :, 3] - 2.0 * b[1:-1, :, 3] + b[:-2, :, 3]) / _heights(b[1:-1])
+    return out
 
 
 def edge_gaps(obs: Observations) -> np.ndarray:
-    """Edge gaps ``(T, N, 3)`` (bottom, top, side) in keypoint extents; NaN where not measurable."""
+    """``(T, N, N_ROWS)``: the bottom gap of each foot keypoint, the top gap of each head keypoint
+    (box heights) and the box jitter; NaN where not measurable."""
     b = np.asarray(obs.boxes, dtype=np.float64)
-    foot, head, x_min, x_max, ext = keypoint_extent(obs)
-    return np.stack(((b[..., 3] - foot) / ext, (head - b[..., 1]) / ext,
-                     0.5 * ((b[..., 2] - x_max) + (x_min - b[..., 0])) / ext), -1)
+    foot, head = keypoint_rows(obs)
+    h = _heights(b)[..., None]
+    with np.errstate(invalid="ignore"):
+        return np.concatenate(((b[..., 3, None] - foot) / h, (head - b[..., 1, None]) / h,
+                               box_jitter(b)[..., None]), -1)
 
 
 class GapHistogram:
-    """Counts of edge gaps in fixed bins (:data:`GAP_BIN` over :data:`GAP_RANGE`), one row per edge.
+    """Counts of edge gaps and jitter in fixed bins (:data:`GAP_BIN` over :data:`GAP_RANGE`), one
+    row per :func:`edge_gaps` column.
 
-    Adding chunks in any order gives the same counts as adding the whole clip, so the median
-    does not depend on how a clip was split. Gaps beyond the range count in its end bins.
+    Adding chunks in any order gives the same counts as adding the whole clip, so the medians
+    do not depend on how a clip was split. Values beyond the range count in its end bins.
     """
 
     def __init__(self) -> None:
         n = int(round((GAP_RANGE[1] - GAP_RANGE[0]) / GAP_BIN))
-        self.counts = np.zeros((3, n), dtype=np.int64)
+        self.counts = np.zeros((N_ROWS, n), dtype=np.int64)
+        self.player_frames = 0
 
     def add(self, gaps: np.ndarray) -> None:
-        """Add gaps ``(..., 3)`` (non-finite entries ignored)."""
-        g = np.asarray(gaps, dtype=np.float64).reshape(-1, 3)
+        """Add gaps ``(..., N_ROWS)`` (non-finite entries ignored)."""
+        g = np.asarray(gaps, dtype=np.float64).reshape(-1, N_ROWS)
+        self.player_frames += int(np.isfinite(g[:, :N_FOOT]).any(1).sum())
         n = self.counts.shape[1]
-        for k in range(3):
+        for k in range(N_ROWS):
             x = g[:, k][np.isfinite(g[:, k])]
             idx = np.clip(np.floor((x - GAP_RANGE[0]) / GAP_BIN).astype(np.int64), 0, n - 1)
             self.counts[k] += np.bincount(idx, minlength=n)
 
     @property
     def count(self) -> int:
-        """Player-frames whose bottom gap was measured."""
-        return int(self.counts[0].sum())
+        """Player-frames with a measured foot gap."""
+        return self.player_frames
+
+    def mean(self) -> np.ndarray:
+        """``(N_ROWS,)`` the mean of each row (bin centres; NaN where none)."""
+        centres = GAP_RANGE[0] + (np.arange(self.counts.shape[1]) + 0.5) * GAP_BIN
+        n = self.counts.sum(1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, (self.counts * centres).sum(1) / n, np.nan)
 
     def median(self) -> np.ndarray:
-        """``(3,)`` the median of each edge's gaps (bin centres; NaN where none)."""
-        out = np.full(3, np.nan)
-        for k in range(3):
+        """``(N_ROWS,)`` the median of each row (bin centres; NaN where none)."""
+        out = np.full(N_ROWS, np.nan)
+        for k in range(N_ROWS):
             c = np.cumsum(self.counts[k])
             if c[-1]:
                 out[k] = GAP_RANGE[0] + (int(np.searchsorted(c, 0.5 * c[-1])) + 0.5) * GAP_BIN
@@ -104,7 +147,8 @@ class GapHistogram:
 class BoxConvention:
     """A clip's measured box convention and the edge offsets that map it to the training one."""
 
-    measured: tuple[float, float, float]      #: median gaps (bottom, top, side), keypoint extents
+    measured: tuple[float, float]             #: (bottom, top) mean gaps, box heights
+    jitter: float                             #: median |second difference| of the bottom edge / height
     player_frames: int                        #: player-frames it was measured on
 
     @property
@@ -113,16 +157,26 @@ class BoxConvention:
         return self.player_frames >= MIN_PLAYER_FRAMES and bool(np.isfinite(self.measured).all())
 
     @property
+    def smooth(self) -> bool:
+        """Whether the boxes are smooth enough to be mapped (jitter below :data:`PADDED_JITTER`)."""
+        return bool(np.isfinite(self.jitter)) and self.jitter < PADDED_JITTER
+
+    @property
     def offsets(self) -> np.ndarray:
-        """``(3,)`` how far to move the bottom edge down, the top edge up and each side outwards
-        (keypoint extents); zeros when not estimated."""
-        if not self.estimated:
-            return np.zeros(3)
+        """``(2,)`` how far the bottom and top gaps are from the training ones (box heights): the
+        mapping's size; zeros when not estimated or when the boxes jitter like the ``padded``
+        family's (then :func:`match_boxes` leaves them)."""
+        if not (self.estimated and self.smooth):
+            return np.zeros(2)
         return np.asarray(TRAINING_CONVENTION) - np.asarray(self.measured)
 
     @classmethod
     def of_histogram(cls, hist: GapHistogram) -> "BoxConvention":
-        return cls(tuple(float(x) for x in hist.median()), hist.count)
+        m = hist.mean()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            bottom, top = float(np.nanmean(m[:N_FOOT])), float(np.nanmean(m[N_FOOT:N_FOOT + N_HEAD]))
+        return cls((bottom, top), float(hist.median()[-1]), hist.count)
 
     @classmethod
     def of_observations(cls, obs: Observations) -> "BoxConvention":
@@ -133,18 +187,24 @@ class BoxConvention:
 
 
 def match_boxes(obs: Observations, convention: BoxConvention) -> Observations:
-    """``obs`` with every box edge moved by ``convention.offsets`` (times each player-frame's
-    keypoint extent; where that is not measured, times the box height over ``1 + bottom + top``
-    of the measured convention). Unchanged when the convention was not estimated."""
-    d = convention.offsets
-    if not d.any():
+    """``obs`` with each box's bottom and top edges moved so the clip measures as
+    :data:`TRAINING_CONVENTION`. With the measured gaps ``(B, T)`` the mean foot and head lines
+    of a box ``(y1, y2)`` of height ``h`` are ``y2 - B h`` and ``y1 + T h``; the new box keeps them
+    and puts its edges the training gaps ``(b, t)`` of its new height beyond them: height
+    ``h (1 - B - T) / (1 - b - t)``. A function of the box and the clip's convention only, so no
+    frame's keypoint noise enters the boxes. Unchanged when there is nothing to move
+    (:attr:`BoxConvention.offsets`)."""
+    if not convention.offsets.any():
         return obs
-    b = np.array(obs.boxes, dtype=np.float64)
-    ext = keypoint_extent(obs)[4]
-    h = b[..., 3] - b[..., 1]
-    scale = np.where(np.isfinite(ext), ext, h / (1.0 + convention.measured[0] + convention.measured[1]))
-    moved = ordered_xyxy(b + np.stack((-d[2] * scale, -d[1] * scale, d[2] * scale, d[0] * scale), -1))
-    return Observations.model_construct(boxes=moved, keypoints_2d=obs.keypoints_2d, pose_3d=obs.pose_3d,
+    B, T = convention.measured
+    gb, gt = TRAINING_CONVENTION
+    box = np.array(obs.boxes, dtype=np.float64)
+    h = box[..., 3] - box[..., 1]
+    foot, head = box[..., 3] - B * h, box[..., 1] + T * h
+    h_new = h * (1.0 - B - T) / (1.0 - gb - gt)
+    moved = box.copy()
+    moved[..., 3], moved[..., 1] = foot + gb * h_new, head - gt * h_new
+    return Observations.model_construct(boxes=ordered_xyxy(moved), keypoints_2d=obs.keypoints_2d, pose_3d=obs.pose_3d,
                                         joint_valid=obs.joint_valid, invalid=obs.invalid)
 
 

@@ -315,6 +315,10 @@ def default_protocol() -> Protocol:
         # with motion capture and on the operator camera
         EvalSet(name="blind + real rigs + mocap", seed=27, observations="blind", camera="real", motion="mocap"),
         EvalSet(name="blind", seed=28, observations="blind"),
+        # boxes of the real FIFA broadcast convention (taller on the player, smooth; the box family
+        # ``broadcast``), on the hardest set's real rigs and motions and on the operator camera
+        EvalSet(name="broadcast + real rigs + mocap", seed=25, box="broadcast", camera="real", motion="mocap"),
+        EvalSet(name="broadcast", seed=41, box="broadcast"),
         # the airborne sets: the held-out sets again with 16x the jumps (550-750 airborne
         # player-frames each where the sets above have 19-137), for the airborne target
         EvalSet(name="drift, jumps", seed=31, family2d="drift", jump_rate_per_min=AIRBORNE_JUMP_RATE),

@@ -6,8 +6,8 @@ import pytest
 
 from fieldsdk import Observations, Pipeline
 from fieldsdk.refiners.box_convention import (
-    GAP_BIN, MIN_PLAYER_FRAMES, N_ROWS, PADDED_JITTER, TRAINING_CONVENTION, BoxConvention, GapHistogram, edge_gaps,
-    match_boxes,
+    GAP_BIN, MIN_PLAYER_FRAMES, N_ROWS, PADDED_JITTER, SAME_CONVENTION_SD, TRAINING_CONVENTION, BoxConvention,
+    GapHistogram, edge_gaps, match_boxes, shrunk_difference,
 )
 from fieldsdk.streaming import reader_of, run_streaming
 from fieldsdk.synth import SynthConfig
@@ -75,8 +75,11 @@ class TestConvention:
         # gaps in units of the (now 2 % taller) box
         np.testing.assert_allclose(conv.measured, (np.add(base.measured, [0.04, -0.02])) / 1.02, atol=2 * GAP_BIN)
         fixed = match_boxes(moved.observations, conv)
-        np.testing.assert_allclose(BoxConvention.of_observations(fixed).measured, TRAINING_CONVENTION,
-                                   atol=4 * GAP_BIN)
+        # mapped most of the way to the training convention (a large difference is hardly shrunk)
+        target = np.add(conv.measured, conv.offsets)
+        diff = np.subtract(TRAINING_CONVENTION, conv.measured)
+        assert (np.abs(conv.offsets) > 0.8 * np.abs(diff)).all() and (np.abs(conv.offsets) <= np.abs(diff)).all()
+        np.testing.assert_allclose(BoxConvention.of_observations(fixed).measured, target, atol=4 * GAP_BIN)
         np.testing.assert_array_equal(fixed.boxes[..., [0, 2]], moved.observations.boxes[..., [0, 2]])
         np.testing.assert_array_equal(fixed.keypoints_2d, moved.observations.keypoints_2d)
         np.testing.assert_array_equal(fixed.pose_3d, moved.observations.pose_3d)
@@ -108,7 +111,32 @@ class TestConvention:
         conv = BoxConvention.of_observations(smooth)
         assert conv.jitter < PADDED_JITTER and conv.measured[0] > TRAINING_CONVENTION[0] + 0.01
         fixed = BoxConvention.of_observations(match_boxes(smooth, conv))
-        np.testing.assert_allclose(fixed.measured, TRAINING_CONVENTION, atol=4 * GAP_BIN)
+        np.testing.assert_allclose(fixed.measured, np.add(conv.measured, conv.offsets), atol=4 * GAP_BIN)
+        assert abs(fixed.measured[0] - TRAINING_CONVENTION[0]) < 0.3 * abs(conv.measured[0] - TRAINING_CONVENTION[0])
+
+
+class TestShrinkage:
+    """A measured difference is weighed by how likely it is real (spike-and-slab posterior mean)."""
+
+    def test_zero_small_and_large(self):
+        sd = np.asarray(SAME_CONVENTION_SD)
+        assert not shrunk_difference(np.zeros(2)).any()
+        assert (np.abs(shrunk_difference(sd)) < 0.3 * sd).all()                  # one sd: mostly noise
+        big = 5 * sd
+        np.testing.assert_allclose(shrunk_difference(big), big, rtol=0.05)        # five sd: nearly all
+
+    def test_odd_and_monotone(self):
+        x = np.linspace(0.0, 0.1, 201)
+        y = np.array([shrunk_difference(np.array([v, v])) for v in x])
+        assert (np.diff(y, axis=0) >= 0).all() and (y <= x[:, None] + 1e-12).all()
+        np.testing.assert_allclose(shrunk_difference(-np.array([0.02, 0.03])), -shrunk_difference(np.array([0.02, 0.03])))
+
+    def test_within_the_training_spread_boxes_hardly_move(self, clip):
+        conv = BoxConvention.of_observations(clip.observations)
+        near = BoxConvention(tuple(np.add(TRAINING_CONVENTION, 0.5 * np.asarray(SAME_CONVENTION_SD))), conv.jitter,
+                             conv.player_frames)
+        assert near.estimated and near.smooth
+        assert (np.abs(near.offsets) < 0.25 * 0.5 * np.asarray(SAME_CONVENTION_SD)).all()
 
 
 @pytest.fixture(scope="module")
@@ -171,4 +199,6 @@ class TestTrainingWithMatchedBoxes:
                           smoother="none")
         moved = _shifted(seq, bottom=0.05)
         np.testing.assert_array_equal(auto.process(moved).root_cam, forced.process(moved).root_cam)
-        assert Pipeline(refiner="tcn", smoother="none").refiner_stage.box_convention == "as-given"
+        assert Pipeline(refiner="tcn", smoother="none").refiner_stage.box_convention == "match"     # the default
+        plain = Pipeline(refiner="tcn", refiner_config={"box_convention": "auto"}, smoother="none")
+        assert plain.refiner_stage.box_convention == "as-given"                  # the shipped weights' own

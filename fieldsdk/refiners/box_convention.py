@@ -48,6 +48,12 @@ from fieldsdk.core.joints import FOOT_JOINTS, HEAD_JOINTS
 #: measured on 12 simulated clips of 500 frames with the default observations
 #: (tests/test_box_convention.py re-measures it on other clips)
 TRAINING_CONVENTION: tuple[float, float] = (0.086, 0.073)
+#: how far (bottom, top) a clip with the training convention's boxes measures from it: the sd over
+#: the 104 ``tight``-box clips of two training mixtures (biased 2D included)
+SAME_CONVENTION_SD: tuple[float, float] = (0.0095, 0.0066)
+#: the prior of the shrinkage (:func:`shrunk_difference`): the probability that a clip's boxes have
+#: the training convention, and the sd of a convention difference where they do not
+PRIOR_SAME, PRIOR_DIFFERENCE_SD = 0.5, 0.05
 #: a clip whose box jitter is at least this is left as it is (the ``padded`` family's jitter
 #: starts near 0.018 at its weakest, ``tight`` boxes measure 0.011, the real FIFA boxes 0.0015)
 PADDED_JITTER = 0.015
@@ -163,12 +169,12 @@ class BoxConvention:
 
     @property
     def offsets(self) -> np.ndarray:
-        """``(2,)`` how far the bottom and top gaps are from the training ones (box heights): the
-        mapping's size; zeros when not estimated or when the boxes jitter like the ``padded``
-        family's (then :func:`match_boxes` leaves them)."""
+        """``(2,)`` how far to move the bottom and top gaps toward the training ones (box heights):
+        the measured difference shrunk by :func:`shrunk_difference`; zeros when not estimated or
+        when the boxes jitter like the ``padded`` family's (then :func:`match_boxes` leaves them)."""
         if not (self.estimated and self.smooth):
             return np.zeros(2)
-        return np.asarray(TRAINING_CONVENTION) - np.asarray(self.measured)
+        return shrunk_difference(np.asarray(TRAINING_CONVENTION) - np.asarray(self.measured))
 
     @classmethod
     def of_histogram(cls, hist: GapHistogram) -> "BoxConvention":
@@ -186,6 +192,25 @@ class BoxConvention:
         return cls.of_histogram(hist)
 
 
+def shrunk_difference(d: np.ndarray) -> np.ndarray:
+    """The expected convention difference given a measured one ``d`` ``(2,)`` (bottom, top): a
+    clip whose boxes have the training convention measures within :data:`SAME_CONVENTION_SD`
+    of it (its keypoints' own biases), so each edge's difference is weighed by the posterior
+    probability that it is real — a spike at zero (prior :data:`PRIOR_SAME`) against a normal of
+    sd :data:`PRIOR_DIFFERENCE_SD` — and shrunk as that normal's posterior mean. A difference of
+    one sd moves the boxes by a fifth of it, of three sd by nearly all of it."""
+    d = np.asarray(d, dtype=np.float64)
+    sd = np.asarray(SAME_CONVENTION_SD)
+    slab = np.hypot(sd, PRIOR_DIFFERENCE_SD)
+
+    def density(x, s):
+        return np.exp(-0.5 * (x / s) ** 2) / s
+
+    w = (1 - PRIOR_SAME) * density(d, slab)
+    w = w / (w + PRIOR_SAME * density(d, sd))
+    return w * d * PRIOR_DIFFERENCE_SD ** 2 / slab ** 2
+
+
 def match_boxes(obs: Observations, convention: BoxConvention) -> Observations:
     """``obs`` with each box's bottom and top edges moved so the clip measures as
     :data:`TRAINING_CONVENTION`. With the measured gaps ``(B, T)`` the mean foot and head lines
@@ -197,7 +222,7 @@ def match_boxes(obs: Observations, convention: BoxConvention) -> Observations:
     if not convention.offsets.any():
         return obs
     B, T = convention.measured
-    gb, gt = TRAINING_CONVENTION
+    gb, gt = np.add(convention.measured, convention.offsets)
     box = np.array(obs.boxes, dtype=np.float64)
     h = box[..., 3] - box[..., 1]
     foot, head = box[..., 3] - B * h, box[..., 1] + T * h

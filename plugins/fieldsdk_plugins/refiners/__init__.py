@@ -43,12 +43,12 @@ class LearnedRefinerConfig(StageConfig):
         "the halfway line, image flipped, left/right swapped) and average the two answers, at twice "
         "the network's work; auto = on with the exact windowing, off with the fast ones (stride, "
         "full), on for the frame-wise mlp whatever its windowing (docs/refiners.md)"))
-    box_convention: Literal["auto", "match", "as-given"] = Field("auto", description=(
-        "match: measure the clip's box convention against its own 2D keypoints (how far the boxes reach "
-        "below the feet, above the head, beside the body) and move the box edges to the training "
-        "convention before the network sees them (label-free, per clip; fieldsdk.refiners.box_convention); "
-        "as-given: use the boxes as they are; auto: what the weights were trained with "
-        "(their features.box_convention)"))
+    box_convention: Literal["auto", "match", "as-given"] = Field("match", description=(
+        "match (default): measure the clip's box convention against its own 2D keypoints (how far the boxes "
+        "reach below the feet and above the head) and, where the boxes are smooth, move their bottom and top "
+        "edges toward the training convention by as much of the difference as is likely real (label-free, "
+        "per clip; fieldsdk.refiners.box_convention); as-given: use the boxes as they are; auto: what the "
+        "weights were trained with (their features.box_convention)"))
     device: str = Field("cpu", description="torch device, e.g. cpu, cuda, cuda:1 ('cuda' needs a GPU build)")
     bf16: bool | Literal["auto"] = Field("auto", description=(
         "bfloat16 autocast for inference: auto = only where this CPU/GPU runs it faster "

@@ -306,3 +306,31 @@ def test_a_match_is_adapted_on_segments_by_default_and_says_so(tmp_path):
                        AdaptConfig(**{**FAST, "max_frames": 120, "segment_frames": 60}), progress=False, log=msgs.append)
     assert any(m.startswith("1 clip(s) longer than max_frames=120 (long): adapting on 2 evenly spaced segments "
                             "of 60 frames; --set max_frames=null") for m in msgs), msgs
+
+
+def test_adapts_on_the_boxes_inference_will_see_and_records_them(tmp_path):
+    """``box_convention`` (default ``match``, as the refiners' option): the clips' boxes are mapped
+    before adapting as they will be at inference, and the adapted weights record it."""
+    from fieldsdk.refiners.box_convention import matched_sequence
+    from fieldsdk.training.adaptation_data import prepare_clips
+
+    src = load_model(_tiny(tmp_path))
+    assert src.spec.features.box_convention == "as-given"
+    seqs = [noisy_toy(s, frames=50, players=2, name=f"c{s}") for s in (0, 1)]
+    cfg = AdaptConfig(**{**FAST, "steps": 4})
+    matched, _ = adapt(src, seqs, cfg, progress=False, log=lambda m: None)
+    given, _ = adapt(src, seqs, AdaptConfig(**{**FAST, "steps": 4, "box_convention": "as-given"}),
+                     progress=False, log=lambda m: None)
+    auto, _ = adapt(src, seqs, AdaptConfig(**{**FAST, "steps": 4, "box_convention": "auto"}),
+                    progress=False, log=lambda m: None)
+    assert matched.spec.features.box_convention == "match"
+    assert given.spec.features.box_convention == auto.spec.features.box_convention == "as-given"
+    init = Pipeline(refiner="none").initializer_stage
+    clip = noisy_toy(5, frames=120, players=3, name="long")          # enough player-frames to measure
+    moved = matched_sequence(clip)
+    assert not np.array_equal(moved.observations.boxes, clip.observations.boxes, equal_nan=True)
+    a = prepare_clips(matched, [clip], init, cfg).arrays["x"]
+    b = prepare_clips(given, [moved], init, cfg).arrays["x"]
+    c = prepare_clips(given, [clip], init, cfg).arrays["x"]
+    np.testing.assert_array_equal(a.numpy(), b.numpy())
+    assert not np.array_equal(a.numpy(), c.numpy())

@@ -162,7 +162,10 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
     init_name = initializer or model.spec.initializer
     init_stage = get_registry().create("initializer", init_name, initializer_config or {})
     source = model
-    model = RefinerModel(source.spec, copy.deepcopy(source.net), dict(source.metadata))
+    boxes = source.spec.features.box_convention if cfg.box_convention == "auto" else cfg.box_convention
+    spec = source.spec.model_copy(update={"features": source.spec.features.model_copy(
+        update={"box_convention": boxes})})
+    model = RefinerModel(spec, copy.deepcopy(source.net), dict(source.metadata))
     model.net.eval()
     for s in seqs:    # refuse before any work
         if s.num_frames < cfg.min_frames:

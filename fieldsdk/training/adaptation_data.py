@@ -37,6 +37,10 @@ class AdaptConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     steps: int = Field(300, ge=0, description="optimizer steps at most")
+    box_convention: Literal["auto", "match", "as-given"] = Field("match", description=(
+        "the boxes adapted on, as the refiners' option of that name feeds them at inference (match, its "
+        "default: mapped toward the training convention; auto: as the source weights were trained); "
+        "recorded in the adapted weights' features.box_convention, so auto finds it there"))
     batch_size: int = Field(32, ge=1, description="windows per step")
     chunk: int = Field(4, ge=1, description="consecutive windows of one track per batch slot (they overlap)")
     lr: float = Field(2e-5, gt=0)

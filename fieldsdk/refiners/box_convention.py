@@ -21,8 +21,11 @@ what a gross outlier can move.) :data:`TRAINING_CONVENTION` is the simulator's
 on). The clip's **box jitter** is the median absolute second difference of the bottom edge
 over the box height.
 
-:func:`match_boxes` moves the bottom and top edges by the difference so the refiner sees
-boxes of the convention it knows; sides, keypoints and poses are untouched. Only a clip
+:func:`match_boxes` moves the bottom and top edges toward the training convention so the
+refiner sees boxes of the convention it knows; sides, keypoints and poses are untouched.
+Clips whose boxes do have the training convention still measure a little off it (their
+keypoints' own biases), so each edge moves by the difference's posterior mean
+(:func:`shrunk_difference`): hardly at all within that spread, nearly all of it beyond. Only a clip
 whose boxes are **smooth** (jitter below :data:`PADDED_JITTER`) is mapped: the training data
 have loose boxes only in the jittery ``padded`` family, which the refiners know as they are,
 while smooth boxes in training are ``tight`` — a smooth loose box (a broadcast detector's,

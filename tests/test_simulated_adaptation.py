@@ -104,6 +104,8 @@ def test_adapt_by_simulation_fine_tunes_on_matched_clips_and_guards(tmp_path):
     assert all(torch.equal(before[k], v) for k, v in model.net.state_dict().items())    # the source is untouched
     changed = any(not torch.equal(before[k], v) for k, v in out.net.state_dict().items())
     assert changed is summary["adopted"] is (summary["best_step"] > 0)
+    if summary["adopted"]:    # fine-tuned on the boxes inference maps (the default box_convention)
+        assert out.spec.features.box_convention == "match" and model.spec.features.box_convention == "as-given"
     # an impossible gain keeps the source, with a message
     logs = []
     kept, s2 = adapt_by_simulation(model, seqs, FAST.model_copy(update={"min_gain": 1.0}), progress=False,

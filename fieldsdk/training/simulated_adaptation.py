@@ -34,7 +34,7 @@ from __future__ import annotations
 import copy
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Literal
 
 import numpy as np
 import torch
@@ -67,6 +67,10 @@ class SimulateConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
+    box_convention: Literal["auto", "match", "as-given"] = Field("match", description=(
+        "the boxes fine-tuned on, as the refiners' option of that name feeds them at inference (match, its "
+        "default: every simulated clip's boxes mapped toward the training convention; auto: as the source "
+        "weights were trained); recorded in the weights' features.box_convention"))
     strengths: list[float] = Field([0.6, 1.0, 1.6, 2.2], min_length=1,
                                    description="strength factors tried for each family")
     rounds: int = Field(2, ge=1, description="coordinate-descent rounds over the kinds")
@@ -249,6 +253,11 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
         return model, {"method": "simulate", "initializer": initializer, "adopted": False, "guard": guard,
                        **matched, "steps_run": 0, "best_step": 0, "history": [],
                        "simulate_seconds": time.perf_counter() - t0}
+    # fine-tune on the boxes inference will feed: mapped as the refiners' box_convention option maps them
+    source = model
+    boxes = model.spec.features.box_convention if cfg.box_convention == "auto" else cfg.box_convention
+    model = RefinerModel(model.spec.model_copy(update={"features": model.spec.features.model_copy(
+        update={"box_convention": boxes})}), model.net, dict(model.metadata))
     train = _simulated(seqs, match, cfg.train_clips, cfg.frames, cfg.seed, cfg.strength_spread)
     val = _simulated(seqs, match, cfg.val_clips, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
     t_sim = time.perf_counter() - t0
@@ -263,4 +272,4 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
         log(f"source weights kept: {guard}; a fall of at least {100 * cfg.min_gain:g} % is needed")
     summary = {"method": "simulate", "initializer": initializer, "adopted": adopted, "guard": guard,
                **matched, **ft, "simulate_seconds": t_sim}
-    return (tuned if adopted else model), summary
+    return (tuned if adopted else source), summary

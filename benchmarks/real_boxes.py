@@ -9,7 +9,8 @@ keypoints, so the boxes are measured against the camera alone:
   first frame only, so real boxes are measured on frame 0 (every simulated frame has its
   camera: every 25th is used).
 * **jitter**: the median frame-to-frame change of the box height and the median absolute
-  second difference of its bottom edge, both over the box height (boxes of >= 40 px,
+  second difference of its bottom edge (:func:`fieldsdk.refiners.box_convention.box_jitter`,
+  what the refiners' ``box_convention`` reads), both over the box height (boxes of >= 40 px,
   wholly inside the image).
 * **aspect**: width over height (median and quartiles).
 
@@ -31,6 +32,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+from fieldsdk.refiners.box_convention import box_jitter
 
 INSIDE_MARGIN_PX = 2.0
 MIN_HEIGHT_PX = 40.0
@@ -77,8 +80,7 @@ def box_dynamics(boxes: np.ndarray) -> tuple[float, float, float, float, float]:
     ok = _inside(B) & (h > MIN_HEIGHT_PX)
     with np.errstate(divide="ignore", invalid="ignore"):
         dh = (np.abs(np.diff(h, axis=0)) / h[1:])[ok[1:] & ok[:-1]]
-        bot = B[..., 3]
-        d2 = (np.abs(bot[2:] - 2 * bot[1:-1] + bot[:-2]) / h[2:])[ok[2:] & ok[1:-1] & ok[:-2]]
+        d2 = box_jitter(B)[1:-1][ok[2:] & ok[1:-1] & ok[:-2]]     # the refiners' jitter measure
         aspect = ((B[..., 2] - B[..., 0]) / h)[ok]
     return (float(np.nanmedian(dh)), float(np.nanmedian(d2)), *(float(np.nanpercentile(aspect, q)) for q in (50, 25, 75)))
 

@@ -169,8 +169,8 @@ def _whole_clip_pass(init_stage, read: Reader, frames: int, bounds, ci: int, pro
     out: dict[str, Any] = {}
     sp = None
     hist = GapHistogram() if boxes else None
+    c = max(ci, 1) if boxes else ci           # the box jitter takes a frame each side
     for s, e in tqdm(bounds, desc="whole-clip pass", disable=not progress, leave=False):
-        c = max(ci, 1) if boxes else ci       # the box jitter takes a frame each side
         lo, hi = (max(0, s - c), min(frames, e + c)) if spans or boxes else (s, e)
         sub = read(slice(lo, hi))
         if hist is not None:

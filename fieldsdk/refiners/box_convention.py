@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -60,6 +61,10 @@ PRIOR_SAME, PRIOR_DIFFERENCE_SD = 0.5, 0.05
 #: a clip whose box jitter is at least this is left as it is (the ``padded`` family's jitter
 #: starts near 0.018 at its weakest, ``tight`` boxes measure 0.011, the real FIFA boxes 0.0015)
 PADDED_JITTER = 0.015
+#: the ``box_convention`` setting of the refiners, ``fieldsdk adapt`` and its simulate method:
+#: ``match`` maps each clip's boxes, ``as-given`` leaves them, ``auto`` does what the weights were
+#: trained with (their ``features.box_convention``)
+BoxConventionSetting = Literal["auto", "match", "as-given"]
 #: a player-frame's gaps count only when its box is at least this many pixels tall
 MIN_HEIGHT_PX = 10.0
 #: fewer measured player-frames than this: the convention is not estimated (no correction)
@@ -111,8 +116,8 @@ class GapHistogram:
     """Counts of edge gaps and jitter in fixed bins (:data:`GAP_BIN` over :data:`GAP_RANGE`), one
     row per :func:`edge_gaps` column.
 
-    Adding chunks in any order gives the same counts as adding the whole clip, so the medians
-    do not depend on how a clip was split. Values beyond the range count in its end bins.
+    Adding chunks in any order gives the same counts as adding the whole clip, so the means and
+    medians do not depend on how a clip was split. Values beyond the range count in its end bins.
     """
 
     def __init__(self) -> None:
@@ -214,12 +219,24 @@ def shrunk_difference(d: np.ndarray) -> np.ndarray:
     return w * d * PRIOR_DIFFERENCE_SD ** 2 / slab ** 2
 
 
+def resolved_setting(setting: BoxConventionSetting, trained: str) -> str:
+    """``match`` or ``as-given``: ``setting``, with ``auto`` resolved to ``trained`` (the weights'
+    ``features.box_convention``)."""
+    return trained if setting == "auto" else setting
+
+
+def spec_with_setting(spec, setting: BoxConventionSetting):
+    """A copy of a refiner's ``ModelSpec`` whose ``features.box_convention`` is ``setting`` resolved."""
+    boxes = resolved_setting(setting, spec.features.box_convention)
+    return spec.model_copy(update={"features": spec.features.model_copy(update={"box_convention": boxes})})
+
+
 def match_boxes(obs: Observations, convention: BoxConvention) -> Observations:
-    """``obs`` with each box's bottom and top edges moved so the clip measures as
-    :data:`TRAINING_CONVENTION`. With the measured gaps ``(B, T)`` the mean foot and head lines
-    of a box ``(y1, y2)`` of height ``h`` are ``y2 - B h`` and ``y1 + T h``; the new box keeps them
-    and puts its edges the training gaps ``(b, t)`` of its new height beyond them: height
-    ``h (1 - B - T) / (1 - b - t)``. A function of the box and the clip's convention only, so no
+    """``obs`` with each box's bottom and top edges moved so the clip measures as its measured
+    convention plus :attr:`BoxConvention.offsets` (toward :data:`TRAINING_CONVENTION`). With the
+    measured gaps ``(B, T)`` the mean foot and head lines of a box ``(y1, y2)`` of height ``h`` are
+    ``y2 - B h`` and ``y1 + T h``; the new box keeps them and puts its edges the target gaps
+    ``(b, t)`` of its new height beyond them: height ``h (1 - B - T) / (1 - b - t)``. A function of the box and the clip's convention only, so no
     frame's keypoint noise enters the boxes. Unchanged when there is nothing to move
     (:attr:`BoxConvention.offsets`)."""
     if not convention.offsets.any():

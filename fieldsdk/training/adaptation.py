@@ -38,6 +38,7 @@ from tqdm.auto import tqdm
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.values import strict_values
 from fieldsdk.pipeline import Pipeline
+from fieldsdk.refiners.box_convention import spec_with_setting
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.weights import FORMAT, default_weights_path, load_model, load_tensors, save_tensors
 from fieldsdk.registry import get_registry
@@ -162,10 +163,8 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
     init_name = initializer or model.spec.initializer
     init_stage = get_registry().create("initializer", init_name, initializer_config or {})
     source = model
-    boxes = source.spec.features.box_convention if cfg.box_convention == "auto" else cfg.box_convention
-    spec = source.spec.model_copy(update={"features": source.spec.features.model_copy(
-        update={"box_convention": boxes})})
-    model = RefinerModel(spec, copy.deepcopy(source.net), dict(source.metadata))
+    model = RefinerModel(spec_with_setting(source.spec, cfg.box_convention), copy.deepcopy(source.net),
+                         dict(source.metadata))
     model.net.eval()
     for s in seqs:    # refuse before any work
         if s.num_frames < cfg.min_frames:

@@ -22,7 +22,7 @@ from tqdm.auto import tqdm
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
-from fieldsdk.refiners.box_convention import matched_sequence
+from fieldsdk.refiners.box_convention import BoxConventionSetting, matched_sequence
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.windows import overlap_average
 from fieldsdk.training.adaptation_losses import FEET
@@ -37,7 +37,7 @@ class AdaptConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     steps: int = Field(300, ge=0, description="optimizer steps at most")
-    box_convention: Literal["auto", "match", "as-given"] = Field("match", description=(
+    box_convention: BoxConventionSetting = Field("match", description=(
         "the boxes adapted on, as the refiners' option of that name feeds them at inference (match, its "
         "default: mapped toward the training convention; auto: as the source weights were trained); "
         "recorded in the adapted weights' features.box_convention, so auto finds it there"))

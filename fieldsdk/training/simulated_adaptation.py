@@ -34,7 +34,7 @@ from __future__ import annotations
 import copy
 import time
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -43,6 +43,7 @@ from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
+from fieldsdk.refiners.box_convention import BoxConventionSetting, spec_with_setting
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.synth.cameras import RealCamera, real_rig
 from fieldsdk.synth.config import NoiseConfig, SynthConfig
@@ -67,7 +68,7 @@ class SimulateConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    box_convention: Literal["auto", "match", "as-given"] = Field("match", description=(
+    box_convention: BoxConventionSetting = Field("match", description=(
         "the boxes fine-tuned on, as the refiners' option of that name feeds them at inference (match, its "
         "default: every simulated clip's boxes mapped toward the training convention; auto: as the source "
         "weights were trained); recorded in the weights' features.box_convention"))
@@ -255,9 +256,7 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
                        "simulate_seconds": time.perf_counter() - t0}
     # fine-tune on the boxes inference will feed: mapped as the refiners' box_convention option maps them
     source = model
-    boxes = model.spec.features.box_convention if cfg.box_convention == "auto" else cfg.box_convention
-    model = RefinerModel(model.spec.model_copy(update={"features": model.spec.features.model_copy(
-        update={"box_convention": boxes})}), model.net, dict(model.metadata))
+    model = RefinerModel(spec_with_setting(model.spec, cfg.box_convention), model.net, dict(model.metadata))
     train = _simulated(seqs, match, cfg.train_clips, cfg.frames, cfg.seed, cfg.strength_spread)
     val = _simulated(seqs, match, cfg.val_clips, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
     t_sim = time.perf_counter() - t0

@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import Field, field_validator
 
 import fieldsdk.refiners
-from fieldsdk.refiners.box_convention import matched_sequence
+from fieldsdk.refiners.box_convention import BoxConventionSetting, matched_sequence, resolved_setting
 from fieldsdk import PluginError, Refiner, RootEstimate, Sequence, StageConfig, hookimpl
 
 
@@ -43,7 +43,7 @@ class LearnedRefinerConfig(StageConfig):
         "the halfway line, image flipped, left/right swapped) and average the two answers, at twice "
         "the network's work; auto = on with the exact windowing, off with the fast ones (stride, "
         "full), on for the frame-wise mlp whatever its windowing (docs/refiners.md)"))
-    box_convention: Literal["auto", "match", "as-given"] = Field("match", description=(
+    box_convention: BoxConventionSetting = Field("match", description=(
         "match (default): measure the clip's box convention against its own 2D keypoints (how far the boxes "
         "reach below the feet and above the head) and, where the boxes are smooth, move their bottom and top "
         "edges toward the training convention by as much of the difference as is likely real (label-free, "
@@ -129,8 +129,7 @@ class LearnedRefiner(Refiner):
     @property
     def box_convention(self) -> str:
         """The boxes the network sees: ``match`` or ``as-given`` (``auto`` resolved from the weights)."""
-        c = self.config.box_convention
-        return self.model.spec.features.box_convention if c == "auto" else c
+        return resolved_setting(self.config.box_convention, self.model.spec.features.box_convention)
 
     @property
     def needs_box_convention(self) -> bool:

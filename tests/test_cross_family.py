@@ -26,25 +26,30 @@ def test_default_protocol_is_the_documented_one():
     assert p.train.family3d == ["orient-scale", "depth-scale", "orientation"]
     assert p.train.box == ["tight", "padded"]
     assert (p.held_out.family2d, p.held_out.family3d, p.held_out.box, p.held_out.camera, p.held_out.motion,
-            p.held_out.observations) == (["drift"], ["bone-bias"], ["broadcast"], ["real"], ["mocap"], ["blind"])
+            p.held_out.observations) == (["drift"], ["bone-bias"], ["broadcast"], ["real"], ["mocap"], ["blind", "blind2"])
     seeds = {s.name: s.seed for s in p.sets}
     assert seeds == {"in-family": 8, "randomised": 12, "drift": 21, "bone-bias": 22, "padded": 23,
                      "all held out + real rigs + mocap": 25, "all held out": 26,
-                     "blind + real rigs + mocap": 27, "blind": 28, "drift, jumps": 31, "bone-bias, jumps": 32,
+                     "blind + real rigs + mocap": 27, "blind": 28, "blind2 + real rigs + mocap": 29, "blind2": 30,
+                     "drift, jumps": 31, "bone-bias, jumps": 32,
                      "broadcast + real rigs + mocap": 25, "broadcast": 41,
                      "all held out + real rigs + mocap, jumps": 35,
                      "drift, twin": 21, "bone-bias, twin": 22, "all held out + real rigs + mocap, twin": 25,
                      "all held out, twin": 26, "blind + real rigs + mocap, twin": 27, "blind, twin": 28,
+                     "blind2 + real rigs + mocap, twin": 29, "blind2, twin": 30,
                      "broadcast + real rigs + mocap, twin": 25, "broadcast, twin": 41}
     assert p.reference.name == "in-family"
     assert [s.name for s in p.sets if p.held_out_in(s)] == [
         "drift", "bone-bias", "all held out + real rigs + mocap", "all held out + real rigs + mocap, twin",
         "all held out", "blind + real rigs + mocap", "blind + real rigs + mocap, twin", "blind",
+        "blind2 + real rigs + mocap", "blind2 + real rigs + mocap, twin", "blind2",
         "broadcast + real rigs + mocap", "broadcast + real rigs + mocap, twin", "broadcast",
         "drift, jumps", "bone-bias, jumps", "all held out + real rigs + mocap, jumps"]
     blind, twin = next(s for s in p.sets if s.name == "blind"), p.twin(next(s for s in p.sets if s.name == "blind"))
     assert p.noise({k: blind.family(k) for k in KINDS}).model == "blind"
     assert twin.name == "blind, twin" and twin.family("observations") == "families" and not p.held_out_in(twin)
+    blind2 = next(s for s in p.sets if s.name == "blind2")
+    assert p.noise({k: blind2.family(k) for k in KINDS}).model == "blind2"
     jumps = {s.name: s.jump_rate_per_min for s in p.sets if s.jump_rate_per_min is not None}
     assert jumps == {n: 4.0 for n in seeds if n.endswith(", jumps")}
     for s in p.sets:                    # each airborne set repeats a held-out set's families
@@ -104,10 +109,12 @@ def test_derived_sets_cover_every_held_out_family():
     p = Protocol()
     names = [s.name for s in p.sets]
     assert names == ["in-family", "randomised", "drift", "drift, twin", "bone-bias", "bone-bias, twin", "broadcast",
-                     "broadcast, twin", "real", "mocap", "blind", "blind, twin", "all held out", "all held out, twin"]
+                     "broadcast, twin", "real", "mocap", "blind", "blind, twin", "blind2", "blind2, twin", "all held out",
+                     "all held out, twin"]
     last = p.sets[-2]
     assert [last.family(k) for k in KINDS] == ["drift", "bone-bias", "broadcast", "real", "mocap", "families"]
-    assert p.sets[-4].family("observations") == "blind" and p.sets[-3].family("observations") == "families"
+    assert p.sets[-6].family("observations") == "blind" and p.sets[-5].family("observations") == "families"
+    assert p.sets[-4].family("observations") == "blind2" and p.sets[-3].family("observations") == "families"
     plain = [s for s in p.sets if s.twin_of is None]
     assert len({s.seed for s in plain}) == len(plain)
     assert Protocol(twins=False).sets == plain
@@ -223,7 +230,8 @@ def test_quick_run_writes_the_report_and_skips_real_data_with_a_reason(quick_run
     assert doc["simulated"] and "(simulator data)" in md
     assert set(doc["sets"]) == {"in-family", "randomised", "drift", "bone-bias", "padded", "all held out",
                                 "drift, jumps", "bone-bias, jumps", "drift, twin", "bone-bias, twin",
-                                "all held out, twin", "blind", "blind, twin", "broadcast", "broadcast, twin"}
+                                "all held out, twin", "blind", "blind, twin", "blind2", "blind2, twin", "broadcast",
+                                "broadcast, twin"}
     assert doc["sets"]["broadcast"]["held_out"] == ["box=broadcast"]
     assert doc["sets"]["blind"]["held_out"] == ["observations=blind"] and doc["sets"]["blind"]["twin"] == "blind, twin"
     assert json.loads((out / "data" / "blind" / "synth_manifest.json").read_text())["config"]["noise"]["model"] == \
@@ -233,7 +241,8 @@ def test_quick_run_writes_the_report_and_skips_real_data_with_a_reason(quick_run
     assert doc["sets"]["all held out, twin"]["families"]["box"] == "padded"      # a training family: kept
     assert set(doc["skipped"]) == {"all held out + real rigs + mocap", "all held out + real rigs + mocap, jumps",
                                    "all held out + real rigs + mocap, twin", "blind + real rigs + mocap",
-                                   "blind + real rigs + mocap, twin", "broadcast + real rigs + mocap",
+                                   "blind + real rigs + mocap, twin", "blind2 + real rigs + mocap",
+                                   "blind2 + real rigs + mocap, twin", "broadcast + real rigs + mocap",
                                    "broadcast + real rigs + mocap, twin"}
     assert doc["sets"]["drift, jumps"]["jump_rate_per_min"] == 4.0 and doc["sets"]["drift"]["jump_rate_per_min"] is None
     manifest = json.loads((out / "data" / "drift-jumps" / "synth_manifest.json").read_text())
@@ -252,7 +261,7 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     out, _, doc = quick_run
     md = (out / "report.md").read_text()
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
-    assert len(rows) == 15 * 2 * 2
+    assert len(rows) == 17 * 2 * 2
     table = _cells(md, "set | pipeline | root error cm")
     assert len(table) == len(rows)
     for cells in table:
@@ -296,8 +305,9 @@ def test_targets_follow_from_the_numbers(quick_run):
     out, _, doc = quick_run
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
     oof = [n for n, s in doc["sets"].items() if s["out_of_family"]]
-    assert oof == ["drift", "bone-bias", "all held out", "blind", "broadcast", "drift, jumps", "bone-bias, jumps"]
-    air_sets, oof = oof, ["drift", "bone-bias", "all held out", "blind", "broadcast"]   # the jump sets serve the airborne target only
+    assert oof == ["drift", "bone-bias", "all held out", "blind", "blind2", "broadcast", "drift, jumps",
+                   "bone-bias, jumps"]
+    air_sets, oof = oof, ["drift", "bone-bias", "all held out", "blind", "blind2", "broadcast"]   # the jump sets serve the airborne target only
     pipe = "trained + rts"
     expect = {
         "oof_vs_geometry": all(rows[(n, pipe)]["ratio_geometry"]["estimate"] <= 0.30 for n in oof),

@@ -86,8 +86,8 @@ class VisibilityConfig(_Cfg):
     box_bottom_margin: float = Field(0.015, description="box bottom below the lowest joint (fraction)")
 
 
-ObservationModel = Literal["families", "blind"]
-#: the simulator's observation models: its error families, or the held-out blind one
+ObservationModel = Literal["families", "blind", "blind2"]
+#: the simulator's observation models: its error families, or one of the two held-out ones
 OBSERVATION_MODELS: tuple[str, ...] = get_args(ObservationModel)
 
 
@@ -136,7 +136,9 @@ class NoiseConfig(_Cfg):
     model: ObservationModel = Field("families", description=(
         "families: the error families below; blind: the held-out model of fieldsdk.synth.blind (written "
         "without reading the families; for test sets only, never for training), which replaces the 2D, 3D "
-        "and box families, outliers and missing joints (only the calibration errors stay this config's)"))
+        "and box families, outliers and missing joints (only the calibration errors stay this config's); "
+        "blind2: the second held-out model, fieldsdk.synth.blind2 (a bottom-up pipeline, written without "
+        "reading the families or blind), the same way"))
     blind_id_switches: bool = Field(False, description=(
         "blind model: let tracks swap players at close encounters (off: the ground truth follows the track, "
         "so a swap would score the other player)"))

@@ -21,6 +21,7 @@ from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import NUM_JOINTS, foot_clearance, root_of
 from fieldsdk.core.pitch import pitch_points
 from fieldsdk.synth.blind import blind_observations
+from fieldsdk.synth.blind2 import blind2_observations
 from fieldsdk.synth.cameras import (CameraRig, broadcast_cameras, extend_real_camera, first_view_aim, load_real_camera,
                       project_numpy, real_rig, sample_rig)
 from fieldsdk.synth.config import SynthConfig
@@ -184,6 +185,9 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
             families = {"model": "blind"}
             kp, missing, pose, obs_boxes = blind_observations(uv, boxes, pose_clean, present, fps, rngs["noise"],
                                                               id_switches=nz.blind_id_switches)
+        elif nz.model == "blind2":
+            families = {"model": "blind2"}
+            kp, missing, pose, obs_boxes = blind2_observations(uv, boxes, pose_clean, present, fps, rngs["noise"])
         else:
             fam = draw_families(nz, rngs["noise"])
             families = asdict(fam)

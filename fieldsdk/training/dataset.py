@@ -80,14 +80,15 @@ def split_dir(root: str | Path, split: str) -> Path:
 
 
 def refuse_held_out_model(root: str | Path) -> None:
-    """Refuse a data set simulated with the held-out ``blind`` observation model: it is for test sets only."""
+    """Refuse a data set simulated with a held-out observation model (``blind``, ``blind2``): they are
+    for test sets only."""
     for m in (Path(root) / "synth_manifest.json", Path(root).parent / "synth_manifest.json"):
         try:
             model = json.loads(m.read_text())["config"]["noise"].get("model")
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             continue
-        if model == "blind":
-            raise InputError("simulated with the held-out 'blind' observation model (noise.model = blind), "
+        if model in ("blind", "blind2"):
+            raise InputError(f"simulated with the held-out '{model}' observation model (noise.model = {model}), "
                              "which is for test sets only: training or selecting on it would make it "
                              "no longer held out", file=str(m))
 

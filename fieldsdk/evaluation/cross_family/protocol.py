@@ -110,7 +110,7 @@ class HeldOutFamilies(_FamiliesPerKind):
     box: list[str] = Field(default_factory=lambda: ["broadcast"])
     camera: list[str] = Field(default_factory=lambda: ["real"])
     motion: list[str] = Field(default_factory=lambda: ["mocap"])
-    observations: list[str] = Field(default_factory=lambda: ["blind"])
+    observations: list[str] = Field(default_factory=lambda: ["blind", "blind2"])
 
 
 class EvalSet(_Strict):
@@ -124,8 +124,9 @@ class EvalSet(_Strict):
     camera: str | None = None
     motion: str | None = None
     observations: str | None = Field(None, description=(
-        "families (the simulator's) or blind (fieldsdk.synth.blind, written without reading them; it "
-        "replaces the 2D, 3D and box families)"))
+        "families (the simulator's), blind (fieldsdk.synth.blind, written without reading them) or blind2 "
+        "(fieldsdk.synth.blind2, written without reading the families or blind); a held-out model replaces "
+        "the 2D, 3D and box families"))
     sequences: int | None = Field(None, ge=1, description="clips (unset: the protocol's)")
     frames: int | None = Field(None, ge=2, description="frames per clip (unset: the protocol's)")
     jump_rate_per_min: float | None = Field(None, ge=0, description=(
@@ -315,6 +316,10 @@ def default_protocol() -> Protocol:
         # with motion capture and on the operator camera
         EvalSet(name="blind + real rigs + mocap", seed=27, observations="blind", camera="real", motion="mocap"),
         EvalSet(name="blind", seed=28, observations="blind"),
+        # a second one (fieldsdk.synth.blind2: a bottom-up pipeline, written without reading the
+        # families or the first), the same two ways
+        EvalSet(name="blind2 + real rigs + mocap", seed=29, observations="blind2", camera="real", motion="mocap"),
+        EvalSet(name="blind2", seed=30, observations="blind2"),
         # boxes of the real FIFA broadcast convention (taller on the player, smooth; the box family
         # ``broadcast``), on the hardest set's real rigs and motions and on the operator camera
         EvalSet(name="broadcast + real rigs + mocap", seed=25, box="broadcast", camera="real", motion="mocap"),

@@ -5,6 +5,8 @@ pose source -> (calibration source) -> initializer -> refiner -> smoother -> wor
 
 from __future__ import annotations
 
+import json
+
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
@@ -220,11 +222,32 @@ class Pipeline(_StageFields):
 
     def _check_trained_initializer(self) -> None:
         trained = getattr(self.refiner_stage, "trained_initializer", None)
-        if trained is not None and trained != self.initializer:
+        if trained is None:
+            return
+        if trained != self.initializer:
             warnings.warn(InitializerMismatchWarning(
                 f"refiner '{self.refiner}' was trained on '{trained}' initialisations but runs after "
                 f"'{self.initializer}'; its residual may not fit (train one with `fieldsdk train "
                 f"--set initializer={self.initializer}`)"), stacklevel=3)
+            return
+        stage = self.initializer_stage
+        config = getattr(stage, "config", None)
+        if config is None:
+            return
+        trained_config = getattr(self.refiner_stage, "trained_initializer_config", {}) or {}
+        try:
+            expected = type(config)(**trained_config).model_dump()
+        except ValueError:                     # a config this version cannot read: say so below
+            expected = None
+        now = config.model_dump()
+        if expected != now:
+            differ = sorted(k for k in now if expected is None or expected.get(k) != now[k])
+            settings = ", ".join(f"{k}={now[k]}" for k in differ)
+            warnings.warn(InitializerMismatchWarning(
+                f"refiner '{self.refiner}' was trained on '{trained}' initialisations with "
+                f"{trained_config or 'its default settings'}, but runs after '{self.initializer}' with "
+                f"{settings}; its residual may not fit (train one with `fieldsdk train --set "
+                f"'initializer_config={json.dumps({k: now[k] for k in differ})}'`)"), stacklevel=3)
 
     def describe(self) -> dict[str, Any]:
         """The metadata a result carries about the run: version, and each stage with its package."""

@@ -46,6 +46,38 @@ CHUNK_PLAYER_FRAMES = 1 << 14
 CHUNK_PLAYER_FRAMES_BOX = 1 << 12
 
 
+def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``joint_valid`` with every foot joint cleared but the one the relative 3D pose puts lowest above the pitch.
+
+    Each valid foot's offset from the root (camera axes) is turned into pitch axes by the frame's
+    camera (``R^T``); its pitch ``z`` (signed so that up is toward the camera centre) is its height
+    above the root, and the least wins (the first of ties). Rows without a valid foot are
+    unchanged. The foot chosen so no longer depends on the 2D keypoints' noise: the maximum of
+    noisy image ``v`` (the paper's rule) sits below the true lowest point, by more the noisier
+    the detector, which puts the pitch hit nearer the camera (``benchmarks/foot_selection.py``).
+
+    Args:
+        joint_valid: ``(F, N, 25)`` bool.
+        pose_3d: ``(F, N, 25, 3)`` root-relative, camera axes.
+        R, t: ``(F, 3, 3)``, ``(F, 3)`` each frame's world-to-camera rotation and translation.
+
+    Returns:
+        ``(F, N, 25)`` bool, a new array.
+    """
+    feet = np.asarray(FOOT_JOINTS)
+    column = np.asarray(R)[:, :, 2]                                 # pitch z of a camera-axes vector: R[:, 2] . d
+    up = np.where(-np.einsum("fi,fi->f", column, np.asarray(t)) >= 0, 1.0, -1.0)     # sign of the centre's z
+    with np.errstate(invalid="ignore"):
+        height = np.einsum("fi,fnki->fnk", column, pose_3d[:, :, feet]) * up[:, None, None]
+    height = np.where(joint_valid[:, :, feet] & np.isfinite(height), height, np.inf)
+    pick = np.argmin(height, axis=-1)
+    out = np.array(joint_valid, dtype=bool, copy=True)
+    keep = np.zeros(height.shape, dtype=bool)
+    np.put_along_axis(keep, pick[..., None], True, axis=-1)
+    out[:, :, feet] &= keep
+    return out
+
+
 def sequence_cameras(seq: Sequence, dtype=torch.float64):
     """The per-frame ``K, R, t, dist`` of ``seq`` as tensors ``(T, 3, 3), (T, 3, 3), (T, 3), (T, 2)``."""
     c = seq.cameras

@@ -13,6 +13,7 @@ initializer's work, computes the same in numpy on flat arrays of player-frames
 from __future__ import annotations
 
 import functools
+from typing import Literal, get_args
 
 import numpy as np
 import torch
@@ -23,12 +24,18 @@ from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import FOOT_JOINTS, NUM_JOINTS
 from fieldsdk.core.validity import Invalid
 from fieldsdk.initializers.common import (
-    CHUNK_PLAYER_FRAMES, FOOT, combine_codes, frame_chunks, lowest_foot_joint, lowest_of, mark,
-    sequence_cameras, take_feet, with_observation_codes,
+    CHUNK_PLAYER_FRAMES, FOOT, combine_codes, feet_valid_lowest_by_pose, frame_chunks, lowest_foot_joint, lowest_of,
+    mark, sequence_cameras, take_feet, with_observation_codes,
 )
 from fieldsdk.stages import ProgressCallback, RootEstimate
 
-__all__ = ["CHUNK_PLAYER_FRAMES", "lowest_foot_joint", "ray_ground", "ray_ground_sequence"]
+__all__ = ["CHUNK_PLAYER_FRAMES", "FOOT_RULES", "lowest_foot_joint", "ray_ground", "ray_ground_sequence"]
+
+#: how :func:`ray_ground_sequence` chooses the foot the ray goes through: ``image``, the valid
+#: keypoint lowest in the image (the paper's), or ``pose``, the valid foot the relative 3D pose
+#: puts lowest above the pitch
+FootRule = Literal["image", "pose"]
+FOOT_RULES: tuple[str, ...] = get_args(FootRule)
 
 
 def ray_ground(
@@ -207,12 +214,18 @@ def _ray_ground_into(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, present: 
 
 
 def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,
-                        progress: ProgressCallback | None = None) -> RootEstimate:
+                        progress: ProgressCallback | None = None, foot: FootRule = "image") -> RootEstimate:
     """:func:`ray_ground` on a :class:`~fieldsdk.core.data.Sequence`, ``chunk`` player-frames at a time.
 
     The same results, computed in numpy on flat arrays (no gradients; ``dtype`` the float
     type of the geometry). ``progress(done, total)`` (frames) is called after each chunk.
+    ``foot``: ``image`` (the paper's: the valid foot keypoint lowest in the image) or ``pose``
+    (the valid foot the relative 3D pose puts lowest above the pitch,
+    :func:`~fieldsdk.initializers.common.feet_valid_lowest_by_pose`; the ray goes through its 2D
+    keypoint, the rest is the same).
     """
+    if foot not in FOOT_RULES:
+        raise ValueError(f"foot must be one of {', '.join(FOOT_RULES)}, not {foot!r}")
     o = seq.observations
     cams = camera_rows(seq.cameras, torch.empty((), dtype=dtype).numpy().dtype)
     T, N = o.shape
@@ -224,8 +237,11 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
         M = (f.stop - f.start) * N
         b = o.boxes[f].reshape(M, 4)
         present = np.isfinite(b[:, 0] + b[:, 1] + b[:, 2] + b[:, 3])       # Observations.present
+        jv = o.joint_valid[f]
+        if foot == "pose":
+            jv = feet_valid_lowest_by_pose(jv, o.pose_3d[f], seq.cameras.R[f], seq.cameras.t[f])
         with np.errstate(all="ignore"):
-            _ray_ground_into(o.keypoints_2d[f].reshape(M, 2 * NUM_JOINTS), o.joint_valid[f].reshape(M, NUM_JOINTS),
+            _ray_ground_into(o.keypoints_2d[f].reshape(M, 2 * NUM_JOINTS), jv.reshape(M, NUM_JOINTS),
                              o.pose_3d[f].reshape(M, 3 * NUM_JOINTS), present, np.repeat(cams[:, f], N, axis=1),
                              root[f].reshape(M, 3), ground[f].reshape(M, 3), joint[f].reshape(M), code[f].reshape(M))
         if progress is not None:

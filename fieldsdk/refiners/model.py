@@ -65,6 +65,8 @@ class ModelSpec(BaseModel):
     net: dict[str, Any] = {}
     mode: Mode = "residual"
     initializer: str = "ray-ground"
+    #: the initializer's config the residual was trained on (empty: its defaults)
+    initializer_config: dict[str, Any] = {}
     window: int = WINDOW
     stride: int = STRIDE
     features: FeatureConfig = FeatureConfig()

@@ -240,7 +240,8 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     prep_s = time.perf_counter() - t0
     log(f"data: train {train_data.description['player_frames']} player-frames in {len(train_data)} windows, "
         f"val {val_data.description['player_frames']} player-frames ({prep_s:.0f} s to prepare)")
-    spec = ModelSpec(arch=cfg.arch, net=cfg.net, mode=cfg.mode, initializer=cfg.initializer, window=cfg.window,
+    spec = ModelSpec(arch=cfg.arch, net=cfg.net, mode=cfg.mode, initializer=cfg.initializer,
+                     initializer_config=dict(cfg.initializer_config), window=cfg.window,
                      stride=cfg.stride, features=cfg.features, feature_stats=fstats, target_stats=tstats)
     torch.manual_seed(cfg.seed)
     model = RefinerModel.create(spec)

@@ -10,17 +10,25 @@ from pydantic import Field
 from fieldsdk import Initializer, RootEstimate, Sequence, StageConfig, hookimpl
 
 
+class RayGroundConfig(StageConfig):
+    foot: Literal["image", "pose"] = Field("image", description=(
+        "the foot the ray goes through: image = the valid keypoint lowest in the image (the paper's); "
+        "pose = the valid foot the relative 3D pose puts lowest above the pitch (no maximum over noisy "
+        "keypoints, so less bias from the 2D detector's noise; the shipped refiners were trained on image)"))
+
+
 class RayGround(Initializer):
     """Lowest foot keypoint -> undistorted ray -> pitch plane z = 0 -> minus the joint's offset."""
 
     name = "ray-ground"
+    Config = RayGroundConfig
     #: frame-wise: a streamed chunk needs no neighbouring frames (fieldsdk.streaming)
     context_frames = 0
 
     def initialize(self, sequence: Sequence) -> RootEstimate:
         from fieldsdk.initializers import ray_ground_sequence   # torch: imported when first used
 
-        return ray_ground_sequence(sequence, progress=self.report_progress)
+        return ray_ground_sequence(sequence, progress=self.report_progress, foot=self.config.foot)
 
 
 class BoxHeightConfig(StageConfig):

@@ -105,6 +105,11 @@ class LearnedRefiner(Refiner):
         return self.model.spec.initializer if self.model.spec.mode == "residual" else None
 
     @property
+    def trained_initializer_config(self) -> dict:
+        """That initializer's config (settings left out: its defaults)."""
+        return dict(self.model.spec.initializer_config)
+
+    @property
     def bf16(self) -> bool:
         """Whether inference runs under bf16 autocast (``bf16="auto"`` resolved once per device)."""
         from fieldsdk.refiners.precision import resolve_bf16

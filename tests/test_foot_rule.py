@@ -1,0 +1,117 @@
+"""ray-ground's ``foot`` setting: the paper's lowest keypoint in the image, or the foot the 3D pose puts lowest."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from fieldsdk import InitializerMismatchWarning, Pipeline, PluginError
+from fieldsdk.core.joints import FOOT_JOINTS, root_of
+from fieldsdk.initializers.common import feet_valid_lowest_by_pose
+from fieldsdk.initializers.ray_ground import ray_ground_sequence
+from fieldsdk.synth import SynthConfig, generate_sequence
+from fieldsdk.synth.config import NoiseConfig
+
+FEET = np.asarray(FOOT_JOINTS)
+
+
+@pytest.fixture(scope="module")
+def exact():
+    return generate_sequence(SynthConfig(frames=120, noise=NoiseConfig(enabled=False)), seed=4, name="exact")
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    return [generate_sequence(SynthConfig(frames=150), seed=s, name=f"n{s}") for s in (11, 12)]
+
+
+def _true_lowest_foot(seq):
+    z = seq.joints_world_gt[:, :, FEET, 2]
+    return FEET[np.argmin(np.where(np.isfinite(z), z, np.inf), axis=-1)]
+
+
+class TestLowestByPose:
+    def test_exact_pose_picks_the_truly_lowest_foot(self, exact):
+        o = exact.observations
+        valid = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, exact.cameras.R, exact.cameras.t)
+        feet_left = valid[:, :, FEET]
+        assert (feet_left.sum(-1) <= 1).all()
+        has = feet_left.any(-1)
+        truth = _true_lowest_foot(exact)
+        ok = has & o.joint_valid[np.arange(o.shape[0])[:, None], np.arange(o.shape[1])[None, :], truth]
+        picked = FEET[np.argmax(feet_left, axis=-1)]
+        z = exact.joints_world_gt[..., 2]
+        rows = np.nonzero(ok)
+        z_picked, z_true = z[rows + (picked[ok],)], z[rows + (truth[ok],)]
+        # the truly lowest foot, or one as low (heel and toes flat on the pitch tie within millimetres)
+        assert ok.sum() > 500 and (np.abs(z_picked - z_true) < 0.005).mean() > 0.99
+        # joints other than the feet are untouched, and rows without a valid foot stay without one
+        others = np.setdiff1d(np.arange(25), FEET)
+        np.testing.assert_array_equal(valid[:, :, others], o.joint_valid[:, :, others])
+        np.testing.assert_array_equal(has, o.joint_valid[:, :, FEET].any(-1))
+
+    def test_an_invalid_lowest_foot_gives_way_to_the_next(self, exact):
+        o = exact.observations
+        first = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, exact.cameras.R, exact.cameras.t)
+        jv = o.joint_valid & ~(first & np.isin(np.arange(25), FEET))      # the chosen feet made invalid
+        second = feet_valid_lowest_by_pose(jv, o.pose_3d, exact.cameras.R, exact.cameras.t)
+        assert not (second & first)[:, :, FEET].any()
+        rows = jv[:, :, FEET].any(-1)
+        assert rows.any() and (second[:, :, FEET].sum(-1) == rows).all()
+
+    def test_upside_down_world_gives_the_same_choice(self, exact):
+        """A world whose z points down (camera centre below z = 0 in its numbers) picks the same foot."""
+        o, c = exact.observations, exact.cameras
+        flip = np.diag([1.0, -1.0, -1.0])                      # world (x, y, z) -> (x, -y, -z): a rotation
+        R2 = c.R @ flip
+        a = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, c.R, c.t)
+        b = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, R2, c.t)
+        np.testing.assert_array_equal(a, b)
+
+
+class TestRayGroundFoot:
+    def test_image_is_the_default_and_pose_chooses_by_the_pose(self, noisy):
+        seq = noisy[0]
+        a, b = ray_ground_sequence(seq), ray_ground_sequence(seq, foot="image")
+        np.testing.assert_array_equal(a.root_cam, b.root_cam)
+        p = ray_ground_sequence(seq, foot="pose")
+        o = seq.observations
+        valid = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, seq.cameras.R, seq.cameras.t)
+        ok = p.code == 0
+        chosen = p.extras["foot_joint"][ok]
+        assert valid[ok][np.arange(ok.sum()), chosen].all()
+        assert (chosen != a.extras["foot_joint"][ok]).mean() > 0.1
+        np.testing.assert_array_equal(ok, a.code == 0)          # the same player-frames are valid
+
+    def test_pose_rule_removes_the_noise_bias_toward_the_camera(self, noisy):
+        """The lowest of noisy image keypoints sits low, so the image rule's roots come out too near."""
+        bias = {}
+        for rule in ("image", "pose"):
+            errs = []
+            for seq in noisy:
+                est = ray_ground_sequence(seq, foot=rule)
+                gt_w = root_of(seq.joints_world_gt)
+                c = seq.cameras
+                gt_cam = np.einsum("tij,tnj->tni", c.R, gt_w) + c.t[:, None, :]
+                ok = (est.code == 0) & np.isfinite(gt_cam).all(-1)
+                errs.append((est.root_cam[..., 2] - gt_cam[..., 2])[ok])
+            bias[rule] = float(np.mean(np.concatenate(errs)))
+        assert bias["image"] < -0.05 and bias["pose"] > bias["image"] + 0.08, bias
+
+    def test_bad_rule_is_refused(self, noisy):
+        with pytest.raises(ValueError, match="image, pose"):
+            ray_ground_sequence(noisy[0], foot="toe")
+        with pytest.raises(PluginError, match="foot"):
+            Pipeline(initializer="ray-ground", initializer_config={"foot": "toe"})
+
+
+class TestTrainedInitializerSettings:
+    def test_a_refiner_trained_on_the_image_rule_warns_after_the_pose_rule(self, noisy):
+        seq = noisy[0].slice(slice(0, 60))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", InitializerMismatchWarning)
+            Pipeline(initializer="ray-ground", refiner="tcn").process(seq)
+        with pytest.warns(InitializerMismatchWarning, match="foot=pose"):
+            Pipeline(initializer="ray-ground", initializer_config={"foot": "pose"}, refiner="tcn").process(seq)

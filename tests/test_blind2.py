@@ -225,31 +225,3 @@ def test_fast_is_fast():
     blind2_observations(uv, boxes, pose, present, FPS, np.random.default_rng(0))
     assert time.perf_counter() - t0 < 3.0
 
-
-# -- wired into the simulator ----------------------------------------------------------------------
-def test_simulator_blind2_model_keeps_the_ground_truth_and_changes_the_observations():
-    from fieldsdk.synth import SynthConfig, generate_sequence
-    from fieldsdk.synth.config import NoiseConfig
-
-    fam = generate_sequence(SynthConfig(frames=80), seed=3, name="c")
-    b2 = generate_sequence(SynthConfig(frames=80, noise=NoiseConfig(model="blind2")), seed=3, name="c")
-    bl = generate_sequence(SynthConfig(frames=80, noise=NoiseConfig(model="blind")), seed=3, name="c")
-    np.testing.assert_array_equal(fam.joints_world_gt, b2.joints_world_gt)
-    np.testing.assert_array_equal(fam.cameras.K, b2.cameras.K)
-    a, b = fam.observations, b2.observations
-    assert a.shape == b.shape and not np.allclose(a.boxes, b.boxes, equal_nan=True)
-    assert not np.allclose(bl.observations.boxes, b.boxes, equal_nan=True)
-    ok = b.joint_valid
-    assert ok.mean() > 0.5 and np.isfinite(b.keypoints_2d[ok]).all() and np.isfinite(b.pose_3d[ok]).all()
-
-
-def test_training_refuses_data_of_the_second_held_out_model(tmp_path):
-    import json
-
-    from fieldsdk.core.errors import InputError
-    from fieldsdk.training.dataset import load_split_sequences
-
-    (tmp_path / "train").mkdir()
-    (tmp_path / "synth_manifest.json").write_text(json.dumps({"config": {"noise": {"model": "blind2"}}}))
-    with pytest.raises(InputError, match="held-out 'blind2' observation model"):
-        load_split_sequences(tmp_path, "train")

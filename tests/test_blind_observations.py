@@ -179,12 +179,13 @@ def test_occlusion_and_identity_switches_at_a_crossing():
 
 
 # -- wired into the simulator ----------------------------------------------------------------------
-def test_simulator_blind_model_keeps_the_ground_truth_and_changes_the_observations():
+@pytest.mark.parametrize("model", ["blind", "blind2"])
+def test_simulator_held_out_model_keeps_the_ground_truth_and_changes_the_observations(model):
     from fieldsdk.synth import SynthConfig, generate_sequence
     from fieldsdk.synth.config import NoiseConfig
 
     fam = generate_sequence(SynthConfig(frames=80), seed=3, name="c")
-    bl = generate_sequence(SynthConfig(frames=80, noise=NoiseConfig(model="blind")), seed=3, name="c")
+    bl = generate_sequence(SynthConfig(frames=80, noise=NoiseConfig(model=model)), seed=3, name="c")
     np.testing.assert_array_equal(fam.joints_world_gt, bl.joints_world_gt)
     np.testing.assert_array_equal(fam.cameras.K, bl.cameras.K)
     a, b = fam.observations, bl.observations
@@ -193,13 +194,14 @@ def test_simulator_blind_model_keeps_the_ground_truth_and_changes_the_observatio
     assert ok.mean() > 0.5 and np.isfinite(b.keypoints_2d[ok]).all() and np.isfinite(b.pose_3d[ok]).all()
 
 
-def test_training_refuses_data_of_the_held_out_model(tmp_path):
+@pytest.mark.parametrize("model", ["blind", "blind2"])
+def test_training_refuses_data_of_the_held_out_models(tmp_path, model):
     import json
 
     from fieldsdk.core.errors import InputError
     from fieldsdk.training.dataset import load_split_sequences
 
     (tmp_path / "train").mkdir()
-    (tmp_path / "synth_manifest.json").write_text(json.dumps({"config": {"noise": {"model": "blind"}}}))
-    with pytest.raises(InputError, match="held-out 'blind' observation model"):
+    (tmp_path / "synth_manifest.json").write_text(json.dumps({"config": {"noise": {"model": model}}}))
+    with pytest.raises(InputError, match=f"held-out '{model}' observation model"):
         load_split_sequences(tmp_path, "train")

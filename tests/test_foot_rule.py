@@ -115,3 +115,30 @@ class TestTrainedInitializerSettings:
             Pipeline(initializer="ray-ground", refiner="tcn").process(seq)
         with pytest.warns(InitializerMismatchWarning, match="foot=pose"):
             Pipeline(initializer="ray-ground", initializer_config={"foot": "pose"}, refiner="tcn").process(seq)
+
+
+class TestPoseBand:
+    def test_band_keeps_the_feet_near_the_lowest_and_the_image_picks_among_them(self, noisy):
+        seq = noisy[0]
+        o, c = seq.observations, seq.cameras
+        one = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, c.R, c.t)
+        band = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, c.R, c.t, band=0.03)
+        wide = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, c.R, c.t, band=10.0)
+        np.testing.assert_array_equal(wide, o.joint_valid)               # a wide band keeps every valid foot
+        assert not (one & ~band).any() and not (band & ~o.joint_valid).any()    # lowest <= band <= all
+        n = band[:, :, FEET].sum(-1)
+        assert (n[o.joint_valid[:, :, FEET].any(-1)] >= 1).all() and (n > 1).any()
+        est = ray_ground_sequence(seq, foot="pose-band", foot_band_m=0.03)
+        ok = est.code == 0
+        assert band[ok][np.arange(ok.sum()), est.extras["foot_joint"][ok]].all()
+        # the lowest in the image among the kept feet: the image rule on the banded flags
+        v = np.where(band[:, :, FEET], o.keypoints_2d[:, :, FEET, 1], -np.inf)
+        np.testing.assert_array_equal(est.extras["foot_joint"][ok], FEET[np.argmax(v, axis=-1)][ok])
+
+    def test_plugin_passes_the_band(self, noisy):
+        seq = noisy[1].slice(slice(0, 40))
+        a = Pipeline(initializer="ray-ground", initializer_config={"foot": "pose-band", "foot_band_m": 0.03}).process(seq)
+        b = Pipeline(initializer="ray-ground", initializer_config={"foot": "pose-band", "foot_band_m": 0.5}).process(seq)
+        assert not np.allclose(a.joints_world, b.joints_world, equal_nan=True)
+        with pytest.raises(PluginError, match="foot_band_m"):
+            Pipeline(initializer="ray-ground", initializer_config={"foot": "pose-band", "foot_band_m": -1})

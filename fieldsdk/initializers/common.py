@@ -46,7 +46,8 @@ CHUNK_PLAYER_FRAMES = 1 << 14
 CHUNK_PLAYER_FRAMES_BOX = 1 << 12
 
 
-def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: np.ndarray, t: np.ndarray,
+                              band: float = 0.0) -> np.ndarray:
     """``joint_valid`` with every foot joint cleared but the one the relative 3D pose puts lowest above the pitch.
 
     Each valid foot's offset from the root (camera axes) is turned into pitch axes by the frame's
@@ -55,11 +56,15 @@ def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: n
     unchanged. The foot chosen so no longer depends on the 2D keypoints' noise: the maximum of
     noisy image ``v`` (the paper's rule) sits below the true lowest point, by more the noisier
     the detector, which puts the pitch hit nearer the camera (``benchmarks/foot_selection.py``).
+    With ``band > 0`` every valid foot the pose puts within ``band`` metres of its lowest stays
+    flagged (the image rule then takes the lowest of those): fewer noisy candidates than all
+    eight, and a choice that does not flip with a few centimetres of 3D noise.
 
     Args:
         joint_valid: ``(F, N, 25)`` bool.
         pose_3d: ``(F, N, 25, 3)`` root-relative, camera axes.
         R, t: ``(F, 3, 3)``, ``(F, 3)`` each frame's world-to-camera rotation and translation.
+        band: metres above the lowest foot within which feet stay flagged (0: only the lowest).
 
     Returns:
         ``(F, N, 25)`` bool, a new array.
@@ -70,10 +75,12 @@ def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: n
     with np.errstate(invalid="ignore"):
         height = np.einsum("fi,fnki->fnk", column, pose_3d[:, :, feet]) * up[:, None, None]
     height = np.where(joint_valid[:, :, feet] & np.isfinite(height), height, np.inf)
-    pick = np.argmin(height, axis=-1)
     out = np.array(joint_valid, dtype=bool, copy=True)
-    keep = np.zeros(height.shape, dtype=bool)
-    np.put_along_axis(keep, pick[..., None], True, axis=-1)
+    if band > 0:
+        keep = height <= height.min(axis=-1, keepdims=True) + band          # inf rows: nothing kept
+    else:
+        keep = np.zeros(height.shape, dtype=bool)
+        np.put_along_axis(keep, np.argmin(height, axis=-1)[..., None], True, axis=-1)
     out[:, :, feet] &= keep
     return out
 

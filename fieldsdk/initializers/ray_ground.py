@@ -33,9 +33,13 @@ __all__ = ["CHUNK_PLAYER_FRAMES", "FOOT_RULES", "lowest_foot_joint", "ray_ground
 
 #: how :func:`ray_ground_sequence` chooses the foot the ray goes through: ``image``, the valid
 #: keypoint lowest in the image (the paper's), or ``pose``, the valid foot the relative 3D pose
-#: puts lowest above the pitch
-FootRule = Literal["image", "pose"]
+#: puts lowest above the pitch, or ``pose-band``, the lowest in the image among the valid feet the
+#: pose puts within :data:`FOOT_BAND_M` of its lowest
+FootRule = Literal["image", "pose", "pose-band"]
 FOOT_RULES: tuple[str, ...] = get_args(FootRule)
+#: ``pose-band``'s band (m): chosen on the validation roots (``D/val``, ``D/val2``, ``D/seed0/val``;
+#: docs/accuracy.md) among 0 (the pose rule), 0.03, 0.06 and 0.1, on the root error with the rts smoother
+FOOT_BAND_M = 0.03
 
 
 def ray_ground(
@@ -214,7 +218,8 @@ def _ray_ground_into(kp: np.ndarray, jv: np.ndarray, pose: np.ndarray, present: 
 
 
 def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = CHUNK_PLAYER_FRAMES,
-                        progress: ProgressCallback | None = None, foot: FootRule = "image") -> RootEstimate:
+                        progress: ProgressCallback | None = None, foot: FootRule = "image",
+                        foot_band_m: float = FOOT_BAND_M) -> RootEstimate:
     """:func:`ray_ground` on a :class:`~fieldsdk.core.data.Sequence`, ``chunk`` player-frames at a time.
 
     The same results, computed in numpy on flat arrays (no gradients; ``dtype`` the float
@@ -222,7 +227,8 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
     ``foot``: ``image`` (the paper's: the valid foot keypoint lowest in the image) or ``pose``
     (the valid foot the relative 3D pose puts lowest above the pitch,
     :func:`~fieldsdk.initializers.common.feet_valid_lowest_by_pose`; the ray goes through its 2D
-    keypoint, the rest is the same).
+    keypoint, the rest is the same) or ``pose-band`` (the lowest in the image among the valid feet
+    the pose puts within ``foot_band_m`` of its lowest).
     """
     if foot not in FOOT_RULES:
         raise ValueError(f"foot must be one of {', '.join(FOOT_RULES)}, not {foot!r}")
@@ -238,8 +244,9 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
         b = o.boxes[f].reshape(M, 4)
         present = np.isfinite(b[:, 0] + b[:, 1] + b[:, 2] + b[:, 3])       # Observations.present
         jv = o.joint_valid[f]
-        if foot == "pose":
-            jv = feet_valid_lowest_by_pose(jv, o.pose_3d[f], seq.cameras.R[f], seq.cameras.t[f])
+        if foot != "image":
+            jv = feet_valid_lowest_by_pose(jv, o.pose_3d[f], seq.cameras.R[f], seq.cameras.t[f],
+                                           band=foot_band_m if foot == "pose-band" else 0.0)
         with np.errstate(all="ignore"):
             _ray_ground_into(o.keypoints_2d[f].reshape(M, 2 * NUM_JOINTS), jv.reshape(M, NUM_JOINTS),
                              o.pose_3d[f].reshape(M, 3 * NUM_JOINTS), present, np.repeat(cams[:, f], N, axis=1),

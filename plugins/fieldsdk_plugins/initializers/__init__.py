@@ -11,10 +11,12 @@ from fieldsdk import Initializer, RootEstimate, Sequence, StageConfig, hookimpl
 
 
 class RayGroundConfig(StageConfig):
-    foot: Literal["image", "pose"] = Field("image", description=(
+    foot: Literal["image", "pose", "pose-band"] = Field("image", description=(
         "the foot the ray goes through: image = the valid keypoint lowest in the image (the paper's); "
         "pose = the valid foot the relative 3D pose puts lowest above the pitch (no maximum over noisy "
-        "keypoints, so less bias from the 2D detector's noise; the shipped refiners were trained on image)"))
+        "keypoints, so less bias from the 2D detector's noise); pose-band = the lowest in the image among "
+        "the feet the pose puts within foot_band_m of its lowest. The shipped refiners were trained on image"))
+    foot_band_m: float = Field(0.03, gt=0, le=1.0, description="pose-band: metres above the pose's lowest foot")
 
 
 class RayGround(Initializer):
@@ -28,7 +30,8 @@ class RayGround(Initializer):
     def initialize(self, sequence: Sequence) -> RootEstimate:
         from fieldsdk.initializers import ray_ground_sequence   # torch: imported when first used
 
-        return ray_ground_sequence(sequence, progress=self.report_progress, foot=self.config.foot)
+        c = self.config
+        return ray_ground_sequence(sequence, progress=self.report_progress, foot=c.foot, foot_band_m=c.foot_band_m)
 
 
 class BoxHeightConfig(StageConfig):

@@ -278,7 +278,7 @@ def test_plugins_shows_typed_configs(runner):
     res = runner.invoke(cli, ["plugins", "--config", "--kind", "initializer"])
     ok(res)
     assert "    min_joints: int = 6  fewest valid keypoints" in res.stdout
-    assert "ray-ground" in res.stdout and "    foot: Literal['image', 'pose'] = 'image'  the foot the ray" in res.stdout
+    assert "ray-ground" in res.stdout and "    foot: Literal['image', 'pose', 'pose-band'] = 'image'  the foot the ray" in res.stdout
     assert "(no config)" in runner.invoke(cli, ["plugins", "--config", "--kind", "smoother"]).stdout
     rows = {r["name"]: r for r in json.loads(runner.invoke(cli, ["plugins", "--json"]).stdout)}
     schema = rows["box-height"]["config_schema"]

@@ -42,7 +42,7 @@ def test_npz_arrays_dtypes_and_metadata(tmp_path, results):
     meta = z["metadata"]
     assert meta["format"] == "fieldsdk.result" and meta["sequence"] == "a"
     assert meta["initializer"] == {"name": "ray-ground", "package": "fieldsdk", "version": meta["fieldsdk_version"],
-                                   "config": {"foot": "image"}}
+                                   "config": {"foot": "image", "foot_band_m": 0.03}}
     assert meta["refiner"]["name"] == "none" and meta["refiner"]["package"] == "fieldsdk"
     assert meta["summary"]["valid"] == 14 and meta["summary"]["metrics"]["root_error_cm"] < 1e-3
     assert meta["invalid_reason_codes"]["1"] == "ABSENT"

@@ -9,12 +9,11 @@ root comes out too near — a bias that depends on the 2D detector's noise, whic
 residual then learns to undo for the detector it was trained on. The other rule here picks
 the foot joint from the relative 3D pose instead: its offsets from the root turned into
 pitch axes by the camera's rotation (``R^T``), the lowest of the valid feet; the ray then goes
-through that joint's 2D keypoint (no maximum over noisy values). Every other step is the
-same (:func:`fieldsdk.initializers.ray_ground.ray_ground_sequence` on the observations with
-the other feet flagged invalid). ``--rule pose-band`` compares the rule between the two
-instead: the lowest in the image among the feet the pose puts within 3 cm of its lowest
-(``ray-ground -I foot=pose-band``). Geometry only, no refiner: the shipped refiners were
-trained on the first rule's roots. Simulator data unless the clips are your own.
+through that joint's 2D keypoint (no maximum over noisy values; ``ray-ground -I foot=pose``,
+every other step the same). ``--rule pose-band`` compares the rule between the two instead:
+the lowest in the image among the feet the pose puts within 3 cm of its lowest (``ray-ground
+-I foot=pose-band``). Geometry only, no refiner: the shipped refiners were trained on the
+first rule's roots. Simulator data unless the clips are your own.
 """
 
 from __future__ import annotations
@@ -22,20 +21,7 @@ from __future__ import annotations
 import argparse
 
 from fieldsdk import Pipeline
-from fieldsdk.core.data import Observations, Sequence
 from fieldsdk.evaluation.evaluator import difference, evaluate_pipeline, load_sequences, summarize
-from fieldsdk.initializers.common import feet_valid_lowest_by_pose
-from fieldsdk.initializers.ray_ground import FOOT_BAND_M
-
-
-def with_foot_rule(seq: Sequence, rule: str) -> Sequence:
-    """``seq`` with the feet flagged as ``ray-ground -I foot=RULE`` would see them."""
-    o, c = seq.observations, seq.cameras
-    band = FOOT_BAND_M if rule == "pose-band" else 0.0
-    valid = feet_valid_lowest_by_pose(o.joint_valid, o.pose_3d, c.R, c.t, band=band)
-    obs = Observations.model_construct(boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=o.pose_3d,
-                                       joint_valid=valid, invalid=o.invalid)
-    return seq.model_copy(update={"observations": obs})
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -46,6 +32,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--boot", type=int, default=500, help="bootstrap resamples")
     args = ap.parse_args(argv)
     pipe = Pipeline(initializer="ray-ground", refiner="none", smoother=args.smoother)
+    other = Pipeline(initializer="ray-ground", initializer_config={"foot": args.rule}, refiner="none",
+                     smoother=args.smoother)
     print(f"ray-ground, smoother {args.smoother}; cm [95 % interval, sequence bootstrap; differences paired]\n")
     print(f"| set | root error, image rule (the paper's) | {args.rule} rule | {args.rule} − image "
           f"| depth bias, image | depth bias, {args.rule} |")
@@ -53,7 +41,7 @@ def main(argv: list[str] | None = None) -> None:
     for path in args.sets:
         seqs = load_sequences(path)
         a = evaluate_pipeline(seqs, pipe, label="image")
-        b = evaluate_pipeline([with_foot_rule(s, args.rule) for s in seqs], pipe, label=args.rule)
+        b = evaluate_pipeline(seqs, other, label=args.rule)
         sa, sb = summarize(a, n_boot=args.boot), summarize(b, n_boot=args.boot)
         d = difference(a, b, n_boot=args.boot)
         cell = lambda s, k: s["metrics"][k].format(2, "cm")          # noqa: E731

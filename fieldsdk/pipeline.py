@@ -6,7 +6,6 @@ pose source -> (calibration source) -> initializer -> refiner -> smoother -> wor
 from __future__ import annotations
 
 import json
-
 import warnings
 from contextlib import contextmanager
 from pathlib import Path

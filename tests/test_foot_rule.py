@@ -100,6 +100,16 @@ class TestRayGroundFoot:
             bias[rule] = float(np.mean(np.concatenate(errs)))
         assert bias["image"] < -0.05 and bias["pose"] > bias["image"] + 0.08, bias
 
+    def test_the_plugin_offers_the_rules_and_band_of_the_geometry(self):
+        """The plugin's config is torch-free, so it spells the rules and the band out: the same ones."""
+        from typing import get_args
+
+        from fieldsdk.initializers.ray_ground import FOOT_BAND_M, FOOT_RULES
+        from fieldsdk_plugins.initializers import RayGroundConfig
+
+        assert get_args(RayGroundConfig.model_fields["foot"].annotation) == FOOT_RULES
+        assert RayGroundConfig().foot_band_m == FOOT_BAND_M
+
     def test_bad_rule_is_refused(self, noisy):
         with pytest.raises(ValueError, match="image, pose"):
             ray_ground_sequence(noisy[0], foot="toe")

@@ -11,6 +11,8 @@ from fieldsdk import Initializer, RootEstimate, Sequence, StageConfig, hookimpl
 
 
 class RayGroundConfig(StageConfig):
+    # spelled out, not imported: fieldsdk.initializers.ray_ground (FOOT_RULES, FOOT_BAND_M) imports
+    # torch, which start-up must not (tests/test_foot_rule.py checks they agree)
     foot: Literal["image", "pose", "pose-band"] = Field("image", description=(
         "the foot the ray goes through: image = the valid keypoint lowest in the image (the paper's); "
         "pose = the valid foot the relative 3D pose puts lowest above the pitch (no maximum over noisy "

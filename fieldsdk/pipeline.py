@@ -235,10 +235,10 @@ class Pipeline(_StageFields):
             return
         trained_config = getattr(self.refiner_stage, "trained_initializer_config", {}) or {}
         try:
-            expected = type(config)(**trained_config).model_dump()
+            expected = type(config)(**trained_config).effective()
         except ValueError:                     # a config this version cannot read: say so below
             expected = None
-        now = config.model_dump()
+        now = config.effective()
         if expected != now:
             differ = sorted(k for k in now if expected is None or expected.get(k) != now[k])
             settings = ", ".join(f"{k}={now[k]}" for k in differ)

@@ -28,6 +28,12 @@ class StageConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
+    def effective(self) -> dict[str, Any]:
+        """The settings that change what the stage computes (all of them unless a config says
+        otherwise, e.g. a parameter only one mode reads); a refiner trained after a stage with
+        other effective settings warns (:class:`~fieldsdk.InitializerMismatchWarning`)."""
+        return self.model_dump()
+
 
 class Stage:
     kind: ClassVar[str] = ""

@@ -126,6 +126,15 @@ class TestTrainedInitializerSettings:
         with pytest.warns(InitializerMismatchWarning, match="foot=pose"):
             Pipeline(initializer="ray-ground", initializer_config={"foot": "pose"}, refiner="tcn").process(seq)
 
+    def test_a_band_the_rule_does_not_read_does_not_warn(self, noisy):
+        seq = noisy[0].slice(slice(0, 60))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", InitializerMismatchWarning)
+            Pipeline(initializer="ray-ground", initializer_config={"foot_band_m": 0.1}, refiner="tcn").process(seq)
+        with pytest.warns(InitializerMismatchWarning, match="foot=pose-band, foot_band_m=0.1"):
+            Pipeline(initializer="ray-ground", initializer_config={"foot": "pose-band", "foot_band_m": 0.1},
+                     refiner="tcn").process(seq)
+
 
 class TestPoseBand:
     def test_band_keeps_the_feet_near_the_lowest_and_the_image_picks_among_them(self, noisy):

@@ -20,6 +20,13 @@ class RayGroundConfig(StageConfig):
         "the feet the pose puts within foot_band_m of its lowest. The shipped refiners were trained on image"))
     foot_band_m: float = Field(0.03, gt=0, le=1.0, description="pose-band: metres above the pose's lowest foot")
 
+    def effective(self) -> dict:
+        """``foot_band_m`` counts only with ``foot = pose-band``."""
+        out = self.model_dump()
+        if self.foot != "pose-band":
+            out.pop("foot_band_m")
+        return out
+
 
 class RayGround(Initializer):
     """Lowest foot keypoint -> undistorted ray -> pitch plane z = 0 -> minus the joint's offset."""

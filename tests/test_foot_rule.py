@@ -9,7 +9,7 @@ import pytest
 
 from fieldsdk import InitializerMismatchWarning, Pipeline, PluginError
 from fieldsdk.core.joints import FOOT_JOINTS, root_of
-from fieldsdk.initializers.common import feet_valid_lowest_by_pose
+from fieldsdk.initializers.common import feet_valid_lowest_by_pose, with_observation_codes
 from fieldsdk.initializers.ray_ground import ray_ground_sequence
 from fieldsdk.synth import SynthConfig, generate_sequence
 from fieldsdk.synth.config import NoiseConfig
@@ -161,3 +161,54 @@ class TestPoseBand:
         assert not np.allclose(a.joints_world, b.joints_world, equal_nan=True)
         with pytest.raises(PluginError, match="foot_band_m"):
             Pipeline(initializer="ray-ground", initializer_config={"foot": "pose-band", "foot_band_m": -1})
+
+
+class TestTorchForm:
+    """The batched torch ``ray_ground`` takes the same foot rules as the numpy initializer."""
+
+    @staticmethod
+    def _torch(seq, **kw):
+        import torch
+
+        from fieldsdk.initializers.ray_ground import ray_ground
+
+        o, c = seq.observations, seq.cameras
+        args = (torch.as_tensor(a) for a in (o.keypoints_2d, o.joint_valid, o.pose_3d, c.K, c.R, c.t, c.dist,
+                                             o.present))
+        return ray_ground(*args, **kw)
+
+    @pytest.mark.parametrize("rule", ["pose", "pose-band"])
+    def test_equals_the_numpy_form(self, noisy, rule):
+        seq = noisy[0]
+        root, ground, joint, code = self._torch(seq, foot=rule, foot_band_m=0.03)
+        est = ray_ground_sequence(seq, chunk=997, foot=rule, foot_band_m=0.03)
+        # the sequence form puts the observation's own codes (a player without a 3D pose) first
+        np.testing.assert_array_equal(est.code, with_observation_codes(seq, code.numpy()))
+        ok = est.code == 0
+        np.testing.assert_array_equal(est.extras["foot_joint"][ok], joint.numpy()[ok])
+        np.testing.assert_allclose(est.root_cam, root.numpy(), rtol=1e-12, atol=1e-12, equal_nan=True)
+        image = self._torch(seq)[2].numpy()
+        assert (image[ok] != joint.numpy()[ok]).any()                 # the rules do choose differently
+
+    def test_bad_rule_is_refused(self, noisy):
+        with pytest.raises(ValueError, match="image, pose"):
+            self._torch(noisy[0].slice(slice(0, 5)), foot="toe")
+
+    def test_gradcheck_through_the_chosen_keypoint_and_offset(self, noisy):
+        import torch
+        from torch.autograd import gradcheck
+
+        from fieldsdk.initializers.ray_ground import ray_ground
+
+        seq = noisy[1].slice(slice(0, 3))
+        o, c = seq.observations, seq.cameras
+        kp, pose = (torch.tensor(np.nan_to_num(a), dtype=torch.float64, requires_grad=True)
+                    for a in (o.keypoints_2d, o.pose_3d))
+        rest = [torch.as_tensor(a) for a in (c.K, c.R, c.t, c.dist, o.present)]
+        jv = torch.as_tensor(o.joint_valid)
+
+        def f(k, p):
+            root = ray_ground(k, jv, p, *rest[:4], rest[4], foot="pose")[0]
+            return torch.nan_to_num(root)
+
+        assert gradcheck(f, (kp, pose), eps=1e-6, atol=1e-5)

@@ -45,7 +45,7 @@ FOOT_BAND_M = 0.03
 def ray_ground(
     keypoints_2d: torch.Tensor, joint_valid: torch.Tensor, pose_3d: torch.Tensor,
     K: torch.Tensor, R: torch.Tensor, t: torch.Tensor, dist: torch.Tensor,
-    present: torch.Tensor | None = None,
+    present: torch.Tensor | None = None, foot: FootRule = "image", foot_band_m: float = FOOT_BAND_M,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The paper's ray–ground root initialisation, batched.
 
@@ -53,6 +53,10 @@ def ray_ground(
     heels and toes flagged in ``joint_valid`` with finite 2D) is undistorted, its ray meets
     the pitch plane z = 0 at ``q_cam`` (camera axes), and ``root_cam = q_cam - pose_3d[j]``.
     (:class:`~fieldsdk.core.data.Observations` flags only joints with finite 2D and 3D.)
+    ``foot = "pose"`` / ``"pose-band"`` first keeps only the feet the relative pose puts lowest
+    (:func:`~fieldsdk.initializers.common.feet_valid_lowest_by_pose`, within ``foot_band_m``
+    for the band), as :func:`ray_ground_sequence` does; the choice is discrete (no gradient),
+    the gradients flow through the chosen keypoint and offset as with the paper's rule.
 
     Args:
         keypoints_2d: ``(T, N, 25, 2)``; joint_valid ``(T, N, 25)``; pose_3d ``(T, N, 25, 3)``
@@ -69,10 +73,17 @@ def ray_ground(
         ``UNDISTORT_FAILED``; ``RAY_PARALLEL``; ``BEHIND_CAMERA``). Invalid player-frames
         are NaN.
     """
-    foot = FOOT.to(keypoints_2d.device)
+    if foot not in FOOT_RULES:
+        raise ValueError(f"foot must be one of {', '.join(FOOT_RULES)}, not {foot!r}")
+    if foot != "image":
+        keep = feet_valid_lowest_by_pose(*(np.asarray(a.detach().cpu()) for a in (joint_valid.to(torch.bool),
+                                                                                pose_3d, R, t)),
+                                         band=foot_band_m if foot == "pose-band" else 0.0)
+        joint_valid = torch.as_tensor(keep, device=joint_valid.device)
+    feet = FOOT.to(keypoints_2d.device)
     uv_feet, valid_feet = take_feet(keypoints_2d, -2), take_feet(joint_valid, -1)
-    best, found = lowest_of(uv_feet, valid_feet, torch.arange(len(FOOT_JOINTS), device=foot.device))
-    joint = foot[best]
+    best, found = lowest_of(uv_feet, valid_feet, torch.arange(len(FOOT_JOINTS), device=feet.device))
+    joint = feet[best]
     flagged = valid_feet.any(-1)
     uv = torch.gather(uv_feet, -2, best[..., None, None].expand(*best.shape, 1, 2))[..., 0, :]
     uv = torch.where(found[..., None], uv, 0.0)

@@ -63,6 +63,7 @@ class Pipeline(_StageFields):
                          "invalid (BAD_BOX, BAD_KEYPOINTS, BAD_POSE_3D) with a warning")
 
     _stages: dict[str, Any] = PrivateAttr(default_factory=dict)
+    _followed: bool = PrivateAttr(False)
 
     @model_validator(mode="after")
     def _build(self) -> "Pipeline":
@@ -79,7 +80,28 @@ class Pipeline(_StageFields):
     # -- stages --------------------------------------------------------------------------
     @property
     def initializer_stage(self) -> Initializer:
+        """The initializer; settings ``initializer_config`` leaves unset take the values the refiner was
+        trained with (its weights' ``initializer_config``), so a refiner trained after ``-I foot=pose``
+        runs after it by default; settings given here win (and warn if they differ)."""
+        self._follow_trained_initializer()
         return self._stages["initializer"]
+
+    def _follow_trained_initializer(self) -> None:
+        if self._followed:
+            return
+        self._followed = True
+        trained = getattr(self._stages.get("refiner"), "trained_initializer", None)     # loads the weights
+        if trained is None or trained != self.initializer:
+            return
+        recorded = getattr(self._stages["refiner"], "trained_initializer_config", {}) or {}
+        unset = {k: v for k, v in recorded.items() if k not in self.initializer_config}
+        if not unset:
+            return
+        try:
+            stage = get_registry().create("initializer", self.initializer, {**unset, **self.initializer_config})
+        except PluginError:       # settings this version cannot read: the mismatch check says so
+            return
+        self._stages["initializer"] = stage
 
     @property
     def refiner_stage(self) -> Refiner:
@@ -251,6 +273,7 @@ class Pipeline(_StageFields):
     def describe(self) -> dict[str, Any]:
         """The metadata a result carries about the run: version, and each stage with its package."""
         reg = get_registry()
+        self._follow_trained_initializer()
         out: dict[str, Any] = {"fieldsdk_version": __version__}
         for k in STAGE_KINDS:
             stage = self._stages.get(k.kind)

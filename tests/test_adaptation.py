@@ -334,3 +334,14 @@ def test_adapts_on_the_boxes_inference_will_see_and_records_them(tmp_path):
     c = prepare_clips(given, [clip], init, cfg).arrays["x"]
     np.testing.assert_array_equal(a.numpy(), b.numpy())
     assert not np.array_equal(a.numpy(), c.numpy())
+
+
+def test_adapts_after_the_initializer_settings_the_source_was_trained_with(tmp_path):
+    src = load_model(_tiny(tmp_path))
+    src.spec = src.spec.model_copy(update={"initializer_config": {"foot": "pose"}})
+    seqs = [noisy_toy(s, frames=50, players=2, name=f"c{s}") for s in (0, 1)]
+    cfg = AdaptConfig(**{**FAST, "steps": 2, "eval_every": 2})
+    _, followed = adapt(src, seqs, cfg, progress=False, log=lambda m: None)
+    assert followed["initializer_config"]["foot"] == "pose"
+    _, given = adapt(src, seqs, cfg, initializer_config={"foot": "image"}, progress=False, log=lambda m: None)
+    assert given["initializer_config"]["foot"] == "image"

@@ -212,3 +212,38 @@ class TestTorchForm:
             return torch.nan_to_num(root)
 
         assert gradcheck(f, (kp, pose), eps=1e-6, atol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def pose_weights(tmp_path_factory):
+    """The shipped TCN's weights, their spec saying they were trained after ``foot=pose``."""
+    from fieldsdk.refiners.weights import default_weights_path, load_model, save_model
+
+    model = load_model(default_weights_path("tcn"), arch="tcn")
+    model.spec = model.spec.model_copy(update={"initializer_config": {"foot": "pose"}})
+    return save_model(tmp_path_factory.mktemp("w") / "tcn_pose.safetensors", model)
+
+
+class TestInitializerFollowsTheRefiner:
+    """Settings the caller leaves unset take the values the refiner's weights were trained with."""
+
+    def test_unset_settings_follow_and_given_ones_win(self, noisy, pose_weights):
+        seq = noisy[0].slice(slice(0, 60))
+        pipe = Pipeline(initializer="ray-ground", refiner="tcn", refiner_config={"weights": str(pose_weights)})
+        assert pipe.initializer_stage.config.foot == "pose"
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", InitializerMismatchWarning)
+            res = pipe.process(seq)
+        assert res.metadata["initializer"]["config"]["foot"] == "pose"
+        expected = ray_ground_sequence(seq, foot="pose")
+        ok = expected.code == 0
+        np.testing.assert_array_equal(res.root_init_cam[ok], expected.root_cam[ok])
+        given = Pipeline(initializer="ray-ground", initializer_config={"foot": "image"}, refiner="tcn",
+                         refiner_config={"weights": str(pose_weights)})
+        assert given.initializer_stage.config.foot == "image"
+        with pytest.warns(InitializerMismatchWarning, match="foot=image"):
+            given.process(seq)
+
+    def test_shipped_weights_keep_the_paper_rule(self):
+        assert Pipeline(initializer="ray-ground", refiner="tcn").initializer_stage.config.foot == "image"
+        assert Pipeline(initializer="box-height", refiner="tcn").initializer_stage.config.reference == "keypoints"

@@ -161,7 +161,9 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
         torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
     init_name = initializer or model.spec.initializer
-    init_stage = get_registry().create("initializer", init_name, initializer_config or {})
+    # settings left unset follow the ones the source was trained with, as in the Pipeline
+    recorded = dict(model.spec.initializer_config) if init_name == model.spec.initializer else {}
+    init_stage = get_registry().create("initializer", init_name, {**recorded, **(initializer_config or {})})
     source = model
     model = RefinerModel(spec_with_setting(source.spec, cfg.box_convention), copy.deepcopy(source.net),
                          dict(source.metadata))
@@ -257,7 +259,8 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
                "adopted": adopted, "guard": reason,
                "steps_run": steps_run, "history": history, "prepare_s": prep_s, "train_s": train_s,
                "player_frames": int(data.arrays["in_mask"].sum()), "windows": int(len(tracks)),
-               "held_out_windows": int(len(hold_w)), "initializer": init_name}
+               "held_out_windows": int(len(hold_w)), "initializer": init_name,
+               "initializer_config": init_stage.config.model_dump(mode="json")}
     log(f"adapted on {len(seqs)} clips ({summary['player_frames']} player-frames): best step {best_step}, "
         f"criterion {history[0]['criterion']:.5f} -> {best:.5f} ({prep_s:.0f} s preparing, {train_s:.0f} s adapting)")
     log(f"adaptation adopted: {reason}" if adopted else
@@ -273,6 +276,7 @@ def save_adapted(path: str | Path, model: RefinerModel, source_path: str | Path,
         "source": {"path": str(source_path), "sha256": file_digest(source_path)},
         "clips": clip_records(seqs),
         "settings": cfg.model_dump(mode="json"), "initializer": summary["initializer"],
+        "initializer_config": summary.get("initializer_config", {}),
         "best_step": summary["best_step"], "steps_run": summary["steps_run"],
         "adopted": summary["adopted"], "guard": summary["guard"],
         "criterion": {"source": summary["criterion_source"], "adapted": summary["criterion"]},

@@ -187,7 +187,8 @@ def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Seq
     """Supervised fine-tuning of ``model`` (its feature and target statistics kept), best on ``val_seqs``
     (``name``: what the clips are, in the progress bars)."""
     s = model.spec
-    kw = dict(initializer=initializer, features=s.features, mode=s.mode, window=s.window, stride=s.stride,
+    recorded = dict(s.initializer_config) if initializer == s.initializer else {}   # the source's settings
+    kw = dict(initializer=initializer, initializer_config=recorded, features=s.features, mode=s.mode, window=s.window, stride=s.stride,
               feature_stats=s.feature_stats, target_stats=s.target_stats)
     train, _, _ = build_split(train_seqs, name=f"{name} train", progress=progress, **kw)
     val, _, _ = build_split(val_seqs, name=f"{name} val", progress=progress, **kw)

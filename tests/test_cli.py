@@ -362,3 +362,20 @@ def test_pipeline_strict_rejects_a_sequence_built_leniently():
     with pytest.raises(InputError, match="got inf") as info:
         Pipeline(strict=True).run(bad)
     assert (info.value.frame, info.value.player) == (1, 0)
+
+
+def test_refiners_describes_a_weights_file_and_its_recorded_initializer(runner, tmp_path):
+    from fieldsdk.refiners.weights import default_weights_path, load_model, save_model
+
+    model = load_model(default_weights_path("tcn"), arch="tcn")
+    model.spec = model.spec.model_copy(update={"initializer_config": {"foot": "pose-band", "foot_band_m": 0.03}})
+    path = save_model(tmp_path / "band.safetensors", model)
+    res = runner.invoke(cli, ["refiners", "--weights", str(path), "--weights", str(default_weights_path("tcn"))])
+    assert res.exit_code == 0, res.output
+    assert "band.safetensors: tcn, 1,249,475 parameters" in res.output
+    assert "residual on ray-ground (foot=pose-band, foot_band_m=0.03)" in res.output
+    assert "residual on ray-ground (default settings)" in res.output and "weight soup" in res.output
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"not weights")
+    res = runner.invoke(cli, ["refiners", "--weights", str(bad)])
+    assert res.exit_code == 1 and "bad.safetensors" in res.output and "Traceback" not in res.output

@@ -51,11 +51,24 @@ def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...],
 
 
 @click.command()
-def refiners() -> None:
-    """Every learned refiner architecture: parameters, input features, shipped weights."""
+@click.option("--weights", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="describe this weights file (repeatable): network, initializer and its recorded settings, origin")
+def refiners(weights: tuple[Path, ...]) -> None:
+    """Every learned refiner architecture: parameters, input features, shipped weights.
+
+    With --weights, what each given weights file holds and how it was made instead.
+    """
     from fieldsdk.core.errors import WeightsError
     from fieldsdk.refiners.nets import NETS
-    from fieldsdk.refiners.weights import default_weights_path, load_model
+    from fieldsdk.refiners.weights import default_weights_path, describe_weights, load_model
+
+    if weights:
+        for w in weights:
+            try:
+                click.echo("\n".join(describe_weights(w)))
+            except WeightsError as exc:
+                raise click.ClickException(str(exc)) from None
+        return
 
     click.echo(f"{'NAME':12} {'PARAMS':>10} {'INPUTS':>6}  WEIGHTS")
     for arch in NETS:

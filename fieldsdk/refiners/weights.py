@@ -143,3 +143,39 @@ def convert_weights(src: str | Path, dst: str | Path, dtype: str = "float16") ->
     training = dict(model.metadata.get("training", {}))
     training["stored_dtype"] = dtype
     return save_model(dst, model, dtype=dtype, training=training, metrics=model.metadata.get("metrics", {}))
+
+
+def describe_weights(path: str | Path) -> list[str]:
+    """What a weights file holds and how it was made, as lines for a terminal (``fieldsdk refiners --weights``).
+
+    The network, the initializer it refines and the settings recorded for it (the ones a pipeline
+    takes over where its own leave them unset), the windows, the box convention, the validation
+    error recorded at training, and where the weights came from (a fine-tune, a soup, an adaptation).
+    """
+    path = Path(path)
+    model = load_model(path)
+    _, meta = load_tensors(path)
+    s = model.spec
+    settings = ", ".join(f"{k}={v}" for k, v in s.initializer_config.items()) or "default settings"
+    lines = [f"{path}: {s.arch}, {model.num_parameters():,} parameters, {s.features.size} inputs",
+             f"  {s.mode}" + (f" on {s.initializer} ({settings})" if s.mode == "residual" else " (no initializer)"),
+             f"  windows of {s.window} frames, stride {s.stride}; boxes {s.features.box_convention}"]
+    metrics = meta.get("metrics") or {}
+    if metrics.get("val_root_error_cm") is not None:
+        scale = metrics.get("val_init_root_error_cm")
+        lines.append(f"  validation root error {metrics['val_root_error_cm']:.2f} cm"
+                     + (f" (geometry {scale:.2f} cm on the same clips)" if scale is not None else ""))
+    training = meta.get("training") or {}
+    if "soup" in training:
+        parts = ", ".join(f"{p.get('name')} x{w:g}" for w, p in zip(training["soup"]["weights"], training["soup"]["of"]))
+        lines.append(f"  a weight soup of {parts}")
+    init_weights = (training.get("config") or {}).get("init_weights")
+    if init_weights:
+        lines.append(f"  fine-tuned from {init_weights}")
+    adaptation = meta.get("adaptation")
+    if adaptation:
+        source = (adaptation.get("source") or {}).get("path")
+        clips = ", ".join(c.get("name", "?") for c in adaptation.get("clips", []))
+        lines.append(f"  adapted ({adaptation.get('method')}) from {source} on {clips or 'no clips'}; "
+                     f"adopted: {adaptation.get('adopted')}")
+    return lines

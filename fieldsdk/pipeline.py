@@ -267,7 +267,8 @@ class Pipeline(_StageFields):
             warnings.warn(InitializerMismatchWarning(
                 f"refiner '{self.refiner}' was trained on '{trained}' initialisations with "
                 f"{trained_config or 'its default settings'}, but runs after '{self.initializer}' with "
-                f"{settings}; its residual may not fit (train one with `fieldsdk train --set "
+                f"{settings}; its residual may not fit (leave those settings out to run after the trained "
+                f"ones, or train one with `fieldsdk train --set "
                 f"'initializer_config={json.dumps({k: now[k] for k in differ})}'`)"), stacklevel=3)
 
     def describe(self) -> dict[str, Any]:

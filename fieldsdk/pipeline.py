@@ -24,6 +24,7 @@ from fieldsdk.registry import get_registry
 from fieldsdk.result import Result
 from fieldsdk.stages import (
     STAGE_KINDS, Initializer, OpenedInput, PoseSource, ProgressCallback, Refiner, RootEstimate, Smoother, Stage,
+    follow_trained_settings,
 )
 from fieldsdk.core.validity import Invalid, combine
 
@@ -90,15 +91,14 @@ class Pipeline(_StageFields):
         if self._followed:
             return
         self._followed = True
-        trained = getattr(self._stages.get("refiner"), "trained_initializer", None)     # loads the weights
-        if trained is None or trained != self.initializer:
-            return
-        recorded = getattr(self._stages["refiner"], "trained_initializer_config", {}) or {}
-        unset = {k: v for k, v in recorded.items() if k not in self.initializer_config}
-        if not unset:
+        refiner = self._stages.get("refiner")
+        trained = getattr(refiner, "trained_initializer", None)     # loads the weights
+        config = follow_trained_settings(self.initializer, self.initializer_config, trained,
+                                         getattr(refiner, "trained_initializer_config", None) if trained else None)
+        if config == self.initializer_config:
             return
         try:
-            stage = get_registry().create("initializer", self.initializer, {**unset, **self.initializer_config})
+            stage = get_registry().create("initializer", self.initializer, config)
         except PluginError:       # settings this version cannot read: the mismatch check says so
             return
         self._stages["initializer"] = stage

@@ -35,6 +35,16 @@ class StageConfig(BaseModel):
         return self.model_dump()
 
 
+def follow_trained_settings(initializer: str, given: dict[str, Any], trained_initializer: str | None,
+                            recorded: dict[str, Any] | None) -> dict[str, Any]:
+    """The config to build ``initializer`` with before a refiner trained after ``trained_initializer``
+    with ``recorded`` settings: the recorded settings where ``given`` leaves them unset (the same
+    initializer only), the given ones winning."""
+    if trained_initializer != initializer or not recorded:
+        return dict(given)
+    return {**recorded, **given}
+
+
 class Stage:
     kind: ClassVar[str] = ""
     name: ClassVar[str] = ""

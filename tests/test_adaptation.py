@@ -245,6 +245,9 @@ def test_adapted_weights_record_source_clips_and_settings_and_run(tmp_path):
     assert isinstance(meta["adopted"], bool) and meta["guard"]
     assert ("the source weights unchanged" in res.output) is (not meta["adopted"])
     assert read_adaptation(weights) is None
+    assert load_model(out).metadata["adaptation"] == meta and "adaptation" not in load_model(weights).metadata
+    res = CliRunner().invoke(cli, ["refiners", "--weights", str(out)])
+    assert res.exit_code == 0 and f"adapted (label-free) from {weights} on clip0" in res.output, res.output
     # ordinary weights: the run uses them
     npz = tmp_path / "poses.npz"
     res = CliRunner().invoke(cli, ["run", str(video), "--refiner", "tcn", "--refiner-opt", f"weights={out}",

@@ -42,6 +42,14 @@ FOOT_RULES: tuple[str, ...] = get_args(FootRule)
 FOOT_BAND_M = 0.03
 
 
+def _pose_band(foot: str, foot_band_m: float) -> float | None:
+    """The band of :func:`~fieldsdk.initializers.common.feet_valid_lowest_by_pose` for a foot rule
+    (None: the image rule, no pose selection); an unknown rule is a ``ValueError``."""
+    if foot not in FOOT_RULES:
+        raise ValueError(f"foot must be one of {', '.join(FOOT_RULES)}, not {foot!r}")
+    return None if foot == "image" else foot_band_m if foot == "pose-band" else 0.0
+
+
 def ray_ground(
     keypoints_2d: torch.Tensor, joint_valid: torch.Tensor, pose_3d: torch.Tensor,
     K: torch.Tensor, R: torch.Tensor, t: torch.Tensor, dist: torch.Tensor,
@@ -73,12 +81,10 @@ def ray_ground(
         ``UNDISTORT_FAILED``; ``RAY_PARALLEL``; ``BEHIND_CAMERA``). Invalid player-frames
         are NaN.
     """
-    if foot not in FOOT_RULES:
-        raise ValueError(f"foot must be one of {', '.join(FOOT_RULES)}, not {foot!r}")
-    if foot != "image":
+    band = _pose_band(foot, foot_band_m)
+    if band is not None:
         keep = feet_valid_lowest_by_pose(*(np.asarray(a.detach().cpu()) for a in (joint_valid.to(torch.bool),
-                                                                                pose_3d, R, t)),
-                                         band=foot_band_m if foot == "pose-band" else 0.0)
+                                                                                pose_3d, R, t)), band=band)
         joint_valid = torch.as_tensor(keep, device=joint_valid.device)
     feet = FOOT.to(keypoints_2d.device)
     uv_feet, valid_feet = take_feet(keypoints_2d, -2), take_feet(joint_valid, -1)
@@ -241,8 +247,7 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
     keypoint, the rest is the same) or ``pose-band`` (the lowest in the image among the valid feet
     the pose puts within ``foot_band_m`` of its lowest).
     """
-    if foot not in FOOT_RULES:
-        raise ValueError(f"foot must be one of {', '.join(FOOT_RULES)}, not {foot!r}")
+    band = _pose_band(foot, foot_band_m)
     o = seq.observations
     cams = camera_rows(seq.cameras, torch.empty((), dtype=dtype).numpy().dtype)
     T, N = o.shape
@@ -255,9 +260,8 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
         b = o.boxes[f].reshape(M, 4)
         present = np.isfinite(b[:, 0] + b[:, 1] + b[:, 2] + b[:, 3])       # Observations.present
         jv = o.joint_valid[f]
-        if foot != "image":
-            jv = feet_valid_lowest_by_pose(jv, o.pose_3d[f], seq.cameras.R[f], seq.cameras.t[f],
-                                           band=foot_band_m if foot == "pose-band" else 0.0)
+        if band is not None:
+            jv = feet_valid_lowest_by_pose(jv, o.pose_3d[f], seq.cameras.R[f], seq.cameras.t[f], band=band)
         with np.errstate(all="ignore"):
             _ray_ground_into(o.keypoints_2d[f].reshape(M, 2 * NUM_JOINTS), jv.reshape(M, NUM_JOINTS),
                              o.pose_3d[f].reshape(M, 3 * NUM_JOINTS), present, np.repeat(cams[:, f], N, axis=1),

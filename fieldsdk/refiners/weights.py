@@ -124,6 +124,8 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
     model.net.eval()
     model.metadata = {"training": meta.get("training", {}), "metrics": meta.get("metrics", {}),
                       "path": str(path)}
+    if "adaptation" in meta:                   # adapted weights: what they were adapted from and on
+        model.metadata["adaptation"] = meta["adaptation"]
     return model
 
 
@@ -154,7 +156,7 @@ def describe_weights(path: str | Path) -> list[str]:
     """
     path = Path(path)
     model = load_model(path)
-    _, meta = load_tensors(path)
+    meta = model.metadata
     s = model.spec
     settings = ", ".join(f"{k}={v}" for k, v in s.initializer_config.items()) or "default settings"
     lines = [f"{path}: {s.arch}, {model.num_parameters():,} parameters, {s.features.size} inputs",

@@ -42,6 +42,7 @@ from fieldsdk.refiners.box_convention import spec_with_setting
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.weights import FORMAT, default_weights_path, load_model, load_tensors, save_tensors
 from fieldsdk.registry import get_registry
+from fieldsdk.stages import follow_trained_settings
 from fieldsdk.training import adaptation_losses as L
 from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_clip, clip_digest, file_digest,
                                                prepare_clips, sample_segments, segment_clip, segment_name,
@@ -162,8 +163,8 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
     t0 = time.perf_counter()
     init_name = initializer or model.spec.initializer
     # settings left unset follow the ones the source was trained with, as in the Pipeline
-    recorded = dict(model.spec.initializer_config) if init_name == model.spec.initializer else {}
-    init_stage = get_registry().create("initializer", init_name, {**recorded, **(initializer_config or {})})
+    init_stage = get_registry().create("initializer", init_name, follow_trained_settings(
+        init_name, initializer_config or {}, model.spec.initializer, model.spec.initializer_config))
     source = model
     model = RefinerModel(spec_with_setting(source.spec, cfg.box_convention), copy.deepcopy(source.net),
                          dict(source.metadata))

@@ -45,6 +45,7 @@ from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.refiners.box_convention import BoxConventionSetting, spec_with_setting
 from fieldsdk.refiners.model import RefinerModel
+from fieldsdk.stages import follow_trained_settings
 from fieldsdk.synth.cameras import RealCamera, real_rig
 from fieldsdk.synth.config import NoiseConfig, SynthConfig
 from fieldsdk.synth.families import BOX_CONVENTIONS, FAMILIES_2D, FAMILIES_3D
@@ -187,8 +188,9 @@ def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Seq
     """Supervised fine-tuning of ``model`` (its feature and target statistics kept), best on ``val_seqs``
     (``name``: what the clips are, in the progress bars)."""
     s = model.spec
-    recorded = dict(s.initializer_config) if initializer == s.initializer else {}   # the source's settings
-    kw = dict(initializer=initializer, initializer_config=recorded, features=s.features, mode=s.mode, window=s.window, stride=s.stride,
+    kw = dict(initializer=initializer,
+              initializer_config=follow_trained_settings(initializer, {}, s.initializer, s.initializer_config),
+              features=s.features, mode=s.mode, window=s.window, stride=s.stride,
               feature_stats=s.feature_stats, target_stats=s.target_stats)
     train, _, _ = build_split(train_seqs, name=f"{name} train", progress=progress, **kw)
     val, _, _ = build_split(val_seqs, name=f"{name} val", progress=progress, **kw)

@@ -1,6 +1,6 @@
 """How much of geometry's depth bias is the choice of the foot: the lowest noisy 2D keypoint, or the foot the 3D pose puts lowest.
 
-    python benchmarks/foot_selection.py SET [SET ...] [--smoother rts] [--rule pose|pose-band] [--boot 500]
+    python benchmarks/foot_selection.py SET [SET ...] [--smoother rts] [--rule pose|pose-band|skeleton-fit] [--boot 500]
 
 ``ray-ground`` (the paper's rule) casts the ray through the foot keypoint lowest *in the
 image*: the maximum of up to eight noisy ``v``. A maximum of noisy values sits below the
@@ -12,7 +12,9 @@ pitch axes by the camera's rotation (``R^T``), the lowest of the valid feet; the
 through that joint's 2D keypoint (no maximum over noisy values; ``ray-ground -I foot=pose``,
 every other step the same). ``--rule pose-band`` compares the rule between the two instead:
 the lowest in the image among the feet the pose puts within 3 cm of its lowest (``ray-ground
--I foot=pose-band``). Geometry only, no refiner: the shipped refiners were trained on the
+-I foot=pose-band``), and ``--rule skeleton-fit`` the initializer that takes no foot keypoint at
+face value: the whole relative skeleton fitted to every joint's ray, its lowest feet on the pitch
+(``--initializer skeleton-fit``). Geometry only, no refiner: the shipped refiners were trained on the
 first rule's roots. Simulator data unless the clips are your own.
 """
 
@@ -28,12 +30,15 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sets", nargs="+", help="FIFA-layout sets with ground truth")
     ap.add_argument("--smoother", default="none", help="smoother after the geometry (default none)")
-    ap.add_argument("--rule", choices=("pose", "pose-band"), default="pose", help="the rule compared with image")
+    ap.add_argument("--rule", choices=("pose", "pose-band", "skeleton-fit"), default="pose", help="the rule compared with image")
     ap.add_argument("--boot", type=int, default=500, help="bootstrap resamples")
     args = ap.parse_args(argv)
     pipe = Pipeline(initializer="ray-ground", refiner="none", smoother=args.smoother)
-    other = Pipeline(initializer="ray-ground", initializer_config={"foot": args.rule}, refiner="none",
-                     smoother=args.smoother)
+    if args.rule == "skeleton-fit":
+        other = Pipeline(initializer="skeleton-fit", refiner="none", smoother=args.smoother)
+    else:
+        other = Pipeline(initializer="ray-ground", initializer_config={"foot": args.rule}, refiner="none",
+                         smoother=args.smoother)
     print(f"ray-ground, smoother {args.smoother}; cm [95 % interval, sequence bootstrap; differences paired]\n")
     print(f"| set | root error, image rule (the paper's) | {args.rule} rule | {args.rule} − image "
           f"| depth bias, image | depth bias, {args.rule} |")

@@ -67,3 +67,14 @@ def test_generalisation_configs_load():
 def test_init_weights_by_shipped_name():
     m = initial_model(load_config("tcn_finetune"))
     assert m is not None and m.spec.arch == "tcn" and m.spec.features.pitch
+
+
+def test_finetune_onto_another_initializer_records_it(tmp_path, base):
+    """A residual refiner can be fine-tuned onto another initializer's roots; mode and window must agree."""
+    root, path = base
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 1, "init_weights": str(path),
+                              "initializer": "skeleton-fit"})
+    s = train(cfg, root, tmp_path / "ft", progress=False, log=lambda m: None)
+    assert load_model(s["model"]).spec.initializer == "skeleton-fit"
+    with pytest.raises(WeightsError, match="init_weights has window"):
+        initial_model(load_config("tcn", {**TINY, "init_weights": str(path), "window": 21}))

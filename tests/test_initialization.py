@@ -368,7 +368,7 @@ class TestBadObservationValues:
     """A bad value in one player-frame's observation: that player-frame alone is invalid, with its
     own reason, whichever initializer runs; the others keep their exact answers."""
 
-    @pytest.mark.parametrize("initializer", ["ray-ground", "box-height", "contact-aware"])
+    @pytest.mark.parametrize("initializer", ["ray-ground", "box-height", "contact-aware", "skeleton-fit"])
     def test_only_the_bad_player_frames_are_invalid(self, initializer):
         seq = toy_sequence(frames=8, players=4, seed=3)
         o = seq.observations
@@ -389,7 +389,9 @@ class TestBadObservationValues:
             {"BAD_BOX": 1, "BAD_KEYPOINTS": 1, "BAD_POSE_3D": 1}
         assert s["player_frames_present"] == ref.summary()["player_frames_present"]
         keep = expected == 0
-        if initializer != "contact-aware":     # contact-aware's airborne detection looks along tracks
+        if initializer == "skeleton-fit":      # batched linear algebra: the same to rounding
+            np.testing.assert_allclose(res.joints_world[keep], ref.joints_world[keep], rtol=0, atol=1e-9)
+        elif initializer != "contact-aware":   # contact-aware's airborne detection looks along tracks
             np.testing.assert_array_equal(res.joints_world[keep], ref.joints_world[keep])
         assert np.isnan(res.joints_world[~keep]).all()
         # the default pipeline (with its smoother) keeps the reasons too
@@ -411,7 +413,7 @@ def test_a_player_in_view_without_a_relative_pose_is_no_pose_3d_not_no_foot():
         warnings.simplefilter("error")                   # missing data is not warned about
         obs = Observations(boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=pose)
     s = seq.model_copy(update={"observations": obs})
-    for init in ("ray-ground", "box-height", "contact-aware"):
+    for init in ("ray-ground", "box-height", "contact-aware", "skeleton-fit"):
         res = Pipeline(initializer=init, refiner="none", smoother="none").run(s)
         assert res.invalid_reason[2, 1] == Invalid.NO_POSE_3D, init
         assert res.summary()["player_frames_present"] == 15 and res.counts()["NO_POSE_3D"] == 1

@@ -145,7 +145,10 @@ def _resumable(cfg: dict | None) -> dict | None:
 
 # -- training ----------------------------------------------------------------------------------
 def initial_model(cfg: TrainConfig) -> RefinerModel | None:
-    """The model ``cfg.init_weights`` names (fine-tuning), checked against ``cfg``; None without one."""
+    """The model ``cfg.init_weights`` names (fine-tuning), checked against ``cfg``; None without one.
+
+    Mode and window must agree; the initializer may differ (a residual refiner fine-tuned onto
+    another initializer's roots; the new weights record ``cfg``'s initializer)."""
     if cfg.init_weights is None:
         return None
     path = Path(cfg.init_weights)
@@ -153,8 +156,7 @@ def initial_model(cfg: TrainConfig) -> RefinerModel | None:
         path = WEIGHTS_DIR / f"{path}.safetensors"          # a shipped file by name, e.g. tcn
     m = load_model(path, arch=cfg.arch)
     s = m.spec
-    for name, mine, theirs in (("mode", cfg.mode, s.mode), ("initializer", cfg.initializer, s.initializer),
-                               ("window", cfg.window, s.window)):
+    for name, mine, theirs in (("mode", cfg.mode, s.mode), ("window", cfg.window, s.window)):
         if mine != theirs:
             raise WeightsError(f"{cfg.init_weights}: init_weights has {name} {theirs!r}, the config {mine!r}")
     try:    # fewer feature groups than the weights were trained on: cut the input layer to them

@@ -1,5 +1,6 @@
 """Built-in geometric initializers: ``ray-ground`` (the paper's), ``box-height`` and
-``contact-aware`` (ray-ground that detects airborne players and lifts them off the pitch)."""
+``contact-aware`` (ray-ground that detects airborne players and lifts them off the pitch) and
+``skeleton-fit`` (the whole skeleton fitted to its joints' rays, feet on the pitch)."""
 
 from __future__ import annotations
 
@@ -100,8 +101,43 @@ class ContactAware(Initializer):
         return contact_aware(sequence, **self.config.model_dump())
 
 
+class SkeletonFitConfig(StageConfig):
+    foot_band_m: float = Field(0.03, gt=0, le=1.0, description=(
+        "the feet the relative pose puts within this many metres of its lowest touch the pitch (their mean height)"))
+    scale_prior: float = Field(1.0, ge=0, description=(
+        "weight (m^2) of (s - 1)^2, s the fitted scale of the relative pose, beside the summed squared "
+        "ray distances of the joints; 0 leaves the scale free"))
+    robust_scale_m: float = Field(0.15, gt=0, description="Cauchy weights' scale: a joint this far from its "
+                                  "ray counts half")
+    iterations: int = Field(5, ge=1, le=50, description="reweighted solves (the first unweighted)")
+    min_joints: int = Field(4, ge=3, le=25, description="fewest observed joints to fit; fewer: ray-ground's root")
+
+
+class SkeletonFit(Initializer):
+    """Every observed joint's ray, the relative skeleton placed on them with its lowest feet on the pitch.
+
+    A robust least-squares fit of the root and the relative pose's scale (a 5 x 5 system per
+    player-frame): no maximum over noisy foot keypoints, so far less of ray-ground's depth bias
+    from the 2D detector's noise, and ~25 joints' noise averaged. Frames it cannot fit take
+    ray-ground's root (``foot = pose-band``), counted in ``extras['fallback']``
+    (see :mod:`fieldsdk.initializers.skeleton_fit`).
+    """
+
+    name = "skeleton-fit"
+    description = ("The whole relative skeleton fitted to its joints' rays, lowest feet on the pitch "
+                   "(robust least squares, root and pose scale); less depth bias from 2D noise than ray-ground")
+    Config = SkeletonFitConfig
+    context_frames = 0
+
+    def initialize(self, sequence: Sequence) -> RootEstimate:
+        from fieldsdk.initializers import skeleton_fit_sequence
+
+        return skeleton_fit_sequence(sequence, progress=self.report_progress, **self.config.model_dump())
+
+
 @hookimpl
 def register_initializers(register):
     register(RayGround)
     register(BoxHeight)
     register(ContactAware)
+    register(SkeletonFit)

@@ -1,0 +1,181 @@
+"""Ground-constrained skeleton fit: the root from every observed joint, not from one foot.
+
+Ray–ground (the paper's) casts one ray, through the foot keypoint lowest in the image, and
+takes that maximum of up to eight noisy ``v`` at face value: the maximum of noisy values sits
+below the true one, so the root comes out nearer the camera by an amount that follows the 2D
+detector's noise (``benchmarks/foot_selection.py``), and a learned residual then learns to undo
+the bias of the detectors it was trained on. This initializer places the whole relative
+skeleton instead:
+
+* every joint ``j`` observed in 2D and 3D gives a ray ``d_j`` (undistorted, unit, camera axes);
+  the joint sits at ``r + s p_j`` (``r`` the root, ``p_j`` its relative 3D offset, ``s`` a scale
+  of the relative pose, which lifters get wrong by a few percent), and its distance from its ray
+  is ``|(I - d_j d_j^T)(r + s p_j)|`` metres;
+* the ground constraint: the feet the pose puts lowest (within ``foot_band_m`` of its lowest
+  foot; their mean height) touch the pitch, ``n . (r + s p_low) = n . t`` with ``n`` the
+  pitch's vertical in camera axes — a linear equality;
+* minimise the sum of squared ray distances, Cauchy-reweighted (``robust_scale_m``) so that a
+  left/right swap or an outlying keypoint counts little, plus ``scale_prior (s - 1)^2``: a
+  linear least-squares problem with one equality, a 5 x 5 system per player-frame, solved
+  batched (:func:`fit_roots`).
+
+No maximum over noisy values, and the 2D noise of ~25 joints averages; the scale absorbs most
+of a lifter's size error. Where a player-frame has fewer than ``min_joints`` joints, or the fit
+is singular, non-finite, behind the camera or its scale implausible, the root is ray–ground's
+(``foot = pose-band``) and the frame is counted in ``extras['fallback']``; frames ray–ground
+marks invalid stay invalid with its codes.
+
+Shapes: ``T`` frames, ``N`` players, 25 BODY_25 joints; ``M`` flat player-frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from fieldsdk.core import geometry as geo
+from fieldsdk.core.data import Sequence
+from fieldsdk.core.joints import FOOT_JOINTS, NUM_JOINTS
+from fieldsdk.initializers.common import frame_chunks
+from fieldsdk.initializers.ray_ground import FOOT_BAND_M, ray_ground_sequence
+from fieldsdk.stages import ProgressCallback, RootEstimate
+
+__all__ = ["fit_roots", "skeleton_fit_sequence"]
+
+_FEET = np.asarray(FOOT_JOINTS)
+#: scales of the relative pose outside this range mean the fit found no sensible skeleton: fall back
+SCALE_RANGE = (0.5, 2.0)
+#: player-frames per chunk (the fit's temporaries are per joint: x 25)
+CHUNK_PLAYER_FRAMES_FIT = 1 << 12
+
+
+def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.ndarray, plane: np.ndarray,
+              low: np.ndarray, scale_prior: float = 1.0, robust_scale_m: float = 0.15,
+              iterations: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """The ground-constrained skeleton fit of ``M`` player-frames (numpy, float64).
+
+    Args:
+        rays: ``(M, J, 3)`` unit ray directions of the joints' 2D keypoints, camera axes.
+        valid: ``(M, J)`` bool, the joints to fit (rays and offsets finite).
+        pose: ``(M, J, 3)`` relative 3D pose, camera axes, root-centred.
+        normal: ``(M, 3)`` the pitch's vertical in camera axes (``R[:, 2]``).
+        plane: ``(M,)`` ``normal . t``: the pitch is ``normal . X = plane``.
+        low: ``(M,)`` ``normal . p_low``, the lowest feet's offset along ``normal``.
+        scale_prior: weight (m^2) of ``(s - 1)^2`` beside the summed squared ray distances.
+        robust_scale_m: the Cauchy weights' scale (ray distance, metres).
+        iterations: weighted solves (the first unweighted).
+
+    Returns:
+        ``root`` ``(M, 3)`` camera axes and the pose ``scale`` ``(M,)``; NaN where the system
+        is singular or a value not finite.
+    """
+    M = len(rays)
+    d = np.where(valid[..., None], rays, 0.0)
+    p = np.where(valid[..., None], pose, 0.0)
+    dp = np.einsum("mja,mja->mj", d, p)
+    Pp = p - d * dp[..., None]                                   # (I - d d^T) p
+    pPp = np.einsum("mja,mja->mj", p, Pp)
+    a = np.concatenate((normal, low[:, None]), axis=1)           # the constraint's row over (r, s)
+    w = valid.astype(np.float64)
+    eye = np.eye(3)
+    root = np.full((M, 3), np.nan)
+    scale = np.full(M, np.nan)
+    A = np.zeros((M, 5, 5))
+    rhs = np.zeros((M, 5))
+    for _ in range(max(1, iterations)):
+        sw = w.sum(-1)
+        A[:, :3, :3] = sw[:, None, None] * eye - np.einsum("mj,mja,mjb->mab", w, d, d)
+        A[:, :3, 3] = np.einsum("mj,mja->ma", w, Pp)
+        A[:, 3, :3] = A[:, :3, 3]
+        A[:, 3, 3] = (w * pPp).sum(-1) + scale_prior
+        A[:, :4, 4] = a
+        A[:, 4, :4] = a
+        A[:, 4, 4] = 0.0
+        rhs[:, 3] = scale_prior
+        rhs[:, 4] = plane
+        ok = np.isfinite(A).all((1, 2)) & np.isfinite(rhs).all(1)
+        Ai = np.where(ok[:, None, None], A, np.eye(5))
+        try:
+            sol = np.linalg.solve(Ai, np.where(ok[:, None], rhs, 0.0)[..., None])[..., 0]
+        except np.linalg.LinAlgError:                            # a singular row: solve row by row
+            sol = np.full((M, 5), np.nan)
+            for i in np.flatnonzero(ok):
+                try:
+                    sol[i] = np.linalg.solve(Ai[i], rhs[i])
+                except np.linalg.LinAlgError:
+                    ok[i] = False
+        root = np.where(ok[:, None], sol[:, :3], np.nan)
+        scale = np.where(ok, sol[:, 3], np.nan)
+        x = root[:, None, :] + scale[:, None, None] * p          # (M, J, 3) the fitted joints
+        dist = x - d * np.einsum("mja,mja->mj", d, x)[..., None]
+        e = np.sqrt(np.einsum("mja,mja->mj", dist, dist))
+        w = np.where(valid & np.isfinite(e), 1.0 / (1.0 + (e / robust_scale_m) ** 2), 0.0)
+    return root, scale
+
+
+def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale_prior: float = 1.0,
+                          robust_scale_m: float = 0.15, iterations: int = 5, min_joints: int = 4,
+                          chunk: int | None = CHUNK_PLAYER_FRAMES_FIT,
+                          progress: ProgressCallback | None = None) -> RootEstimate:
+    """Roots of a :class:`~fieldsdk.core.data.Sequence` by the ground-constrained skeleton fit.
+
+    Returns the estimate with extras ``ground_cam`` ``(T, N, 3)`` (``root + p_foot``: the chosen
+    lowest foot's position, so that ``root = ground_cam - pose_3d[foot_joint]`` as with
+    ray–ground), ``foot_joint`` ``(T, N)`` (the pose's lowest valid foot), ``scale`` ``(T, N)``
+    (the fitted scale of the relative pose; NaN where not fitted) and ``fallback`` ``(T, N)``
+    bool (valid frames whose root is ray–ground's, ``foot = pose-band``).
+    """
+    rg = ray_ground_sequence(seq, foot="pose-band", foot_band_m=foot_band_m)
+    o, c = seq.observations, seq.cameras
+    T, N = o.shape
+    root = np.array(rg.root_cam, dtype=np.float64, copy=True)
+    scale = np.full((T, N), np.nan)
+    fitted = np.zeros((T, N), dtype=bool)
+    foot_joint = np.array(rg.extras["foot_joint"], copy=True)
+    normal_all = np.asarray(c.R, np.float64)[:, :, 2]                 # (T, 3) pitch z of a camera-axes vector
+    plane_all = np.einsum("ti,ti->t", normal_all, np.asarray(c.t, np.float64))
+    up_all = np.where(-plane_all >= 0, 1.0, -1.0)                     # sign of the camera centre's pitch z
+    K, dist = torch.from_numpy(np.asarray(c.K, np.float64)), torch.from_numpy(np.asarray(c.dist, np.float64))
+    for f in frame_chunks(T, N, chunk):
+        F = f.stop - f.start
+        go = rg.valid[f]
+        if not go.any():
+            continue
+        uv = torch.from_numpy(np.asarray(o.keypoints_2d[f], np.float64).reshape(F, N * NUM_JOINTS, 2))
+        with np.errstate(all="ignore"):
+            rays, ok = geo.pixel_rays(uv, K[f], dist[f])
+            rays = rays.numpy().reshape(F, N, NUM_JOINTS, 3)
+            rays = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+            pose = np.asarray(o.pose_3d[f], np.float64)
+            valid = (o.joint_valid[f] & ok.numpy().reshape(F, N, NUM_JOINTS)
+                     & np.isfinite(rays).all(-1) & np.isfinite(pose).all(-1))
+            n = normal_all[f]
+            along = np.einsum("ti,tnki->tnk", n, np.where(valid[:, :, _FEET, None], pose[:, :, _FEET], 0.0))
+            height = np.where(valid[:, :, _FEET], along * up_all[f, None, None], np.inf)
+            lowest = height.min(-1, keepdims=True)
+            band = valid[:, :, _FEET] & (height <= lowest + foot_band_m)
+            low = (along * band).sum(-1) / np.maximum(band.sum(-1), 1)
+            rows = go & band.any(-1) & (valid.sum(-1) >= min_joints)
+        ti, ni = np.nonzero(rows)
+        if ti.size == 0:
+            continue
+        with np.errstate(all="ignore"):
+            r, s = fit_roots(rays[ti, ni], valid[ti, ni], pose[ti, ni], n[ti], plane_all[f][ti], low[ti, ni],
+                             scale_prior=scale_prior, robust_scale_m=robust_scale_m, iterations=iterations)
+            good = np.isfinite(r).all(-1) & (s >= SCALE_RANGE[0]) & (s <= SCALE_RANGE[1]) & (r[:, 2] > 0)
+        ti, ni, r, s = ti[good], ni[good], r[good], s[good]
+        tt = ti + f.start
+        root[tt, ni] = r
+        scale[tt, ni] = s
+        fitted[tt, ni] = True
+        foot_joint[tt, ni] = _FEET[np.argmin(height[ti, ni], axis=-1)]
+        if progress is not None:
+            progress(f.stop, T)
+    offset = np.take_along_axis(np.asarray(o.pose_3d, np.float64), foot_joint[..., None, None], axis=2)[:, :, 0]
+    ground = np.where(fitted[..., None], root + offset, rg.extras["ground_cam"])
+    root = np.where(rg.valid[..., None], root, np.nan)
+    ground = np.where(rg.valid[..., None], ground, np.nan)
+    extras = {"ground_cam": ground, "foot_joint": foot_joint, "scale": scale, "fallback": rg.valid & ~fitted}
+    if progress is not None:
+        progress(T, T)
+    return RootEstimate(root, rg.code, extras)

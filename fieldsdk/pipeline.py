@@ -83,7 +83,10 @@ class Pipeline(_StageFields):
     def initializer_stage(self) -> Initializer:
         """The initializer; settings ``initializer_config`` leaves unset take the values the refiner was
         trained with (its weights' ``initializer_config``), so a refiner trained after ``-I foot=pose``
-        runs after it by default; settings given here win (and warn if they differ)."""
+        runs after it by default; settings given here win (and warn if they differ). With neither
+        ``initializer`` nor ``initializer_config`` given, the initializer is the one the refiner was
+        trained after (``ray-ground`` for the paper's refiners; ``skeleton-fit`` for weights trained on
+        its roots), where it is installed."""
         self._follow_trained_initializer()
         return self._stages["initializer"]
 
@@ -93,15 +96,21 @@ class Pipeline(_StageFields):
         self._followed = True
         refiner = self._stages.get("refiner")
         trained = getattr(refiner, "trained_initializer", None)     # loads the weights
-        config = follow_trained_settings(self.initializer, self.initializer_config, trained,
+        name = self.initializer
+        if (trained is not None and trained != name and "initializer" not in self.model_fields_set
+                and not self.initializer_config and trained in get_registry().names("initializer")):
+            name = trained        # no initializer chosen: the one the refiner was trained after
+        config = follow_trained_settings(name, self.initializer_config, trained,
                                          getattr(refiner, "trained_initializer_config", None) if trained else None)
-        if config == self.initializer_config:
+        if name == self.initializer and config == self.initializer_config:
             return
         try:
-            stage = get_registry().create("initializer", self.initializer, config)
+            stage = get_registry().create("initializer", name, config)
         except PluginError:       # settings this version cannot read: the mismatch check says so
             return
         self._stages["initializer"] = stage
+        if name != self.initializer:
+            object.__setattr__(self, "initializer", name)
 
     @property
     def refiner_stage(self) -> Refiner:

@@ -247,3 +247,61 @@ class TestInitializerFollowsTheRefiner:
     def test_shipped_weights_keep_the_paper_rule(self):
         assert Pipeline(initializer="ray-ground", refiner="tcn").initializer_stage.config.foot == "image"
         assert Pipeline(initializer="box-height", refiner="tcn").initializer_stage.config.reference == "keypoints"
+
+
+@pytest.fixture(scope="module")
+def fit_weights(tmp_path_factory):
+    """The shipped TCN's weights, their spec saying they were trained after ``skeleton-fit``."""
+    from fieldsdk.refiners.weights import default_weights_path, load_model, save_model
+
+    model = load_model(default_weights_path("tcn"), arch="tcn")
+    model.spec = model.spec.model_copy(update={"initializer": "skeleton-fit",
+                                               "initializer_config": {"iterations": 3}})
+    return save_model(tmp_path_factory.mktemp("w") / "tcn_fit.safetensors", model)
+
+
+class TestInitializerNameFollowsTheRefiner:
+    """With no initializer chosen, the pipeline runs the one the refiner's weights were trained after."""
+
+    def test_unchosen_initializer_follows_the_weights(self, noisy, fit_weights):
+        seq = noisy[0].slice(slice(0, 60))
+        pipe = Pipeline(refiner="tcn", refiner_config={"weights": str(fit_weights)})
+        assert pipe.initializer_stage.name == "skeleton-fit" and pipe.initializer == "skeleton-fit"
+        assert pipe.initializer_stage.config.iterations == 3
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", InitializerMismatchWarning)
+            res = pipe.process(seq)
+        assert res.metadata["initializer"]["name"] == "skeleton-fit"
+
+    def test_a_chosen_initializer_or_settings_win_and_warn(self, noisy, fit_weights):
+        seq = noisy[0].slice(slice(0, 60))
+        chosen = Pipeline(initializer="ray-ground", refiner="tcn", refiner_config={"weights": str(fit_weights)})
+        assert chosen.initializer_stage.name == "ray-ground"
+        with pytest.warns(InitializerMismatchWarning, match="trained on 'skeleton-fit'"):
+            chosen.process(seq)
+        settings = Pipeline(initializer_config={"foot": "pose"}, refiner="tcn",
+                            refiner_config={"weights": str(fit_weights)})
+        assert settings.initializer_stage.name == "ray-ground"          # settings given: for the default
+
+    def test_shipped_and_geometry_pipelines_keep_ray_ground(self):
+        assert Pipeline(refiner="tcn").initializer_stage.name == "ray-ground"
+        assert Pipeline(refiner="none").initializer_stage.name == "ray-ground"
+
+    def test_cli_run_and_evaluate_follow_unless_told(self, tmp_path, fit_weights):
+        from click.testing import CliRunner
+
+        from fieldsdk.cli import cli as main
+        from fieldsdk.io.videojson import write_video_json
+
+        seq = generate_sequence(SynthConfig(frames=60), seed=3, name="clip")
+        clip = tmp_path / "clip.video.json"
+        write_video_json(seq, clip)
+        r = CliRunner().invoke(main, ["run", str(clip), "-r", "tcn", "-R", f"weights={fit_weights}",
+                                      "-o", str(tmp_path / "a.npz"), "-q"])
+        assert r.exit_code == 0, r.output
+        from fieldsdk.io.outputs import read_result_metadata
+        assert read_result_metadata(tmp_path / "a.npz")["initializer"]["name"] == "skeleton-fit"
+        r = CliRunner().invoke(main, ["evaluate", str(clip), "-r", "none", "-r", f"fit=tcn:{fit_weights}",
+                                      "--format", "json", "--n-boot", "20", "-q"])
+        assert r.exit_code == 0, r.output
+        assert "skeleton-fit" in r.output and "ray-ground" in r.output

@@ -18,7 +18,7 @@ from fieldsdk.cli.common import parse_key_values
               help="adapted weights (.safetensors); use with --refiner-opt weights=OUT")
 @click.option("--weights", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="source weights (default: the shipped ones)")
-@click.option("--initializer", default="ray-ground", show_default=True, help="initializer plugin")
+@click.option("--initializer", default=None, help="initializer plugin  [default: the one the weights were trained after]")
 @click.option("--sequence", "sequences", multiple=True, help="adapt on these clips of DATA only (default: all)")
 @click.option("--method", default="label-free", show_default=True, type=click.Choice(["label-free", "simulate"]),
               help="label-free: fine-tune on label-free losses of these clips; simulate: match the simulator's "
@@ -26,7 +26,7 @@ from fieldsdk.cli.common import parse_key_values
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="override a setting of the method, e.g. --set steps=200 (label-free), --set minutes=5 (simulate)")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer: str,
+def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer: str | None,
           sequences: tuple[str, ...], method: str, sets: tuple[str, ...], quiet: bool) -> None:
     """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory).
 

@@ -16,7 +16,8 @@ from fieldsdk.cli.common import parse_key_values
 @click.option("--refiner", "-r", "refiners", multiple=True, metavar="[LABEL=]REFINER[:WEIGHTS][@KEY=VALUE,...]",
               help="run the pipeline with this refiner plugin ('none': geometry only; repeatable); after @, "
                    "this row's own refiner options, e.g. -r tcn -r fast=tcn@windowing=full")
-@click.option("--initializer", "-i", default="ray-ground", show_default=True, help="initializer plugin of --refiner rows")
+@click.option("--initializer", "-i", default=None, help="initializer plugin of --refiner rows  [default: each row's "
+              "refiner's trained one; ray-ground for 'none']")
 @click.option("--initializer-opt", "-I", multiple=True, metavar="KEY=VALUE", help="initializer config")
 @click.option("--refiner-opt", "-R", multiple=True, metavar="KEY=VALUE", help="config of every learned --refiner")
 @click.option("--sequence", "-s", multiple=True, metavar="NAME", help="evaluate only this sequence (repeatable)")

@@ -109,6 +109,10 @@ def stage_options(fn):
         fn = click.option(*opt_names, f"{k.field}_opt", multiple=True, metavar="KEY=VALUE",
                           help=f"{k.kind} config (repeatable)")(fn)
         names = [f"--{flag}"] + ([short_name] if short_name else [])
+        if k.kind == "initializer":      # unset: the refiner's trained initializer (Pipeline.initializer_stage)
+            fn = click.option(*names, k.field, default=None, metavar="TEXT", help=(
+                f"{k.help}  [default: the one the refiner was trained after; {k.default} without a refiner]"))(fn)
+            continue
         fn = click.option(*names, k.field, default=k.default, show_default=k.default is not None,
                           help=k.help)(fn)
     return fn
@@ -120,7 +124,8 @@ def build_pipeline(stage_args: dict, calibration: Path | None, strict: bool = Fa
 
     fields = {}
     for k in STAGE_KINDS:
-        fields[k.field] = stage_args[k.field]
+        if stage_args[k.field] is not None:      # unset: the Pipeline's default (the initializer follows the refiner)
+            fields[k.field] = stage_args[k.field]
         fields[f"{k.field}_config"] = parse_key_values(stage_args[f"{k.field}_opt"],
                                                        f"--{k.field.replace('_', '-')}-opt")
     return Pipeline(calibration_path=calibration, strict=strict, **fields)

@@ -159,6 +159,7 @@ def evaluate_predictions(seqs: list[Sequence], pred: str | Path, label: str | No
 def evaluate_pipeline(seqs: list[Sequence], pipeline: Pipeline, label: str | None = None,
                       progress: bool = False) -> MethodErrors:
     """Run ``pipeline`` on every sequence (:meth:`Pipeline.process`) and collect its errors."""
+    pipeline.initializer_stage                  # the initializer it follows, for the label
     label = label or f"{pipeline.initializer} + {pipeline.refiner}"
     pairs = ((pipeline.process(s), s) for s in seqs)
     return collect(pairs, label, pipeline.describe(), progress)
@@ -232,7 +233,7 @@ TEMPORAL_REFINERS = ("tcn", "transformer")
 
 
 def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), rows: Iterable = (),
-                 initializer: str = "ray-ground", initializer_config: dict | None = None,
+                 initializer: str | None = None, initializer_config: dict | None = None,
                  refiner_config: dict | None = None, sequences: list[str] | None = None,
                  n_boot: int = N_BOOT, progress: bool = False) -> EvaluationReport:
     """Evaluate result files and/or pipeline rows on ``data`` and compare them to the first.
@@ -248,7 +249,8 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
     for p in predictions:
         methods.append(evaluate_predictions(seqs, p, label=str(p), progress=progress))
     for row in rows:
-        pipe = Pipeline(initializer=initializer, initializer_config=initializer_config or {},
+        chosen = {} if initializer is None else {"initializer": initializer}   # unset: the row's trained one
+        pipe = Pipeline(**chosen, initializer_config=initializer_config or {},
                         refiner=row.refiner, refiner_config=row.config(refiner_config))
         methods.append(evaluate_pipeline(seqs, pipe, label=row.label, progress=progress))
         if row.refiner == "mlp" and roles["reference"] is None:

@@ -327,18 +327,20 @@ def load_sequences(data: str | Path, sequences: list[str] | None = None,
 
 
 def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", weights: str | Path | None = None,
-                  initializer: str = "ray-ground", config: AdaptConfig | SimulateConfig | None = None,
+                  initializer: str | None = None, config: AdaptConfig | SimulateConfig | None = None,
                   sequences: list[str] | None = None, progress: bool = True,
                   log: Callable[[str], None] = print) -> dict[str, Any]:
     """Adapt ``refiner`` (its ``weights``, default the shipped ones) to the clips at ``data``; write ``out``.
 
-    ``config``: an :class:`AdaptConfig` (label-free losses, the default) or a
+    ``initializer``: unset, the one the weights were trained after. ``config``: an
+    :class:`AdaptConfig` (label-free losses, the default) or a
     :class:`~fieldsdk.training.simulated_adaptation.SimulateConfig` (adapt by simulating
     clips matched to these ones, :mod:`fieldsdk.training.simulated_adaptation`).
     """
     cfg = config or AdaptConfig()
     src = Path(weights) if weights is not None else default_weights_path(refiner)
     model = load_model(src, arch=refiner)
+    initializer = initializer or model.spec.initializer      # unset: the one the weights were trained after
     if isinstance(cfg, SimulateConfig):
         seqs = load_sequences(data, sequences, AdaptConfig())
         adapted, summary = adapt_by_simulation(model, seqs, cfg, initializer=initializer, progress=progress, log=log)

@@ -12,7 +12,7 @@ from fieldsdk.core.data import Observations, Sequence
 from fieldsdk.core.joints import AIRBORNE_M, FOOT_JOINTS, root_of
 from fieldsdk.core.validity import Invalid
 from fieldsdk.initializers.ray_ground import ray_ground_sequence
-from fieldsdk.initializers.skeleton_fit import fit_roots, skeleton_fit_sequence
+from fieldsdk.initializers.skeleton_fit import fit_roots, skeleton_fit_sequence, track_median
 from fieldsdk.synth import SynthConfig, generate_sequence
 from fieldsdk.synth.config import NoiseConfig
 
@@ -189,3 +189,36 @@ class TestPlugin:
         assert np.isfinite(res.root_world[res.valid]).all() and res.valid.sum() > 1000
         with pytest.raises(Exception, match="iterations"):
             Pipeline(initializer="skeleton-fit", initializer_config={"iterations": 0})
+
+
+class TestTrackScale:
+    def test_track_median_is_a_windowed_nan_median(self):
+        rng = np.random.default_rng(5)
+        v = rng.normal(1.0, 0.1, (60, 3))
+        v[rng.random((60, 3)) < 0.3] = np.nan
+        v[:, 2] = np.nan
+        out = track_median(v, 4)
+        for t in (0, 3, 30, 59):
+            w = v[max(0, t - 4):t + 5, 0]
+            assert out[t, 0] == pytest.approx(np.median(w[np.isfinite(w)]))
+        assert np.isnan(out[:, 2]).all()
+
+    def test_a_lifter_size_error_is_held_along_the_track(self, noisy):
+        """A relative pose 8 % too small: the held scale finds it, frame by frame it is noisier."""
+        seq = noisy[0]
+        o = seq.observations
+        small = seq.model_copy(update={"observations": Observations(
+            boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=o.pose_3d / 1.08)})
+        held = skeleton_fit_sequence(small)
+        free = skeleton_fit_sequence(small, track_scale=False, scale_prior=0.0)
+        ok = held.valid & ~held.extras["fallback"] & ~free.extras["fallback"]
+        assert abs(np.median(held.extras["scale"][ok]) - 1.08) < 0.03
+        def within_track_sd(est):
+            sc = np.where(ok, est.extras["scale"], np.nan)
+            return np.nanmean([np.nanstd(sc[:, n]) for n in range(sc.shape[1]) if np.isfinite(sc[:, n]).sum() > 20])
+
+        assert within_track_sd(held) < 0.5 * within_track_sd(free)
+        truth = root_of(seq.joints_world_gt)
+        e = {k: np.linalg.norm(_world(seq, est.root_cam) - truth, axis=-1)[ok].mean()
+             for k, est in (("held", held), ("free", free))}
+        assert e["held"] < e["free"]

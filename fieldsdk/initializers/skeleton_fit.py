@@ -45,13 +45,17 @@ __all__ = ["fit_roots", "skeleton_fit_sequence"]
 _FEET = np.asarray(FOOT_JOINTS)
 #: scales of the relative pose outside this range mean the fit found no sensible skeleton: fall back
 SCALE_RANGE = (0.5, 2.0)
+#: ``track_scale``: frames either side whose free scales give a frame its held scale (3 s at 50 fps)
+SCALE_HALF_WINDOW = 150
+#: the prior weight (m^2) that holds the scale at the track's median (the data term's is ~1)
+HELD_SCALE_PRIOR = 1e4
 #: player-frames per chunk (the fit's temporaries are per joint: x 25)
 CHUNK_PLAYER_FRAMES_FIT = 1 << 12
 
 
 def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.ndarray, plane: np.ndarray,
               low: np.ndarray, scale_prior: float = 1.0, robust_scale_m: float = 0.15,
-              iterations: int = 5) -> tuple[np.ndarray, np.ndarray]:
+              iterations: int = 5, scale_mean: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """The ground-constrained skeleton fit of ``M`` player-frames (numpy, float64).
 
     Args:
@@ -61,9 +65,10 @@ def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.
         normal: ``(M, 3)`` the pitch's vertical in camera axes (``R[:, 2]``).
         plane: ``(M,)`` ``normal . t``: the pitch is ``normal . X = plane``.
         low: ``(M,)`` ``normal . p_low``, the lowest feet's offset along ``normal``.
-        scale_prior: weight (m^2) of ``(s - 1)^2`` beside the summed squared ray distances.
+        scale_prior: weight (m^2) of ``(s - scale_mean)^2`` beside the summed squared ray distances.
         robust_scale_m: the Cauchy weights' scale (ray distance, metres).
         iterations: weighted solves (the first unweighted).
+        scale_mean: ``(M,)`` or a scalar, the scale the prior pulls toward.
 
     Returns:
         ``root`` ``(M, 3)`` camera axes and the pose ``scale`` ``(M,)``; NaN where the system
@@ -91,7 +96,7 @@ def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.
         A[:, :4, 4] = a
         A[:, 4, :4] = a
         A[:, 4, 4] = 0.0
-        rhs[:, 3] = scale_prior
+        rhs[:, 3] = scale_prior * np.asarray(scale_mean, np.float64)
         rhs[:, 4] = plane
         ok = np.isfinite(A).all((1, 2)) & np.isfinite(rhs).all(1)
         Ai = np.where(ok[:, None, None], A, np.eye(5))
@@ -115,9 +120,16 @@ def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.
 
 def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale_prior: float = 1.0,
                           robust_scale_m: float = 0.15, iterations: int = 5, min_joints: int = 4,
-                          chunk: int | None = CHUNK_PLAYER_FRAMES_FIT,
+                          chunk: int | None = CHUNK_PLAYER_FRAMES_FIT, track_scale: bool = True,
+                          scale_half_window: int = SCALE_HALF_WINDOW,
                           progress: ProgressCallback | None = None) -> RootEstimate:
     """Roots of a :class:`~fieldsdk.core.data.Sequence` by the ground-constrained skeleton fit.
+
+    ``track_scale`` (default): first fit every frame with the scale free, then fit again with the
+    scale held at the median of the track's free scales within ``scale_half_window`` frames either
+    side (:func:`track_median`): a player's size does not change along a track, so the lifter's
+    size error is measured over many frames instead of guessed from one; ``scale_prior`` is then
+    unused. Off: one fit per frame with ``scale_prior``.
 
     Returns the estimate with extras ``ground_cam`` ``(T, N, 3)`` (``root + p_foot``: the chosen
     lowest foot's position, so that ``root = ground_cam - pose_3d[foot_joint]`` as with
@@ -126,12 +138,63 @@ def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale
     bool (valid frames whose root is ray–ground's, ``foot = pose-band``).
     """
     rg = ray_ground_sequence(seq, foot="pose-band", foot_band_m=foot_band_m)
+    kw = dict(foot_band_m=foot_band_m, robust_scale_m=robust_scale_m, iterations=iterations,
+              min_joints=min_joints, chunk=chunk)
+    if track_scale:
+        _, free, fitted, _ = _fit_pass(seq, rg, scale_prior=0.0, scale_mean=1.0, **kw)
+        held = track_median(np.where(fitted, free, np.nan), scale_half_window)
+        root, scale, fitted, foot_joint = _fit_pass(seq, rg, scale_prior=HELD_SCALE_PRIOR,
+                                                    scale_mean=np.where(np.isfinite(held), held, 1.0),
+                                                    progress=progress, **kw)
+    else:
+        root, scale, fitted, foot_joint = _fit_pass(seq, rg, scale_prior=scale_prior, scale_mean=1.0,
+                                                    progress=progress, **kw)
+    o = seq.observations
+    offset = np.take_along_axis(np.asarray(o.pose_3d, np.float64), foot_joint[..., None, None], axis=2)[:, :, 0]
+    ground = np.where(fitted[..., None], root + offset, rg.extras["ground_cam"])
+    root = np.where(rg.valid[..., None], root, np.nan)
+    ground = np.where(rg.valid[..., None], ground, np.nan)
+    extras = {"ground_cam": ground, "foot_joint": foot_joint, "scale": scale, "fallback": rg.valid & ~fitted}
+    if progress is not None:
+        progress(o.shape[0], o.shape[0])
+    return RootEstimate(root, rg.code, extras)
+
+
+def track_median(values: np.ndarray, half_window: int) -> np.ndarray:
+    """Each frame's median of its track's finite ``values`` within ``half_window`` frames either side.
+
+    ``values`` ``(T, N)`` with NaN where a frame has none; the result ``(T, N)``, NaN where the
+    window holds no finite value. Exact over any chunk that carries ``half_window`` frames of
+    context on each side (the initializer declares them, :attr:`context_frames`).
+    """
+    T, N = values.shape
+    out = np.full((T, N), np.nan)
+    w = 2 * half_window + 1
+    for n in range(N):
+        col = values[:, n]
+        if not np.isfinite(col).any():
+            continue
+        padded = np.concatenate((np.full(half_window, np.nan), col, np.full(half_window, np.nan)))
+        windows = np.lib.stride_tricks.sliding_window_view(padded, w)          # (T, w), a view
+        has = np.isfinite(windows).any(-1)
+        if has.any():
+            with np.errstate(all="ignore"):
+                out[has, n] = np.nanmedian(windows[has], axis=-1)
+    return out
+
+
+def _fit_pass(seq: Sequence, rg: RootEstimate, *, foot_band_m: float, scale_prior: float,
+              scale_mean: np.ndarray | float, robust_scale_m: float, iterations: int, min_joints: int,
+              chunk: int | None, progress: ProgressCallback | None = None):
+    """One fit of every player-frame ray-ground ``rg`` finds valid: ``root`` (ray-ground's where not
+    fitted), ``scale``, ``fitted``, ``foot_joint``, all ``(T, N, ...)``."""
     o, c = seq.observations, seq.cameras
     T, N = o.shape
     root = np.array(rg.root_cam, dtype=np.float64, copy=True)
     scale = np.full((T, N), np.nan)
     fitted = np.zeros((T, N), dtype=bool)
     foot_joint = np.array(rg.extras["foot_joint"], copy=True)
+    mean_all = np.broadcast_to(np.asarray(scale_mean, np.float64), (T, N))
     normal_all = np.asarray(c.R, np.float64)[:, :, 2]                 # (T, 3) pitch z of a camera-axes vector
     plane_all = np.einsum("ti,ti->t", normal_all, np.asarray(c.t, np.float64))
     up_all = np.where(-plane_all >= 0, 1.0, -1.0)                     # sign of the camera centre's pitch z
@@ -161,7 +224,8 @@ def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale
             continue
         with np.errstate(all="ignore"):
             r, s = fit_roots(rays[ti, ni], valid[ti, ni], pose[ti, ni], n[ti], plane_all[f][ti], low[ti, ni],
-                             scale_prior=scale_prior, robust_scale_m=robust_scale_m, iterations=iterations)
+                             scale_prior=scale_prior, robust_scale_m=robust_scale_m, iterations=iterations,
+                             scale_mean=mean_all[f][ti, ni])
             good = np.isfinite(r).all(-1) & (s >= SCALE_RANGE[0]) & (s <= SCALE_RANGE[1]) & (r[:, 2] > 0)
         ti, ni, r, s = ti[good], ni[good], r[good], s[good]
         tt = ti + f.start
@@ -171,11 +235,4 @@ def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale
         foot_joint[tt, ni] = _FEET[np.argmin(height[ti, ni], axis=-1)]
         if progress is not None:
             progress(f.stop, T)
-    offset = np.take_along_axis(np.asarray(o.pose_3d, np.float64), foot_joint[..., None, None], axis=2)[:, :, 0]
-    ground = np.where(fitted[..., None], root + offset, rg.extras["ground_cam"])
-    root = np.where(rg.valid[..., None], root, np.nan)
-    ground = np.where(rg.valid[..., None], ground, np.nan)
-    extras = {"ground_cam": ground, "foot_joint": foot_joint, "scale": scale, "fallback": rg.valid & ~fitted}
-    if progress is not None:
-        progress(T, T)
-    return RootEstimate(root, rg.code, extras)
+    return root, scale, fitted, foot_joint

@@ -104,20 +104,30 @@ class ContactAware(Initializer):
 class SkeletonFitConfig(StageConfig):
     foot_band_m: float = Field(0.03, gt=0, le=1.0, description=(
         "the feet the relative pose puts within this many metres of its lowest touch the pitch (their mean height)"))
+    track_scale: bool = Field(True, description=(
+        "fit every frame with the pose's scale free, then again with the scale held at the median of the "
+        "track's free scales within scale_half_window frames either side (a player's size does not change)"))
+    scale_half_window: int = Field(150, ge=1, le=100_000, description="track_scale: frames either side")
     scale_prior: float = Field(1.0, ge=0, description=(
-        "weight (m^2) of (s - 1)^2, s the fitted scale of the relative pose, beside the summed squared "
-        "ray distances of the joints; 0 leaves the scale free"))
+        "without track_scale: weight (m^2) of (s - 1)^2, s the fitted scale of the relative pose, beside "
+        "the summed squared ray distances of the joints; 0 leaves the scale free"))
     robust_scale_m: float = Field(0.15, gt=0, description="Cauchy weights' scale: a joint this far from its "
                                   "ray counts half")
     iterations: int = Field(5, ge=1, le=50, description="reweighted solves (the first unweighted)")
     min_joints: int = Field(4, ge=3, le=25, description="fewest observed joints to fit; fewer: ray-ground's root")
+
+    def effective(self) -> dict:
+        """``scale_half_window`` counts only with ``track_scale``, ``scale_prior`` only without."""
+        out = self.model_dump()
+        out.pop("scale_prior" if self.track_scale else "scale_half_window")
+        return out
 
 
 class SkeletonFit(Initializer):
     """Every observed joint's ray, the relative skeleton placed on them with its lowest feet on the pitch.
 
     A robust least-squares fit of the root and the relative pose's scale (a 5 x 5 system per
-    player-frame): no maximum over noisy foot keypoints, so far less of ray-ground's depth bias
+    player-frame; by default a second fit holds the scale at its median along the track): no maximum over noisy foot keypoints, so far less of ray-ground's depth bias
     from the 2D detector's noise, and ~25 joints' noise averaged. Frames it cannot fit take
     ray-ground's root (``foot = pose-band``), counted in ``extras['fallback']``
     (see :mod:`fieldsdk.initializers.skeleton_fit`).
@@ -127,7 +137,11 @@ class SkeletonFit(Initializer):
     description = ("The whole relative skeleton fitted to its joints' rays, lowest feet on the pitch "
                    "(robust least squares, root and pose scale); less depth bias from 2D noise than ray-ground")
     Config = SkeletonFitConfig
-    context_frames = 0
+
+    def context_frames(self) -> int:
+        """Frames either side a streamed chunk needs: the held scale's window (frame-wise without it)."""
+        return self.config.scale_half_window if self.config.track_scale else 0
+
 
     def initialize(self, sequence: Sequence) -> RootEstimate:
         from fieldsdk.initializers import skeleton_fit_sequence

@@ -78,3 +78,12 @@ def test_finetune_onto_another_initializer_records_it(tmp_path, base):
     assert load_model(s["model"]).spec.initializer == "skeleton-fit"
     with pytest.raises(WeightsError, match="init_weights has window"):
         initial_model(load_config("tcn", {**TINY, "init_weights": str(path), "window": 21}))
+
+
+def test_weights_record_every_initializer_setting(tmp_path, base):
+    """The given settings and the defaults: a default changed later cannot change what they run after."""
+    root, path = base
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 1, "init_weights": str(path),
+                              "initializer_config": {"foot": "pose"}})
+    s = train(cfg, root, tmp_path / "ft", progress=False, log=lambda m: None)
+    assert load_model(s["model"]).spec.initializer_config == {"foot": "pose", "foot_band_m": 0.03}

@@ -165,6 +165,16 @@ def initial_model(cfg: TrainConfig) -> RefinerModel | None:
         raise WeightsError(f"{cfg.init_weights}: {exc}") from None
 
 
+def recorded_initializer_config(cfg: TrainConfig) -> dict[str, Any]:
+    """Every setting of the initializer the training ran (the given ones and the defaults), as the
+    weights record it: a default changed later cannot silently change what the weights run after."""
+    from fieldsdk.registry import get_registry
+
+    stage = get_registry().create("initializer", cfg.initializer, dict(cfg.initializer_config))
+    config = getattr(stage, "config", None)
+    return config.model_dump(mode="json") if config is not None else dict(cfg.initializer_config)
+
+
 def data_roots(data_root: DataRoots) -> list[Path]:
     """One data root or several, as a list of paths."""
     return [Path(data_root)] if isinstance(data_root, (str, Path)) else [Path(r) for r in data_root]
@@ -243,7 +253,7 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     log(f"data: train {train_data.description['player_frames']} player-frames in {len(train_data)} windows, "
         f"val {val_data.description['player_frames']} player-frames ({prep_s:.0f} s to prepare)")
     spec = ModelSpec(arch=cfg.arch, net=cfg.net, mode=cfg.mode, initializer=cfg.initializer,
-                     initializer_config=dict(cfg.initializer_config), window=cfg.window,
+                     initializer_config=recorded_initializer_config(cfg), window=cfg.window,
                      stride=cfg.stride, features=cfg.features, feature_stats=fstats, target_stats=tstats)
     torch.manual_seed(cfg.seed)
     model = RefinerModel.create(spec)

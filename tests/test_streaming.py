@@ -106,6 +106,6 @@ def test_an_interrupted_stream_leaves_no_file(tmp_path, seq):
 @pytest.mark.parametrize("config", [{}, {"scale_half_window": 40}, {"track_scale": False}])
 def test_skeleton_fit_streams_with_its_scale_window(seq, config):
     """The held scale is a median over the track's frames within the window: a chunk with that
-    context gets the whole clip's answer."""
+    context gets the whole clip's answer (to a float32 rounding: batched linear algebra)."""
     pipe = Pipeline(initializer="skeleton-fit", initializer_config=config, smoother="none")
-    _same(run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70), pipe.process(seq), atol=1e-9)
+    _same(run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70), pipe.process(seq), atol=1e-6)

@@ -30,6 +30,8 @@ Shapes: ``T`` frames, ``N`` players, 25 BODY_25 joints; ``M`` flat player-frames
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -77,28 +79,29 @@ def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.
     M = len(rays)
     d = np.where(valid[..., None], rays, 0.0)
     p = np.where(valid[..., None], pose, 0.0)
-    dp = np.einsum("mja,mja->mj", d, p)
+    dp = (d * p).sum(-1)                                         # (M, J)
     Pp = p - d * dp[..., None]                                   # (I - d d^T) p
-    pPp = np.einsum("mja,mja->mj", p, Pp)
+    pPp = (p * Pp).sum(-1)
+    pp = (p * p).sum(-1)
     a = np.concatenate((normal, low[:, None]), axis=1)           # the constraint's row over (r, s)
     w = valid.astype(np.float64)
     eye = np.eye(3)
     root = np.full((M, 3), np.nan)
     scale = np.full(M, np.nan)
     A = np.zeros((M, 5, 5))
+    A[:, :4, 4] = a
+    A[:, 4, :4] = a
     rhs = np.zeros((M, 5))
+    rhs[:, 3] = scale_prior * np.asarray(scale_mean, np.float64)
+    rhs[:, 4] = plane
+    finite = np.isfinite(A).all((1, 2)) & np.isfinite(rhs).all(1)
     for _ in range(max(1, iterations)):
-        sw = w.sum(-1)
-        A[:, :3, :3] = sw[:, None, None] * eye - np.einsum("mj,mja,mjb->mab", w, d, d)
-        A[:, :3, 3] = np.einsum("mj,mja->ma", w, Pp)
+        wd = w[..., None] * d
+        A[:, :3, :3] = w.sum(-1)[:, None, None] * eye - np.matmul(wd.transpose(0, 2, 1), d)
+        A[:, :3, 3] = np.matmul(w[:, None, :], Pp)[:, 0]
         A[:, 3, :3] = A[:, :3, 3]
         A[:, 3, 3] = (w * pPp).sum(-1) + scale_prior
-        A[:, :4, 4] = a
-        A[:, 4, :4] = a
-        A[:, 4, 4] = 0.0
-        rhs[:, 3] = scale_prior * np.asarray(scale_mean, np.float64)
-        rhs[:, 4] = plane
-        ok = np.isfinite(A).all((1, 2)) & np.isfinite(rhs).all(1)
+        ok = finite & np.isfinite(A[:, :4, :4]).all((1, 2))
         Ai = np.where(ok[:, None, None], A, np.eye(5))
         try:
             sol = np.linalg.solve(Ai, np.where(ok[:, None], rhs, 0.0)[..., None])[..., 0]
@@ -111,10 +114,12 @@ def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.
                     ok[i] = False
         root = np.where(ok[:, None], sol[:, :3], np.nan)
         scale = np.where(ok, sol[:, 3], np.nan)
-        x = root[:, None, :] + scale[:, None, None] * p          # (M, J, 3) the fitted joints
-        dist = x - d * np.einsum("mja,mja->mj", d, x)[..., None]
-        e = np.sqrt(np.einsum("mja,mja->mj", dist, dist))
-        w = np.where(valid & np.isfinite(e), 1.0 / (1.0 + (e / robust_scale_m) ** 2), 0.0)
+        # squared ray distance of x = r + s p from its unit ray: |x|^2 - (d . x)^2
+        dx = np.matmul(d, root[:, :, None])[..., 0] + scale[:, None] * dp
+        px = np.matmul(p, root[:, :, None])[..., 0]
+        xx = (root * root).sum(-1)[:, None] + 2 * scale[:, None] * px + (scale * scale)[:, None] * pp
+        e2 = np.maximum(xx - dx * dx, 0.0)
+        w = np.where(valid & np.isfinite(e2), 1.0 / (1.0 + e2 / robust_scale_m ** 2), 0.0)
     return root, scale
 
 
@@ -138,25 +143,43 @@ def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale
     bool (valid frames whose root is ray–ground's, ``foot = pose-band``).
     """
     rg = ray_ground_sequence(seq, foot="pose-band", foot_band_m=foot_band_m)
-    kw = dict(foot_band_m=foot_band_m, robust_scale_m=robust_scale_m, iterations=iterations,
-              min_joints=min_joints, chunk=chunk)
-    if track_scale:
-        _, free, fitted, _ = _fit_pass(seq, rg, scale_prior=0.0, scale_mean=1.0, **kw)
-        held = track_median(np.where(fitted, free, np.nan), scale_half_window)
-        root, scale, fitted, foot_joint = _fit_pass(seq, rg, scale_prior=HELD_SCALE_PRIOR,
-                                                    scale_mean=np.where(np.isfinite(held), held, 1.0),
-                                                    progress=progress, **kw)
-    else:
-        root, scale, fitted, foot_joint = _fit_pass(seq, rg, scale_prior=scale_prior, scale_mean=1.0,
-                                                    progress=progress, **kw)
     o = seq.observations
+    T, N = o.shape
+    parts = _fit_inputs(seq, rg, foot_band_m, min_joints, chunk)
+    fit = dict(robust_scale_m=robust_scale_m, iterations=iterations)
+    if track_scale:
+        free = np.full((T, N), np.nan)
+        for q in parts:
+            with np.errstate(all="ignore"):
+                _, sc = fit_roots(q.rays, q.valid, q.pose, q.normal, q.plane, q.low, scale_prior=0.0, **fit)
+            free[q.t, q.n] = sc
+        free = np.where((free >= SCALE_RANGE[0]) & (free <= SCALE_RANGE[1]), free, np.nan)
+        held = track_median(free, scale_half_window)
+        prior, mean = HELD_SCALE_PRIOR, np.where(np.isfinite(held), held, 1.0)
+    else:
+        prior, mean = scale_prior, np.ones((T, N))
+    root = np.array(rg.root_cam, dtype=np.float64, copy=True)
+    scale = np.full((T, N), np.nan)
+    fitted = np.zeros((T, N), dtype=bool)
+    foot_joint = np.array(rg.extras["foot_joint"], copy=True)
+    done = 0
+    for q in parts:
+        with np.errstate(all="ignore"):
+            r, sc = fit_roots(q.rays, q.valid, q.pose, q.normal, q.plane, q.low, scale_prior=prior,
+                              scale_mean=mean[q.t, q.n], **fit)
+            good = np.isfinite(r).all(-1) & (sc >= SCALE_RANGE[0]) & (sc <= SCALE_RANGE[1]) & (r[:, 2] > 0)
+        t, n = q.t[good], q.n[good]
+        root[t, n], scale[t, n], fitted[t, n], foot_joint[t, n] = r[good], sc[good], True, q.foot[good]
+        done = max(done, int(q.t.max()) + 1 if q.t.size else done)
+        if progress is not None:
+            progress(done, T)
     offset = np.take_along_axis(np.asarray(o.pose_3d, np.float64), foot_joint[..., None, None], axis=2)[:, :, 0]
     ground = np.where(fitted[..., None], root + offset, rg.extras["ground_cam"])
     root = np.where(rg.valid[..., None], root, np.nan)
     ground = np.where(rg.valid[..., None], ground, np.nan)
     extras = {"ground_cam": ground, "foot_joint": foot_joint, "scale": scale, "fallback": rg.valid & ~fitted}
     if progress is not None:
-        progress(o.shape[0], o.shape[0])
+        progress(T, T)
     return RootEstimate(root, rg.code, extras)
 
 
@@ -165,7 +188,7 @@ def track_median(values: np.ndarray, half_window: int) -> np.ndarray:
 
     ``values`` ``(T, N)`` with NaN where a frame has none; the result ``(T, N)``, NaN where the
     window holds no finite value. Exact over any chunk that carries ``half_window`` frames of
-    context on each side (the initializer declares them, :attr:`context_frames`).
+    context on each side (the plugin declares them as its ``context_frames``).
     """
     T, N = values.shape
     out = np.full((T, N), np.nan)
@@ -183,26 +206,35 @@ def track_median(values: np.ndarray, half_window: int) -> np.ndarray:
     return out
 
 
-def _fit_pass(seq: Sequence, rg: RootEstimate, *, foot_band_m: float, scale_prior: float,
-              scale_mean: np.ndarray | float, robust_scale_m: float, iterations: int, min_joints: int,
-              chunk: int | None, progress: ProgressCallback | None = None):
-    """One fit of every player-frame ray-ground ``rg`` finds valid: ``root`` (ray-ground's where not
-    fitted), ``scale``, ``fitted``, ``foot_joint``, all ``(T, N, ...)``."""
+@dataclass
+class _FitRows:
+    """The fit's inputs for the player-frames of a chunk it can fit (frame ``t``, player ``n``)."""
+
+    t: np.ndarray
+    n: np.ndarray
+    rays: np.ndarray            # (M, 25, 3) unit, camera axes
+    valid: np.ndarray           # (M, 25)
+    pose: np.ndarray            # (M, 25, 3)
+    normal: np.ndarray          # (M, 3)
+    plane: np.ndarray           # (M,)
+    low: np.ndarray             # (M,) normal . the lowest feet's mean offset
+    foot: np.ndarray            # (M,) the pose's lowest valid foot joint
+
+
+def _fit_inputs(seq: Sequence, rg: RootEstimate, foot_band_m: float, min_joints: int,
+                chunk: int | None) -> list[_FitRows]:
+    """Rays, offsets and the ground constraint of every player-frame that ray-ground ``rg`` finds valid
+    and that has a valid foot and ``min_joints`` joints, a chunk of frames at a time."""
     o, c = seq.observations, seq.cameras
     T, N = o.shape
-    root = np.array(rg.root_cam, dtype=np.float64, copy=True)
-    scale = np.full((T, N), np.nan)
-    fitted = np.zeros((T, N), dtype=bool)
-    foot_joint = np.array(rg.extras["foot_joint"], copy=True)
-    mean_all = np.broadcast_to(np.asarray(scale_mean, np.float64), (T, N))
     normal_all = np.asarray(c.R, np.float64)[:, :, 2]                 # (T, 3) pitch z of a camera-axes vector
     plane_all = np.einsum("ti,ti->t", normal_all, np.asarray(c.t, np.float64))
     up_all = np.where(-plane_all >= 0, 1.0, -1.0)                     # sign of the camera centre's pitch z
     K, dist = torch.from_numpy(np.asarray(c.K, np.float64)), torch.from_numpy(np.asarray(c.dist, np.float64))
+    parts = []
     for f in frame_chunks(T, N, chunk):
         F = f.stop - f.start
-        go = rg.valid[f]
-        if not go.any():
+        if not rg.valid[f].any():
             continue
         uv = torch.from_numpy(np.asarray(o.keypoints_2d[f], np.float64).reshape(F, N * NUM_JOINTS, 2))
         with np.errstate(all="ignore"):
@@ -215,24 +247,11 @@ def _fit_pass(seq: Sequence, rg: RootEstimate, *, foot_band_m: float, scale_prio
             n = normal_all[f]
             along = np.einsum("ti,tnki->tnk", n, np.where(valid[:, :, _FEET, None], pose[:, :, _FEET], 0.0))
             height = np.where(valid[:, :, _FEET], along * up_all[f, None, None], np.inf)
-            lowest = height.min(-1, keepdims=True)
-            band = valid[:, :, _FEET] & (height <= lowest + foot_band_m)
+            band = valid[:, :, _FEET] & (height <= height.min(-1, keepdims=True) + foot_band_m)
             low = (along * band).sum(-1) / np.maximum(band.sum(-1), 1)
-            rows = go & band.any(-1) & (valid.sum(-1) >= min_joints)
+            rows = rg.valid[f] & band.any(-1) & (valid.sum(-1) >= min_joints)
         ti, ni = np.nonzero(rows)
-        if ti.size == 0:
-            continue
-        with np.errstate(all="ignore"):
-            r, s = fit_roots(rays[ti, ni], valid[ti, ni], pose[ti, ni], n[ti], plane_all[f][ti], low[ti, ni],
-                             scale_prior=scale_prior, robust_scale_m=robust_scale_m, iterations=iterations,
-                             scale_mean=mean_all[f][ti, ni])
-            good = np.isfinite(r).all(-1) & (s >= SCALE_RANGE[0]) & (s <= SCALE_RANGE[1]) & (r[:, 2] > 0)
-        ti, ni, r, s = ti[good], ni[good], r[good], s[good]
-        tt = ti + f.start
-        root[tt, ni] = r
-        scale[tt, ni] = s
-        fitted[tt, ni] = True
-        foot_joint[tt, ni] = _FEET[np.argmin(height[ti, ni], axis=-1)]
-        if progress is not None:
-            progress(f.stop, T)
-    return root, scale, fitted, foot_joint
+        if ti.size:
+            parts.append(_FitRows(ti + f.start, ni, rays[ti, ni], valid[ti, ni], pose[ti, ni], n[ti],
+                                  plane_all[f][ti], low[ti, ni], _FEET[np.argmin(height[ti, ni], axis=-1)]))
+    return parts

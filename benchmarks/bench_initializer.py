@@ -26,7 +26,7 @@ import torch
 from tqdm import tqdm
 
 from fieldsdk.core.data import Cameras, Observations, Sequence
-from fieldsdk.initializers import box_height_sequence, ray_ground_sequence
+from fieldsdk.initializers import box_height_sequence, ray_ground_sequence, skeleton_fit_sequence
 from fieldsdk.initializers.reference import ray_ground_loop
 from fieldsdk.core.joints import FOOT_JOINTS
 from fieldsdk.synth.toy import template_skeleton
@@ -98,6 +98,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved repeats of the subset timings")
     ap.add_argument("--no-box-height", action="store_true", help="skip the box-height initializer")
+    ap.add_argument("--no-skeleton-fit", action="store_true", help="skip the skeleton-fit initializer")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.threads:
@@ -109,11 +110,14 @@ def main(argv: list[str] | None = None) -> None:
     # warm-up (first-call overheads of torch/kornia are not throughput)
     warm = synthetic_chunk(20, N, rng)
     ray_ground_sequence(warm)
-    if not args.no_box_height:
-        box_height_sequence(warm)
+    others = {name: fn for name, fn, skip in (("box-height", box_height_sequence, args.no_box_height),
+                                               ("skeleton-fit", skeleton_fit_sequence, args.no_skeleton_fit))
+              if not skip}
+    for fn in others.values():
+        fn(warm)
 
-    times = {"ray-ground": 0.0, "box-height": 0.0}
-    valid = {"ray-ground": 0, "box-height": 0}
+    times = {"ray-ground": 0.0, **{k: 0.0 for k in others}}
+    valid = {"ray-ground": 0, **{k: 0 for k in others}}
     loop_frames = max(1, min(T, args.chunk_frames, args.loop_player_frames // N))
     loop_seq = None
     done = 0
@@ -126,10 +130,10 @@ def main(argv: list[str] | None = None) -> None:
             est, dt = _timed(ray_ground_sequence, seq)
             times["ray-ground"] += dt
             valid["ray-ground"] += int(est.valid.sum())
-            if not args.no_box_height:
-                est, dt = _timed(box_height_sequence, seq)
-                times["box-height"] += dt
-                valid["box-height"] += int(est.valid.sum())
+            for name, fn in others.items():
+                est, dt = _timed(fn, seq)
+                times[name] += dt
+                valid[name] += int(est.valid.sum())
             done += F
             bar.update(F * N)
             del seq, est
@@ -148,8 +152,9 @@ def main(argv: list[str] | None = None) -> None:
     loop_rate = loop_pf / min(loop_times)
 
     rows = [("ray-ground, vectorised (torch)", total, times["ray-ground"], valid["ray-ground"], True)]
-    if not args.no_box_height:
-        rows.append(("box-height, vectorised (torch)", total, times["box-height"], valid["box-height"], False))
+    for name in others:
+        kind = "torch" if name == "box-height" else "numpy, two fits, held scale"
+        rows.append((f"{name}, vectorised ({kind})", total, times[name], valid[name], False))
     rows.append((f"ray-ground, vectorised, subset, best of {args.repeats}", loop_pf, min(vec_times),
                  int(vec_est.valid.sum()), True))
     rows.append((f"ray-ground, per-player-frame loop, best of {args.repeats}", loop_pf, min(loop_times),
@@ -163,15 +168,15 @@ def main(argv: list[str] | None = None) -> None:
           f"{torch.get_num_threads()} intra-op thread(s), float64")
     print()
     cols = ("initializer", "player-frames", "valid", "seconds", "player-frames/s", "vs loop")
-    widths = (46, 13, 9, 8, 15, 8)
+    widths = (54, 13, 9, 8, 15, 8)
     print("| " + " | ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cols, widths))) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for name, pf, dt, nv, comparable in rows:
         rate = pf / dt
         ratio = f"{rate / loop_rate:.1f}x" if comparable else "-"
-        print(f"| {name:<46} | {pf:>13,} | {nv:>9,} | {dt:>8.2f} | {rate:>15,.0f} | {ratio:>8} |")
+        print(f"| {name:<54} | {pf:>13,} | {nv:>9,} | {dt:>8.2f} | {rate:>15,.0f} | {ratio:>8} |")
     print()
-    print(f"vs loop: player-frames/s over the loop's best; box-height has no loop twin. On the subset the "
+    print(f"vs loop: player-frames/s over the loop's best; box-height and skeleton-fit have no loop twin. On the subset the "
           f"vectorised and loop results agree: codes identical {same_codes}, max |root difference| {max_diff:.2e} m")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory: {peak:,.0f} MiB (data generated {args.chunk_frames:,} frames at a time)")

@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 
 from fieldsdk.core.errors import WeightsError
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.registry import get_registry
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model, load_tensors, save_model, save_tensors
 from fieldsdk.training.init_weights import narrow_features
@@ -168,8 +169,6 @@ def initial_model(cfg: TrainConfig) -> RefinerModel | None:
 def recorded_initializer_config(cfg: TrainConfig) -> dict[str, Any]:
     """Every setting of the initializer the training ran (the given ones and the defaults), as the
     weights record it: a default changed later cannot silently change what the weights run after."""
-    from fieldsdk.registry import get_registry
-
     stage = get_registry().create("initializer", cfg.initializer, dict(cfg.initializer_config))
     config = getattr(stage, "config", None)
     return config.model_dump(mode="json") if config is not None else dict(cfg.initializer_config)

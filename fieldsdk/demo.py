@@ -19,9 +19,10 @@ def demo_sequence(frames: int = 300, seed: int = 0):
 
 
 #: (initializer, refiner, smoother) of the demo's runs: geometry alone, geometry smoothed along
-#: the tracks, and the learned refiner with the smoother (the defaults with ``--refiner tcn``)
+#: the tracks (the paper's ray-ground and the whole-skeleton fit), and the learned refiner with
+#: the smoother (the defaults with ``--refiner tcn``; last: the pictures draw it)
 DEMO_PIPELINES = (("ray-ground", "none", "none"), ("contact-aware", "none", "none"),
-                  ("ray-ground", "none", "rts"), ("ray-ground", "tcn", "rts"))
+                  ("ray-ground", "none", "rts"), ("skeleton-fit", "none", "rts"), ("ray-ground", "tcn", "rts"))
 
 
 def next_steps(out: Path, video: Path, poses: Path, frame: int) -> list[str]:
@@ -34,7 +35,7 @@ def next_steps(out: Path, video: Path, poses: Path, frame: int) -> list[str]:
 
 
 def run_demo(out: Path, echo: Callable[[str], None] = print, pictures: bool = True) -> dict:
-    """Simulate the example clip into ``out``, run four pipelines on it and print what they
+    """Simulate the example clip into ``out``, run five pipelines on it and print what they
     measured; with ``pictures``, draw the top view and the broadcast overlay of the learned
     refiner's result (needs the plot extra: matplotlib, mplsoccer); end with what to try next."""
     out = Path(out)

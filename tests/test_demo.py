@@ -21,11 +21,12 @@ def test_demo_writes_results_and_the_learned_refiner_beats_geometry(demo):
     tmp_path, summaries, lines = demo
     assert (tmp_path / "demo.video.json").is_file()
     assert set(summaries) == {"ray-ground+none+none", "contact-aware+none+none", "ray-ground+none+rts",
-                              "ray-ground+tcn+rts"}
+                              "skeleton-fit+none+rts", "ray-ground+tcn+rts"}
     for key in summaries:
         assert (tmp_path / f"poses_{key.replace('+', '_')}.npz").is_file()
     err = {k: s["metrics"]["root_error_cm"] for k, s in summaries.items()}
     assert err["ray-ground+tcn+rts"] < 0.75 * err["ray-ground+none+rts"] < 0.75 * err["ray-ground+none+none"]
+    assert err["skeleton-fit+none+rts"] < 0.75 * err["ray-ground+none+rts"]
     assert "generated, not real data" in lines[0]
 
 

@@ -19,6 +19,10 @@ skeleton instead:
   linear least-squares problem with one equality, a 5 x 5 system per player-frame, solved
   batched (:func:`fit_roots`).
 
+By default (``track_scale``) that fit runs twice: first with the scale free in every frame,
+then with it held at the median of the track's free scales within ``scale_half_window`` frames
+either side (:func:`track_median`; a player's size does not change along a track).
+
 No maximum over noisy values, and the 2D noise of ~25 joints averages; the scale absorbs most
 of a lifter's size error. Where a player-frame has fewer than ``min_joints`` joints, or the fit
 is singular, non-finite, behind the camera or its scale implausible, the root is ray–ground's
@@ -42,7 +46,7 @@ from fieldsdk.initializers.common import frame_chunks
 from fieldsdk.initializers.ray_ground import FOOT_BAND_M, ray_ground_sequence
 from fieldsdk.stages import ProgressCallback, RootEstimate
 
-__all__ = ["fit_roots", "skeleton_fit_sequence"]
+__all__ = ["fit_roots", "skeleton_fit_sequence", "track_median"]
 
 _FEET = np.asarray(FOOT_JOINTS)
 #: scales of the relative pose outside this range mean the fit found no sensible skeleton: fall back

@@ -70,11 +70,7 @@ def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: n
         ``(F, N, 25)`` bool, a new array.
     """
     feet = np.asarray(FOOT_JOINTS)
-    column = np.asarray(R)[:, :, 2]                                 # pitch z of a camera-axes vector: R[:, 2] . d
-    up = np.where(-np.einsum("fi,fi->f", column, np.asarray(t)) >= 0, 1.0, -1.0)     # sign of the centre's z
-    with np.errstate(invalid="ignore"):
-        height = np.einsum("fi,fnki->fnk", column, pose_3d[:, :, feet]) * up[:, None, None]
-    height = np.where(joint_valid[:, :, feet] & np.isfinite(height), height, np.inf)
+    height, _ = foot_heights(joint_valid, pose_3d, R, t)
     out = np.array(joint_valid, dtype=bool, copy=True)
     if band > 0:
         keep = height <= height.min(axis=-1, keepdims=True) + band          # inf rows: nothing kept
@@ -83,6 +79,24 @@ def feet_valid_lowest_by_pose(joint_valid: np.ndarray, pose_3d: np.ndarray, R: n
         np.put_along_axis(keep, np.argmin(height, axis=-1)[..., None], True, axis=-1)
     out[:, :, feet] &= keep
     return out
+
+
+def foot_heights(joint_valid: np.ndarray, pose_3d: np.ndarray, R: np.ndarray,
+                 t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each foot joint's height above the root in pitch axes, from the relative pose.
+
+    The offset (camera axes) turned into pitch axes by the frame's camera (``R^T``); its pitch
+    ``z``, signed so that up is toward the camera centre. Returns ``height`` ``(F, N, 8)`` over
+    :data:`~fieldsdk.core.joints.FOOT_JOINTS` (inf where the joint is not valid or not finite)
+    and ``up`` ``(F,)``, the sign that turns a pitch ``z`` into that height (``z = up * height``).
+    Shapes as :func:`feet_valid_lowest_by_pose`.
+    """
+    feet = np.asarray(FOOT_JOINTS)
+    column = np.asarray(R)[:, :, 2]                                 # pitch z of a camera-axes vector: R[:, 2] . d
+    up = np.where(-np.einsum("fi,fi->f", column, np.asarray(t)) >= 0, 1.0, -1.0)     # sign of the centre's z
+    with np.errstate(invalid="ignore"):
+        height = np.einsum("fi,fnki->fnk", column, pose_3d[:, :, feet]) * up[:, None, None]
+    return np.where(joint_valid[:, :, feet] & np.isfinite(height), height, np.inf), up
 
 
 def sequence_cameras(seq: Sequence, dtype=torch.float64):

@@ -42,7 +42,7 @@ import torch
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import FOOT_JOINTS, NUM_JOINTS
-from fieldsdk.initializers.common import frame_chunks
+from fieldsdk.initializers.common import foot_heights, frame_chunks
 from fieldsdk.initializers.ray_ground import FOOT_BAND_M, ray_ground_sequence
 from fieldsdk.stages import ProgressCallback, RootEstimate
 
@@ -90,8 +90,6 @@ def fit_roots(rays: np.ndarray, valid: np.ndarray, pose: np.ndarray, normal: np.
     a = np.concatenate((normal, low[:, None]), axis=1)           # the constraint's row over (r, s)
     w = valid.astype(np.float64)
     eye = np.eye(3)
-    root = np.full((M, 3), np.nan)
-    scale = np.full(M, np.nan)
     A = np.zeros((M, 5, 5))
     A[:, :4, 4] = a
     A[:, 4, :4] = a
@@ -166,7 +164,6 @@ def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale
     scale = np.full((T, N), np.nan)
     fitted = np.zeros((T, N), dtype=bool)
     foot_joint = np.array(rg.extras["foot_joint"], copy=True)
-    done = 0
     for q in parts:
         with np.errstate(all="ignore"):
             r, sc = fit_roots(q.rays, q.valid, q.pose, q.normal, q.plane, q.low, scale_prior=prior,
@@ -174,9 +171,8 @@ def skeleton_fit_sequence(seq: Sequence, foot_band_m: float = FOOT_BAND_M, scale
             good = np.isfinite(r).all(-1) & (sc >= SCALE_RANGE[0]) & (sc <= SCALE_RANGE[1]) & (r[:, 2] > 0)
         t, n = q.t[good], q.n[good]
         root[t, n], scale[t, n], fitted[t, n], foot_joint[t, n] = r[good], sc[good], True, q.foot[good]
-        done = max(done, int(q.t.max()) + 1 if q.t.size else done)
         if progress is not None:
-            progress(done, T)
+            progress(int(q.t[-1]) + 1, T)                              # parts run in frame order
     offset = np.take_along_axis(np.asarray(o.pose_3d, np.float64), foot_joint[..., None, None], axis=2)[:, :, 0]
     ground = np.where(fitted[..., None], root + offset, rg.extras["ground_cam"])
     root = np.where(rg.valid[..., None], root, np.nan)
@@ -233,7 +229,6 @@ def _fit_inputs(seq: Sequence, rg: RootEstimate, foot_band_m: float, min_joints:
     T, N = o.shape
     normal_all = np.asarray(c.R, np.float64)[:, :, 2]                 # (T, 3) pitch z of a camera-axes vector
     plane_all = np.einsum("ti,ti->t", normal_all, np.asarray(c.t, np.float64))
-    up_all = np.where(-plane_all >= 0, 1.0, -1.0)                     # sign of the camera centre's pitch z
     K, dist = torch.from_numpy(np.asarray(c.K, np.float64)), torch.from_numpy(np.asarray(c.dist, np.float64))
     parts = []
     for f in frame_chunks(T, N, chunk):
@@ -249,10 +244,9 @@ def _fit_inputs(seq: Sequence, rg: RootEstimate, foot_band_m: float, min_joints:
             valid = (o.joint_valid[f] & ok.numpy().reshape(F, N, NUM_JOINTS)
                      & np.isfinite(rays).all(-1) & np.isfinite(pose).all(-1))
             n = normal_all[f]
-            along = np.einsum("ti,tnki->tnk", n, np.where(valid[:, :, _FEET, None], pose[:, :, _FEET], 0.0))
-            height = np.where(valid[:, :, _FEET], along * up_all[f, None, None], np.inf)
-            band = valid[:, :, _FEET] & (height <= height.min(-1, keepdims=True) + foot_band_m)
-            low = (along * band).sum(-1) / np.maximum(band.sum(-1), 1)
+            height, up = foot_heights(valid, pose, c.R[f], c.t[f])
+            band = np.isfinite(height) & (height <= height.min(-1, keepdims=True) + foot_band_m)
+            low = up[:, None] * np.where(band, height, 0.0).sum(-1) / np.maximum(band.sum(-1), 1)
             rows = rg.valid[f] & band.any(-1) & (valid.sum(-1) >= min_joints)
         ti, ni = np.nonzero(rows)
         if ti.size:

@@ -127,8 +127,9 @@ class SkeletonFit(Initializer):
     """Every observed joint's ray, the relative skeleton placed on them with its lowest feet on the pitch.
 
     A robust least-squares fit of the root and the relative pose's scale (a 5 x 5 system per
-    player-frame; by default a second fit holds the scale at its median along the track): no maximum over noisy foot keypoints, so far less of ray-ground's depth bias
-    from the 2D detector's noise, and ~25 joints' noise averaged. Frames it cannot fit take
+    player-frame; by default a second fit holds the scale at its median along the track): no
+    maximum over noisy foot keypoints, so far less of ray-ground's depth bias from the 2D
+    detector's noise, and ~25 joints' noise averaged. Frames it cannot fit take
     ray-ground's root (``foot = pose-band``), counted in ``extras['fallback']``
     (see :mod:`fieldsdk.initializers.skeleton_fit`).
     """
@@ -141,7 +142,6 @@ class SkeletonFit(Initializer):
     def context_frames(self) -> int:
         """Frames either side a streamed chunk needs: the held scale's window (frame-wise without it)."""
         return self.config.scale_half_window if self.config.track_scale else 0
-
 
     def initialize(self, sequence: Sequence) -> RootEstimate:
         from fieldsdk.initializers import skeleton_fit_sequence

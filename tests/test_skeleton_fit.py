@@ -203,6 +203,21 @@ class TestTrackScale:
             assert out[t, 0] == pytest.approx(np.median(w[np.isfinite(w)]))
         assert np.isnan(out[:, 2]).all()
 
+    def test_track_median_equals_nanmedian_everywhere(self):
+        rng = np.random.default_rng(6)
+        v = rng.normal(1.0, 0.1, (400, 4))
+        v[rng.random(v.shape) < 0.4] = np.nan
+        v[100:250, 1] = np.nan                                 # a gap longer than the window
+        v[7, 3], v[9, 3] = np.inf, -np.inf                     # not finite: missing, as NaN is
+        ref = np.full_like(v, np.nan)
+        clean = np.where(np.isfinite(v), v, np.nan)
+        for t in range(len(v)):
+            w = clean[max(0, t - 20):t + 21]
+            for n in range(v.shape[1]):
+                if np.isfinite(w[:, n]).any():
+                    ref[t, n] = np.nanmedian(w[:, n])
+        np.testing.assert_array_equal(track_median(v, 20), ref)
+
     def test_a_lifter_size_error_is_held_along_the_track(self, noisy):
         """A relative pose 8 % too small: the held scale finds it, frame by frame it is noisier."""
         seq = noisy[0]

@@ -61,6 +61,17 @@ def test_run_video_json(runner, video, tmp_path):
     assert z["joints_world"].shape == (6, 3, 25, 3) and z["metadata"]["initializer"]["name"] == "ray-ground"
 
 
+def test_run_without_a_refiner_says_it_is_geometry_only(runner, video, tmp_path):
+    res = runner.invoke(cli, ["run", str(video), "-o", str(tmp_path / "a.npz")])
+    ok(res)
+    note = [ln for ln in res.stderr.splitlines() if ln.startswith("Note: ")]
+    assert len(note) == 1 and "geometry only (ray-ground + rts)" in note[0] and "--refiner tcn" in note[0]
+    for chosen in (["-r", "none"], ["-q"]):
+        res = runner.invoke(cli, ["run", str(video), "-o", str(tmp_path / "b.npz"), *chosen])
+        ok(res)
+        assert "Note: " not in res.stderr
+
+
 def test_run_gzipped_video_json(runner, tmp_path):
     video = write_video_json(toy_sequence(frames=4, players=2, name="gz"), tmp_path / "gz.video.json.gz")
     res = runner.invoke(cli, ["run", str(video), "-o", str(tmp_path / "out")])

@@ -204,17 +204,23 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         warnings.simplefilter("ignore" if quiet else "always")
         warnings.showwarning = _one_line_warnings(seen)
         pipe = build_pipeline(stage_args, calibration, strict)
+        note = (f"Note: no --refiner given, so geometry only ({pipe.initializer} + {pipe.smoother}); "
+                "--refiner tcn adds the learned residual, --initializer skeleton-fit is the stronger "
+                "geometry, --refiner none hides this note"
+                if not quiet and _default(click.get_current_context(), "refiner") else None)
         if fmt == "fifa-submission":
             if keep_going:
                 raise InputError("--keep-going writes one file per sequence; fifa-submission is one file "
                                  "of all of them (all or nothing)", field="format")
-            _run_submission(pipe, data, sequence, out, quiet)
+            _run_submission(pipe, data, sequence, out, quiet, note)
             return
         failed: list[dict] = []
         jobs = _jobs(pipe, data, sequence, out, fmt, failed if keep_going else None)
         unreadable = len(failed)                 # clips of a folder whose sequences could not be listed
         for f in failed:
             _report_failure(f)
+        if note:                                 # once the inputs are found: an input error comes alone
+            tqdm.write(note, file=sys.stderr)
         progress = _Progress([j.sequence for j in jobs], quiet)
         lines, skipped = [], set()
         try:
@@ -246,18 +252,27 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
                          + "); each is named above with its reason; fix them and re-run with --resume")
 
 
+def _default(ctx: click.Context, param: str) -> bool:
+    """Whether ``param`` took its default (not given on the command line nor by an environment variable)."""
+    return ctx.get_parameter_source(param) in (click.core.ParameterSource.DEFAULT,
+                                               click.core.ParameterSource.DEFAULT_MAP)
+
+
 def _report_failure(summary: dict) -> None:
     """``Failed: NAME: reason`` on stderr, on a line of its own below any progress bar (``--keep-going``)."""
     tqdm.write(f"Failed: {summary['sequence']}: {summary['error']}", file=sys.stderr)
 
 
-def _run_submission(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | None, quiet: bool) -> None:
+def _run_submission(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | None, quiet: bool,
+                    note: str | None = None) -> None:
     """``--format fifa-submission``: every sequence of one input, then one file (all or nothing)."""
     if len(data) != 1:
         raise InputError("--format fifa-submission takes one input (a FIFA directory or clip)", file=str(data[1]))
     opened = pipe.open(data[0])
     names = pipe.select(opened, sequence or None)
     targets = output_targets(names, out, "fifa-submission")
+    if note:
+        tqdm.write(note, file=sys.stderr)
     progress = _Progress(names, quiet)
     results = []
     try:

@@ -126,8 +126,9 @@ def test_model_specs():
     assert parse_model("mlp").config == {} and parse_model("mlp").label == "mlp"
     with pytest.raises(InputError, match="shipped variants: paper"):
         parse_model("x=tcn:nonsense")
-    with pytest.raises(InputError, match="geometry-only row"):
-        parse_model("geometry=tcn")
+    for reserved in ("geometry", "skeleton-fit geometry"):
+        with pytest.raises(InputError, match="geometry-only row"):
+            parse_model(f"{reserved}=tcn")
     m = parse_model("plain paper=tcn:paper@mirror=false,windowing=full")
     assert (m.label, m.refiner, m.config) == ("plain paper", "tcn",
                                               {"mirror": False, "windowing": "full", "variant": "paper"})
@@ -261,7 +262,7 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     out, _, doc = quick_run
     md = (out / "report.md").read_text()
     rows = {(r["set"], r["pipeline"]): r for r in doc["rows"]}
-    assert len(rows) == 17 * 2 * 2
+    assert len(rows) == 17 * 3 * 2          # geometry, skeleton-fit geometry, trained; none and rts
     table = _cells(md, "set | pipeline | root error cm")
     assert len(table) == len(rows)
     for cells in table:
@@ -287,6 +288,10 @@ def test_report_numbers_equal_recomputation_from_the_json(quick_run):
     e = player_frame_errors(out / "data" / "in-family", {"geometry": ("none", {})}, progress=False)
     assert rows[("in-family", "geometry + none")]["root_cm"]["estimate"] == \
         pytest.approx(100 * np.nanmean(e[("geometry", "none")].root))
+    f = player_frame_errors(out / "data" / "in-family", {"g": ("none", {})}, {"rts": ("rts", {})},
+                            initializers={"g": "skeleton-fit"}, progress=False)
+    assert rows[("in-family", "skeleton-fit geometry + rts")]["root_cm"]["estimate"] == \
+        pytest.approx(100 * np.nanmean(f[("g", "rts")].root))
     # the twin: the same clips, paired player-frame by player-frame
     d = player_frame_errors(out / "data" / "drift", {"g": ("none", {})}, progress=False)[("g", "none")]
     t = player_frame_errors(out / "data" / "drift-twin", {"g": ("none", {})}, progress=False)[("g", "none")]
@@ -316,6 +321,9 @@ def test_targets_follow_from_the_numbers(quick_run):
         "oof_vs_smoothed_geometry": all(
             d["difference_cm"]["estimate"] <= 0 for d in doc["differences"]
             if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["set"] in oof),
+        "oof_vs_smoothed_fit": all(
+            d["difference_cm"]["estimate"] <= 0 for d in doc["differences"]
+            if d["kind"] == "model - smoothed skeleton-fit geometry" and d["b"] == pipe and d["set"] in oof),
         "in_family_cm": rows[("in-family", pipe)]["root_cm"]["estimate"] <= 8.0,
     }
     enough = [n for n in air_sets if rows[(n, pipe)]["airborne_ratio"]["estimate"] is not None

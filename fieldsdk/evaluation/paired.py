@@ -47,12 +47,13 @@ class Errors:
 
 def player_frame_errors(data: str | Path, refiners: Mapping[str, tuple[str, Mapping[str, Any]]],
                         smoothers: Mapping[str, tuple[str, Mapping[str, Any]]] | None = None, *,
-                        initializer: str = "ray-ground", max_sequences: int | None = None,
-                        progress: bool = True) -> dict[tuple[str, str], Errors]:
+                        initializer: str = "ray-ground", initializers: Mapping[str, str] | None = None,
+                        max_sequences: int | None = None, progress: bool = True) -> dict[tuple[str, str], Errors]:
     """``{(refiner label, smoother label): Errors}`` on every sequence of ``data``.
 
     ``refiners`` maps a label to ``(refiner plugin, its config)``, ``smoothers`` likewise
-    (default: only ``none``). Each refiner runs once per sequence and every smoother is
+    (default: only ``none``); every row runs after ``initializer`` unless ``initializers`` names
+    another for its label. Each refiner runs once per sequence and every smoother is
     applied to its output, then the result is assembled as :meth:`fieldsdk.Pipeline.process`
     does. Sequences are read once and every combination sees the same player-frames in the
     same order, so the arrays of two combinations pair element by element.
@@ -60,7 +61,8 @@ def player_frame_errors(data: str | Path, refiners: Mapping[str, tuple[str, Mapp
     data = Path(data)
     smoothers = smoothers or {"none": ("none", {})}
     names = sequence_names(data)[:max_sequences]
-    pipes = {(r, s): Pipeline(initializer=initializer, refiner=rn, refiner_config=dict(rc), smoother=sn,
+    initializers = initializers or {}
+    pipes = {(r, s): Pipeline(initializer=initializers.get(r, initializer), refiner=rn, refiner_config=dict(rc), smoother=sn,
                               smoother_config=dict(sc))
              for r, (rn, rc) in refiners.items() for s, (sn, sc) in smoothers.items()}
     acc: dict[tuple[str, str], list[tuple[np.ndarray, ...]]] = {k: [] for k in pipes}

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldsdk.evaluation.cross_family.study import GEOMETRY, CrossFamilyResults
+from fieldsdk.evaluation.cross_family.study import GEOMETRIES, GEOMETRY, GEOMETRY_FIT, CrossFamilyResults
 from fieldsdk.evaluation.cross_family.protocol import KIND_LABELS, KINDS
 from fieldsdk.evaluation.figures import cross_family_figure
 from fieldsdk.evaluation.intervals import (Interval, cluster_bootstrap_mean, independent_difference,
@@ -33,6 +33,8 @@ TARGETS = {
     "oof_vs_twin": ("out-of-family root error ≤ 1.3 × its in-family twin (the same clips with training 2D, 3D "
                     "and box families; paired)", 1.3),
     "oof_vs_smoothed_geometry": ("no out-of-family set worse than smoothed geometry (paired difference ≤ 0 cm)", 0.0),
+    "oof_vs_smoothed_fit": ("beyond issue 11: no out-of-family set worse than smoothed skeleton-fit geometry "
+                            "(the stronger geometry; paired difference ≤ 0 cm)", 0.0),
     "oof_airborne": ("out-of-family airborne error ≤ 1.5 × grounded", 1.5),
     "in_family_cm": ("in-family root error ≤ 8 cm", 8.0),
 }
@@ -42,6 +44,7 @@ TARGETS = {
 MIN_AIRBORNE_PF = 300
 #: decimals of each target's measured numbers (cm: 1, ratios: 2)
 DIGITS = {"oof_vs_geometry": 2, "oof_vs_in_family": 2, "oof_vs_twin": 2, "oof_vs_smoothed_geometry": 1,
+          "oof_vs_smoothed_fit": 1,
           "oof_airborne": 2, "in_family_cm": 1}
 
 
@@ -138,12 +141,14 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
             for s in res.smoothers[1:]:
                 diff("smoother - none", (m, "none"), (m, s), paired_difference(
                     sr.errors[(m, "none")].root, sr.errors[(m, s)].root, geo.cluster, n_boot=n_boot))
-            if m == GEOMETRY:
+            if m in GEOMETRIES:
                 continue
             for s in res.smoothers:
-                a, b = sr.errors[(GEOMETRY, primary)], sr.errors[(m, s)]
-                diff("model - smoothed geometry", (GEOMETRY, primary), (m, s),
-                     paired_difference(a.root, b.root, geo.cluster, n_boot=n_boot))
+                for g, kind in ((GEOMETRY, "model - smoothed geometry"),
+                                (GEOMETRY_FIT, "model - smoothed skeleton-fit geometry")):
+                    if (g, primary) in sr.errors:
+                        a, b = sr.errors[(g, primary)], sr.errors[(m, s)]
+                        diff(kind, (g, primary), (m, s), paired_difference(a.root, b.root, geo.cluster, n_boot=n_boot))
         if oof:
             for key, e in sr.errors.items():
                 a = ref[key]
@@ -194,11 +199,11 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
     # the airborne sets (a jump rate of their own) are harder by design, with no in-family twin:
     # they serve the airborne target; the others are read on the protocol's ordinary sets
     ordinary = [n for n in oof if not _airborne_set(doc["sets"][n])]
-    models = [m for m in dict.fromkeys(r["model"] for r in doc["rows"]) if m != GEOMETRY]
+    models = [m for m in dict.fromkeys(r["model"] for r in doc["rows"]) if m not in GEOMETRIES]
     out = []
     for m in models:
         pipe = pipeline_name(m, primary)
-        smoothed_geo = pipeline_name(GEOMETRY, primary)
+        smoothed_geo, smoothed_fit = pipeline_name(GEOMETRY, primary), pipeline_name(GEOMETRY_FIT, primary)
         row = {n: _row(doc, n, pipe) for n in oof}
         measured: dict[str, dict[str, dict]] = {
             "oof_vs_geometry": {n: row[n]["ratio_geometry"] for n in ordinary},
@@ -207,6 +212,10 @@ def targets(doc: dict[str, Any]) -> list[dict[str, Any]]:
             "oof_vs_smoothed_geometry": {
                 d["set"]: d["difference_cm"] for d in doc["differences"]
                 if d["kind"] == "model - smoothed geometry" and d["b"] == pipe and d["a"] == smoothed_geo
+                and d["set"] in ordinary},
+            "oof_vs_smoothed_fit": {
+                d["set"]: d["difference_cm"] for d in doc["differences"]
+                if d["kind"] == "model - smoothed skeleton-fit geometry" and d["b"] == pipe and d["a"] == smoothed_fit
                 and d["set"] in ordinary},
             "oof_airborne": {n: row[n]["airborne_ratio"] for n in oof
                              if row[n]["airborne_ratio"]["estimate"] is not None
@@ -257,7 +266,8 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
         "per kind; a set is **out-of-family** when any of its families is held out of training. Intervals: 95 % "
         "sequence-cluster bootstrap (paired within a set; the two sets of an in-family vs out-of-family "
         f"comparison are resampled each on its own). `/ geometry`: against geometry only (`ray-ground`, no "
-        f"smoother) on the same set; `/ in-family`: the same pipeline on `{ref}`; `/ twin`: the same pipeline on "
+        f"smoother) on the same set (the `{GEOMETRY_FIT}` rows: the whole skeleton fitted to its rays, "
+        f"`--initializer skeleton-fit`, the stronger geometry); `/ in-family`: the same pipeline on `{ref}`; `/ twin`: the same pipeline on "
         "the set's in-family twin — the same clips (seed, camera, motion) with training 2D, 3D and box families — "
         "paired player-frame by player-frame: what the held-out observation families cost, and nothing else.")
     r.h(2, "Protocol")

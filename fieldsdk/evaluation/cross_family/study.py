@@ -42,6 +42,10 @@ from fieldsdk.training import load_config
 from fieldsdk.training import train as run_training
 
 GEOMETRY = "geometry"
+#: the second geometry-only row: the whole skeleton fitted to its rays (``skeleton-fit``), the
+#: strongest geometry measured; the refiners are also compared with it (not one of issue 11's targets)
+GEOMETRY_FIT = "skeleton-fit geometry"
+GEOMETRIES = (GEOMETRY, GEOMETRY_FIT)
 TRAINED = "trained"
 #: the training set's directory under DATA (the evaluation sets are DATA/<set name, slugged>)
 TRAINING_DIR = "train"
@@ -68,8 +72,8 @@ def parse_model(text: str) -> Model:
     if not label or not name:
         raise InputError(f"'{text}' is not LABEL=REFINER[:WEIGHTS] (e.g. tcn=tcn, or 'tcn (paper)=tcn:paper')",
                          field="--model")
-    if label == GEOMETRY:
-        raise InputError(f"'{GEOMETRY}' is the geometry-only row; name the model otherwise", field="--model")
+    if label in GEOMETRIES:
+        raise InputError(f"'{label}' is a geometry-only row; name the model otherwise", field="--model")
     if not weights:
         return Model(label, name, options)
     if Path(weights).is_file():
@@ -334,7 +338,8 @@ def run_cross_family(plan: CrossFamilyPlan, *, progress: bool = True,
         log("no model given and --no-train: geometry only")
     sets: dict[str, SetResult] = {}
     skipped: dict[str, str] = {}
-    refiners = {GEOMETRY: ("none", {})} | {m.label: (m.refiner, dict(m.config)) for m in models}
+    refiners = ({g: ("none", {}) for g in GEOMETRIES}
+                | {m.label: (m.refiner, dict(m.config)) for m in models})
     smoother_cfg = {s: (s, {}) for s in smoothers}
     for i, s in enumerate(protocol.sets):
         fam = {k: s.family(k) for k in KINDS}
@@ -350,7 +355,8 @@ def run_cross_family(plan: CrossFamilyPlan, *, progress: bool = True,
             f"({', '.join(f'{k}={v}' for k, v in fam.items())}{jumps})")
         cfg = protocol.synth_config(fam, frames, real, s.jump_rate_per_min)
         reused = ensure_dataset(path, cfg, n, frames, s.seed, progress=progress, log=log)
-        errors = player_frame_errors(path, refiners, smoother_cfg, progress=progress)
+        errors = player_frame_errors(path, refiners, smoother_cfg, initializers={GEOMETRY_FIT: "skeleton-fit"},
+                                     progress=progress)
         sets[s.name] = SetResult(s, fam, protocol.held_out_in(s), path, reused, errors)
     t_eval = time.perf_counter()
     return CrossFamilyResults(plan, protocol, sets, skipped, records, smoothers, real,

@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
@@ -35,6 +36,7 @@ from pydantic import PrivateAttr
 from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
+from fieldsdk.core.errors import BadValueWarning
 from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
@@ -86,6 +88,7 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
     """
     init_stage, ref_stage, smo_stage = pipeline.initializer_stage, pipeline.refiner_stage, pipeline.smoother_stage
     ctx = [stage_context(s) for s in (init_stage, ref_stage, smo_stage)]
+    read = _warn_once_per_reason(read)
     if ctx[2] is None and None not in ctx[:2] and frames > chunk:
         first = read(slice(0, 1))
         smoother = smo_stage.stream(frames, first.num_players, first.fps)
@@ -102,6 +105,26 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
         if report is not None:
             report(e, frames)
         yield s, cut(assemble_result(sub, init, smoothed, meta), s - lo, e - lo)
+
+
+def _warn_once_per_reason(read: Reader) -> Reader:
+    """``read`` whose :class:`~fieldsdk.core.errors.BadValueWarning` s reach the caller once per reason
+    over the whole clip (the chunks overlap and are read more than once; each warns about its own
+    frames): the first place of each reason, the run summary counting them all."""
+    shown: set[Any] = set()
+
+    def once(frames: slice) -> Sequence:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            seq = read(frames)
+        for w in caught:       # other warnings (a static camera, ...): once per text
+            code = getattr(w.message, "code", None) if isinstance(w.message, BadValueWarning) else None
+            key = ("reason", code) if code is not None else ("text", str(w.message))
+            if key not in shown:
+                shown.add(key)
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return seq
+    return once
 
 
 def _estimate(est: RootEstimate, lo: int, hi: int) -> RootEstimate:

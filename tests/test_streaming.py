@@ -109,3 +109,30 @@ def test_skeleton_fit_streams_with_its_scale_window(seq, config):
     context gets the whole clip's answer (to a float32 rounding: batched linear algebra)."""
     pipe = Pipeline(initializer="skeleton-fit", initializer_config=config, smoother="none")
     _same(run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70), pipe.process(seq), atol=1e-6)
+
+
+def test_a_bad_value_late_in_a_streamed_clip_is_placed_by_the_clip_frame_and_warned_once(seq, tmp_path):
+    """Chunks are read with context, more than once: the bad value's frame counts from the clip's
+    start (not the chunk's), and one warning per reason reaches the user; --strict names the same."""
+    from click.testing import CliRunner
+
+    from fieldsdk.cli import cli
+
+    write_fifa_dir(tmp_path / "clip", [seq])
+    path = tmp_path / "clip" / "boxes" / f"{seq.name}.npy"
+    b = np.load(path)
+    b[255, 1, 2] = np.inf
+    b[301, 2, 0] = np.inf
+    np.save(path, b)
+    run = ["run", str(tmp_path / "clip"), "--chunk-frames", "40", "-r", "none"]
+    res = CliRunner().invoke(cli, run + ["-o", str(tmp_path / "a.npz")])
+    assert res.exit_code == 0, res.output
+    warned = [ln for ln in res.stderr.splitlines() if "Warning:" in ln and "bad_box" in ln]
+    assert len(warned) == 1 and "frame 255, player 1" in warned[0], res.stderr
+    assert "bad_box 2" in res.stdout
+    assert (read_result_npz(tmp_path / "a.npz")["invalid_reason"][[255, 301], [1, 2]] != 0).all()
+    res = CliRunner().invoke(cli, run + ["--strict", "-o", str(tmp_path / "b.npz")])
+    assert res.exit_code == 1 and "frame 255, player 1" in res.stderr, res.stderr
+    with pytest.warns(UserWarning, match="frame 255, player 1"):
+        chunk = read_sequence(tmp_path / "clip", seq.name, frames=slice(250, 300))
+    assert "frame 255" in str(chunk.observations.strict_error())

@@ -275,7 +275,7 @@ class Observations(_ArrayModel):
                 notflag = ~np.isin(flags, (0.0, 1.0))
                 if notflag.any():
                     f, p, j = _first_bad(notflag)
-                    raise InputError(f"joint {j} has flag {flags[f, p, j]!r}; expected true/false or 0/1",
+                    raise InputError(f"joint {j} has flag {flags[f, p, j]:g}; expected true/false or 0/1",
                                      field="observations.joint_valid", frame=f, player=p)
                 jv = flags.astype(bool)
             self.joint_valid = jv & finite
@@ -312,12 +312,20 @@ class Observations(_ArrayModel):
             out.append((Invalid(code), int((self.invalid == code).sum()), err))
         return out
 
-    def warn_bad_values(self, files: dict[str, str] | str | None = None) -> None:
+    def warn_bad_values(self, files: dict[str, str] | str | None = None, counted: bool = True) -> None:
         """One :class:`~fieldsdk.core.errors.BadValueWarning` per reason: how many player-frames,
         and where the first is. ``files`` maps a field (``boxes``, ...) to the file it came from,
-        or is one file for all."""
+        or is one file for all; ``counted=False`` leaves the count out (a chunk of a clip)."""
         for code, n, err in self.bad_values():
-            warnings.warn(BadValueWarning(bad_value_message(code, n, err, files)), stacklevel=2)
+            warnings.warn(BadValueWarning(bad_value_message(code, n if counted else None, err, files), int(code)),
+                          stacklevel=2)
+
+    def shift_frames(self, offset: int) -> None:
+        """Observations read as frames ``offset..`` of a clip: the places of their bad values
+        (warnings, ``strict_error``) count frames from the clip's start."""
+        self._first_bad = {c: InputError(e.detail, file=e.file, field=e.field, player=e.player,
+                                         frame=None if e.frame is None else e.frame + offset)
+                           for c, e in self._first_bad.items()}
 
     def strict_error(self) -> InputError | None:
         """The error :func:`strict_values` would have raised on construction, if any."""

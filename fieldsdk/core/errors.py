@@ -68,8 +68,13 @@ class WeightsError(FieldsdkError):
 class BadValueWarning(UserWarning):
     """Bad values in some player-frames' observations: those player-frames were marked invalid.
 
-    The message counts them and names the first (file, field, frame, player).
+    The message counts them and names the first (file, field, frame, player); ``code`` is the
+    :class:`~fieldsdk.core.validity.Invalid` reason (an int), where known.
     """
+
+    def __init__(self, message: str, code: int | None = None) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class InitializerMismatchWarning(UserWarning):

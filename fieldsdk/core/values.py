@@ -102,18 +102,23 @@ def implausible_poses(pose: np.ndarray) -> tuple[np.ndarray, InputError | None]:
                            frame=f, player=p)
 
 
-def bad_value_message(code: Invalid, count: int, first: InputError,
+def bad_value_message(code: Invalid, count: int | None, first: InputError,
                       files: dict[str, str] | str | None = None) -> str:
     """The one-line warning for ``count`` player-frames marked ``code``, ``first`` the earliest.
 
     ``files`` maps an observation field (``boxes``, ``keypoints_2d``, ``pose_3d``) to the file
-    it came from (the field is then implied by the file), or is one file for all.
+    it came from (the field is then implied by the file), or is one file for all. ``count``
+    None: a part of a clip read on its own (a streamed chunk), whose count is not the clip's —
+    the run summary counts them.
     """
     if isinstance(files, dict):
         field = (first.field or "").removeprefix("observations.")
         where = InputError(first.detail, file=files.get(field), frame=first.frame, player=first.player)
     else:
         where = first.at(files)
+    if count is None:
+        return (f"{where}; player-frames with a bad value are marked invalid ({code.name.lower()}), "
+                "counted in the summary; --strict rejects the input instead")
     return (f"{where}; {count} player-frame{'s' if count != 1 else ''} with a bad value marked invalid "
             f"({code.name.lower()}); --strict rejects the input instead")
 

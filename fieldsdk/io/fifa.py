@@ -193,6 +193,9 @@ def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None
     else:
         cameras = _match_cameras(cam_path, b.shape[0]).slice(frames)
         arrays = {d: a[frames] if a.ndim and a.shape[0] == b.shape[0] else a for d, a in arrays.items()}
+    # errors and warnings count frames from the clip's start, also when only a chunk is read
+    span = (0, b.shape[0], 1) if frames is None else frames.indices(b.shape[0])
+    offset, whole = span[0], span == (0, b.shape[0], 1)
     arrays = {d: np.array(a) for d, a in arrays.items()}        # a private, writable copy of just these frames
     b = arrays["boxes"]
     try:
@@ -200,7 +203,9 @@ def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None
     except InputError as exc:
         field = (exc.field or "").split(".")[-1]
         sub = {"boxes": "boxes", "keypoints_2d": "skel_2d", "pose_3d": "skel_3d"}.get(field, "boxes")
-        raise InputError(exc.detail, file=str(files[sub]), frame=exc.frame, player=exc.player) from None
+        raise InputError(exc.detail, file=str(files[sub]), player=exc.player,
+                         frame=None if exc.frame is None else exc.frame + offset) from None
+    obs.shift_frames(offset)
     gt_path = root / "joints_3d_gt" / f"{name}.npy"
     gt = _load_array(gt_path) if gt_path.is_file() else None
     if gt is not None:
@@ -213,9 +218,10 @@ def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None
     except InputError as exc:
         file = {"joints_world_gt": gt_path, "pitch_points": pp_path,
                 "observations.boxes": files["boxes"]}.get(exc.field or "", root)
-        raise InputError(exc.detail, file=str(file), frame=exc.frame, player=exc.player) from None
+        raise InputError(exc.detail, file=str(file), player=exc.player,
+                         frame=None if exc.frame is None else exc.frame + offset) from None
     seq.observations.warn_bad_values({"boxes": str(files["boxes"]), "keypoints_2d": str(files["skel_2d"]),
-                                      "pose_3d": str(files["skel_3d"])})
+                                      "pose_3d": str(files["skel_3d"])}, counted=whole)
     return seq
 
 

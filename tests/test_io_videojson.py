@@ -230,7 +230,7 @@ def sequences(draw):
     angles = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-3.1, 3.1, **finite)))
     R = np.stack([_rot(a) for a in angles])
     K = np.tile(np.array([[2000.0, 0, 960], [0, 2000.0, 540], [0, 0, 1]]), (T, 1, 1))
-    K[:, 0, 0] = K[:, 1, 1] = draw(hnp.arrays(np.float64, T, elements=st.floats(100, 9000, **finite)))
+    K[:, 0, 0] = K[:, 1, 1] = draw(hnp.arrays(np.float64, T, elements=st.floats(1000, 9000, **finite)))
     t = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-100, 100, **finite)))
     dist = draw(hnp.arrays(np.float64, (T, 2), elements=st.floats(-0.5, 1.0, **finite)))
     name = draw(st.text(st.characters(blacklist_characters="/\\\0", blacklist_categories=("Cs",)),

@@ -7,6 +7,7 @@ from click.testing import CliRunner
 
 from fieldsdk import Pipeline, PluginError, WeightsError
 from fieldsdk.cli import cli
+from fieldsdk.core.validity import Invalid
 from fieldsdk.refiners.features import FeatureConfig, FeatureStats
 from fieldsdk.refiners.model import ModelSpec, RefinerModel, TargetStats
 from fieldsdk.registry import get_registry
@@ -41,8 +42,13 @@ def test_learned_refiners_run_in_the_pipeline_deterministically(tmp_path, arch):
 def test_direct_mode_ignores_the_initial_root(tmp_path):
     seq = noisy_toy(3, frames=50, players=2)
     pipe = Pipeline(refiner="tcn", refiner_config={"weights": str(_weights(tmp_path, "tcn", "direct"))})
+    init = pipe.initializer_stage.initialize(seq)
+    out = pipe.refiner_stage.refine(seq, init)
+    ok = init.valid & np.isfinite(out.root_cam).all(-1)
+    assert ok.any() and np.linalg.norm(out.root_cam[ok], axis=-1).max() < 2.0   # an absolute root near 0 (untrained)
+    # ... at the camera, not where a player stands: the pipeline gives those player-frames no answer
     res = pipe.process(seq)
-    assert np.linalg.norm(res.root_cam[res.valid], axis=-1).max() < 2.0   # an absolute root near 0 (untrained)
+    assert not res.valid.any() and (res.invalid_reason[ok] == Invalid.REFINER).all()
 
 
 def test_wrong_weights_are_clear_errors(tmp_path):

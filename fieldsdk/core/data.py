@@ -35,6 +35,11 @@ ORTHO_TOL = 1e-3
 #: A pose whose hip midpoint is closer than this to the origin (metres) counts as already
 #: centred and is left bit-for-bit untouched (a sub-micrometre shift would only add rounding).
 CENTRED_TOL = 1e-6
+#: focal lengths (``fx``, ``fy``) a camera may have, in image widths: a 170-degree to a 0.6-degree
+#: horizontal field of view
+FOCAL_RANGE = (0.05, 100.0)
+#: the most the radial distortion may magnify a radius inside the image (broadcast lenses: ~1.3)
+MAX_DISTORTION = 10.0
 
 
 def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
@@ -141,6 +146,11 @@ class Cameras(_ArrayModel):
                 f"K is not an invertible zero-skew pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, "
                 f"skew={self.K[f, 0, 1]:g}, last row {self.K[f, 2].tolist()}); expected fx, fy > 0, "
                 "zero skew and last row [0, 0, 1]", field="cameras.K", frame=f)
+        w, h = self.image_size
+        if w <= 0 or h <= 0:
+            raise InputError(f"expected positive image size, got {self.image_size}",
+                             field="cameras.image_size")
+        self._check_lens(fx, fy, w, h)
         RtR = np.einsum("tji,tjk->tik", self.R, self.R)
         ortho = np.abs(RtR - np.eye(3)).max(axis=(1, 2))
         det = np.linalg.det(self.R)
@@ -150,11 +160,34 @@ class Cameras(_ArrayModel):
             raise InputError(
                 f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
                 "expected an orthonormal matrix with det +1", field="cameras.R", frame=f)
-        w, h = self.image_size
-        if w <= 0 or h <= 0:
-            raise InputError(f"expected positive image size, got {self.image_size}",
-                             field="cameras.image_size")
         return self
+
+    def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:
+        """Intrinsics no lens has: a focal length outside ``FOCAL_RANGE`` image widths, a principal point
+        more than an image size outside the image, or a distortion that magnifies the image's radii more
+        than ``MAX_DISTORTION`` times (the image would hold a sliver of the scene)."""
+        lo, hi = FOCAL_RANGE
+        bad = ~((fx >= lo * w) & (fx <= hi * w) & (fy >= lo * w) & (fy <= hi * w))
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(f"focal lengths fx={fx[f]:g}, fy={fy[f]:g} px are no lens's for a {w} px wide image; "
+                             f"expected {lo * w:g} to {hi * w:g} px", field="cameras.K", frame=f)
+        cx, cy = self.K[:, 0, 2], self.K[:, 1, 2]
+        bad = ~((cx >= -w) & (cx <= 2 * w) & (cy >= -h) & (cy <= 2 * h))
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(f"principal point ({cx[f]:g}, {cy[f]:g}) px lies more than an image size outside "
+                             f"the {w} x {h} image", field="cameras.K", frame=f)
+        r_max = np.hypot(np.maximum(cx, w - cx) / fx, np.maximum(cy, h - cy) / fy)         # (T,) image corner
+        r2 = (r_max[:, None] * np.linspace(0.0, 1.0, 33)) ** 2                            # (T, 33)
+        gain = 1.0 + r2 * (self.dist[:, :1] + self.dist[:, 1:] * r2)
+        worst = gain.max(axis=1)
+        bad = ~(worst <= MAX_DISTORTION)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(f"distortion (k1, k2) = ({self.dist[f, 0]:g}, {self.dist[f, 1]:g}) magnifies radii in "
+                             f"the image up to {worst[f]:.3g} times; expected at most {MAX_DISTORTION:g} (a lens's)",
+                             field="cameras.dist", frame=f)
 
     @property
     def num_frames(self) -> int:
@@ -354,7 +387,7 @@ class Sequence(_ArrayModel):
     """
 
     name: str
-    fps: float = Field(50.0, gt=0)
+    fps: float = Field(50.0, gt=0, le=1000)
     cameras: Cameras
     observations: Observations
     joints_world_gt: np.ndarray | None = None
@@ -393,6 +426,13 @@ class Sequence(_ArrayModel):
             self.pitch_points = pp
         if self.player_ids is not None and len(self.player_ids) != N:
             raise InputError(f"{len(self.player_ids)} ids for {N} player tracks", field="player_ids")
+        if self.player_ids is not None and len(set(self.player_ids)) != N:
+            seen: dict[str, int] = {}
+            for i, pid in enumerate(self.player_ids):
+                if pid in seen:
+                    raise InputError(f"player id '{pid}' is given twice, to tracks {seen[pid]} and {i}; expected "
+                                     "one distinct id per track", field="player_ids")
+                seen[pid] = i
         self._check_box_range()
         return self
 

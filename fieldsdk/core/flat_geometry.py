@@ -130,6 +130,7 @@ def ground_hit(x: np.ndarray, y: np.ndarray, rows: np.ndarray,
     parallel = dz * dz < geo.PARALLEL_EPS ** 2 * norm2
     lam = (height - rows[9]) / dz
     parallel |= (lam > 0) & (lam * lam * (dx * dx + dy * dy) > geo.MAX_GROUND_DISTANCE_M ** 2)   # grazing
-    code = np.where(lam > 0, np.uint8(0), np.uint8(Invalid.BEHIND_CAMERA))
+    ahead = (lam > 0) & (lam * lam * norm2 >= geo.MIN_GROUND_DISTANCE_M ** 2)     # at least 1 m away
+    code = np.where(ahead, np.uint8(0), np.uint8(Invalid.BEHIND_CAMERA))
     code = np.where(parallel, np.uint8(Invalid.RAY_PARALLEL), code)
     return lam, np.where(finite, code, np.uint8(Invalid.NON_FINITE))

@@ -27,6 +27,9 @@ PARALLEL_EPS = 1e-9
 #: a ray whose pitch hit lies farther than this (metres, horizontally) from the camera grazes the pitch:
 #: no player stands there, and such a hit moves kilometres for a pixel; it counts as ``RAY_PARALLEL``
 MAX_GROUND_DISTANCE_M = 1000.0
+#: a pitch hit nearer than this (metres, along the ray) is no forward hit: a camera at (or within
+#: rounding of) the pitch plane meets it at its own centre; it counts as ``BEHIND_CAMERA``
+MIN_GROUND_DISTANCE_M = 1.0
 
 
 def _finite_points(x: Tensor) -> tuple[Tensor, Tensor]:
@@ -286,7 +289,8 @@ def intersect_ground(
         ``q_world`` ``(*, N, 3)``, ``q_cam`` ``(*, N, 3)``, and ``code`` ``(*, N)`` uint8 with
         :class:`~fieldsdk.core.validity.Invalid` ``NON_FINITE`` (NaN/inf ray), ``RAY_PARALLEL``
         (``|d_z| < PARALLEL_EPS |d|``, or a hit more than :data:`MAX_GROUND_DISTANCE_M` from the
-        camera horizontally: a grazing ray) or ``BEHIND_CAMERA`` where the ray has no forward hit.
+        camera horizontally: a grazing ray) or ``BEHIND_CAMERA`` where the ray has no forward hit
+        at least :data:`MIN_GROUND_DISTANCE_M` away.
         The points there are NaN, and they pass no gradient (a NaN hit of one player does not
         poison the gradient of the camera shared with the others).
     """
@@ -302,7 +306,9 @@ def intersect_ground(
         parallel = finite & (dz * dz < PARALLEL_EPS**2 * (dx * dx + dy * dy + dz * dz))
     lam = (height - C[..., 2]) / torch.where(parallel | ~finite, 1.0, dz)
     lam = lam.expand(dz.shape) if lam.shape != dz.shape else lam
-    behind = finite & ~parallel & ~(lam > 0)
+    with torch.no_grad():
+        near = ~(lam * lam * (dx * dx + dy * dy + dz * dz) >= MIN_GROUND_DISTANCE_M**2)
+    behind = finite & ~parallel & (~(lam > 0) | near)
     with torch.no_grad():
         parallel = parallel | (finite & ~behind & (lam * lam * (dx * dx + dy * dy) > MAX_GROUND_DISTANCE_M**2))
     code = torch.zeros(dz.shape, dtype=torch.uint8, device=dz.device)

@@ -121,7 +121,7 @@ def ray_ground_loop(seq: Sequence) -> RootEstimate:
                 code[t, n] = Invalid.RAY_PARALLEL
                 continue
             lam = -C[2] / d[2]
-            if not lam > 0:
+            if not lam > 0 or lam * math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) < geo.MIN_GROUND_DISTANCE_M:
                 code[t, n] = Invalid.BEHIND_CAMERA
                 continue
             if lam * math.hypot(d[0], d[1]) > geo.MAX_GROUND_DISTANCE_M:      # a grazing ray

@@ -1,0 +1,123 @@
+"""Degenerate geometry gives no answer, counted by reason; cameras no lens has are refused by name."""
+
+import numpy as np
+import pytest
+import torch
+
+from fieldsdk import Pipeline
+from fieldsdk.core import geometry as geo
+from fieldsdk.core.data import Cameras
+from fieldsdk.core.errors import InputError
+from fieldsdk.core.validity import Invalid
+from fieldsdk.initializers.reference import ray_ground_loop
+from fieldsdk.pipeline import MAX_RESIDUAL_M, answer_codes
+from fieldsdk.stages import RootEstimate
+
+from refiner_data import noisy_toy
+
+
+def _with_cameras(seq, **arrays):
+    c = seq.cameras
+    cams = Cameras(**{"K": c.K, "R": c.R, "t": c.t, "dist": c.dist, **arrays}, image_size=c.image_size)
+    return seq.model_copy(update={"cameras": cams})
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return noisy_toy(4, frames=30, players=5)
+
+
+def _on_the_pitch(seq):
+    """The same cameras moved down onto the pitch plane (centre z = 0, up to rounding)."""
+    C = seq.cameras.centers.copy()
+    C[:, 2] = 0.0
+    return _with_cameras(seq, t=-np.einsum("tij,tj->ti", seq.cameras.R, C))
+
+
+def _looking_up(seq):
+    flip = np.diag([1.0, -1.0, -1.0])
+    return _with_cameras(seq, R=flip @ seq.cameras.R, t=np.einsum("ij,tj->ti", flip, seq.cameras.t))
+
+
+class TestCameraOnThePitch:
+    @pytest.mark.parametrize("initializer", ["ray-ground", "skeleton-fit", "contact-aware"])
+    def test_every_ray_meets_the_pitch_at_the_camera_no_answer(self, seq, initializer):
+        res = Pipeline(initializer=initializer).process(_on_the_pitch(seq))
+        present = res.invalid_reason != Invalid.ABSENT
+        assert present.any() and not res.valid.any()
+        assert set(np.unique(res.invalid_reason[present])) <= {Invalid.BEHIND_CAMERA, Invalid.NO_FOOT,
+                                                                Invalid.NO_POSE_3D}
+
+    def test_the_loop_agrees(self, seq):
+        s = _on_the_pitch(seq)
+        loop = ray_ground_loop(s)
+        ok = Pipeline().initializer_stage.initialize(s)
+        np.testing.assert_array_equal(loop.code, ok.code)
+
+    def test_a_hit_nearer_than_a_metre_is_behind_the_camera(self):
+        R = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))[None]   # looks straight down
+        C = torch.tensor([0.0, 0.0, 0.5], dtype=torch.float64)
+        t = -(R[0] @ C)[None]
+        rays = torch.tensor([[[0.0, 0.0, 1.0], [0.0, 0.99, 0.14]]], dtype=torch.float64)   # straight down; grazing far
+        _, q_cam, code = geo.intersect_ground(rays, R, t)
+        assert code[0, 0] == Invalid.BEHIND_CAMERA and torch.isnan(q_cam[0, 0]).all()    # 0.5 m away
+        assert code[0, 1] == 0 and q_cam[0, 1].norm() > 1.0
+
+
+class TestImplausibleAnswers:
+    def test_box_height_with_the_camera_looking_at_the_sky(self, seq):
+        """box-height needs no pitch, so it answers; the answer floats metres above the pitch."""
+        res = Pipeline(initializer="box-height", smoother="none").process(_looking_up(seq))
+        present = res.invalid_reason != Invalid.ABSENT
+        assert not res.valid.any()
+        assert (res.invalid_reason[present & (res.invalid_reason != Invalid.NO_POSE_3D)]
+                == Invalid.IMPLAUSIBLE).mean() > 0.9
+
+    def test_box_height_answers_exactly_where_its_root_is_plausible(self, seq):
+        """On noisy poses box-height's depth is metres off; along a ray that descends to the pitch, too
+        far means under it: those answers are IMPLAUSIBLE, the others kept as they were."""
+        pipe = Pipeline(initializer="box-height", smoother="none")
+        init = pipe.initializer_stage.initialize(seq)
+        c = seq.cameras
+        height = np.einsum("ti,tni->tn", c.R[:, :, 2], init.root_cam - c.t[:, None, :])
+        res = pipe.process(seq)
+        inside = (height >= -1.0) & (height <= 5.0)
+        np.testing.assert_array_equal(res.valid, init.valid & inside)
+        assert res.valid.any() and (res.invalid_reason[init.valid & ~inside] == Invalid.IMPLAUSIBLE).all()
+        np.testing.assert_allclose(res.root_cam[res.valid], init.root_cam[res.valid])
+
+    def test_a_refined_root_far_from_the_initial_one_is_no_answer(self, seq):
+        pipe = Pipeline(smoother="none")
+        init = pipe.initializer_stage.initialize(seq)
+        moved = init.root_cam.copy()
+        moved[3, 1] += [MAX_RESIDUAL_M + 1, 0, 0]
+        code = answer_codes(seq, init, RootEstimate(moved, init.code))
+        assert init.code[3, 1] == 0 and code[3, 1] == Invalid.REFINER
+        same = answer_codes(seq, init, init)
+        assert (same[init.code == 0] == 0).all()          # ray-ground's own roots: all plausible here
+
+
+class TestCamerasNoLensHas:
+    @pytest.mark.parametrize("change,needle", [
+        ({"fx": 1e300}, "focal lengths"), ({"fx": 10.0}, "focal lengths"), ({"cx": 1e6}, "principal point"),
+        ({"dist": (1e6, -1e6)}, "distortion"), ({"dist": (300.0, 0.0)}, "distortion")])
+    def test_refused_with_the_field_and_frame(self, seq, change, needle):
+        K, dist = seq.cameras.K.copy(), seq.cameras.dist.copy()
+        if "fx" in change:
+            K[2, 0, 0] = K[2, 1, 1] = change["fx"]
+        if "cx" in change:
+            K[2, 0, 2] = change["cx"]
+        if "dist" in change:
+            dist[2] = change["dist"]
+        with pytest.raises(InputError, match=needle) as err:
+            _with_cameras(seq, K=K, dist=dist)
+        assert err.value.frame == 2 and err.value.field in ("cameras.K", "cameras.dist")
+
+    @pytest.mark.parametrize("focal,k1,k2", [(2418, 0.99, 3.33), (7083, 0.08, -1.06), (2418, -5.0, 0.0)])
+    def test_broadcast_lenses_and_a_folding_one_are_accepted(self, seq, focal, k1, k2):
+        """The FIFA cameras' ranges; a strong barrel lens whose fold lies inside the image is a lens
+        too: its pixels beyond the fold are UNDISTORT_FAILED, player-frame by player-frame."""
+        K, dist = seq.cameras.K.copy(), seq.cameras.dist.copy()
+        K[:, 0, 0] = K[:, 1, 1] = focal
+        dist[:] = (k1, k2)
+        _with_cameras(seq, K=K, dist=dist)

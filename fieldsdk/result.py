@@ -14,7 +14,7 @@ from fieldsdk.core.data import pose_root
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import FIFA15_INDICES, root_of
 from fieldsdk.evaluation.metrics import evaluate
-from fieldsdk.io.outputs import FILE_KEYS, RESULT_ARRAYS, read_result_npz, write_result
+from fieldsdk.io.outputs import FILE_KEYS, check_result_arrays, read_result_npz, write_result
 
 
 class Result(BaseModel):
@@ -144,10 +144,8 @@ def read_result(path: str | Path) -> Result:
     path = Path(path)
     if not path.is_file():
         raise InputError("no such result file", file=str(path))
-    z = read_result_npz(path)
-    missing = [k for k in RESULT_ARRAYS if k not in z]
-    if missing:
-        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))
+    z = read_result_npz(path)                   # the archive, and its metadata checked
+    check_result_arrays(z, str(path))           # every array's shape and type, the player ids
     meta = z["metadata"]
     return Result(sequence=meta.get("sequence", path.stem), fps=float(meta.get("fps") or 50.0),
                   joints_world=z["joints_world"], root_cam=z["root_cam"], root_init_cam=z["root_init_cam"],

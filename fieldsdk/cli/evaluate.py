@@ -46,8 +46,16 @@ def evaluate(data, preds, refiners, initializer, initializer_opt, refiner_opt, s
     torch.set_num_threads(threads)
     if not preds and not refiners:
         raise InputError("nothing to evaluate: give --pred PRED and/or --refiner REFINER")
+    rows = [ModelRow.parse(r) for r in refiners]
+    if reference is not None:
+        if breakdowns is None:
+            raise click.UsageError("--reference names the reference row of --breakdowns; give --breakdowns DIR too")
+        labels = [str(p) for p in preds] + [row.label for row in rows]    # the report's method labels
+        if reference not in labels:
+            raise click.BadParameter(f"'{reference}' is not the label of a method evaluated here; expected one of "
+                                     f"{', '.join(labels)}", param_hint="--reference")
     report = evaluator.evaluate_all(
-        data, predictions=preds, rows=[ModelRow.parse(r) for r in refiners], initializer=initializer,
+        data, predictions=preds, rows=rows, initializer=initializer,
         initializer_config=parse_key_values(initializer_opt, "--initializer-opt"),
         refiner_config=parse_key_values(refiner_opt, "--refiner-opt"), sequences=list(sequence) or None,
         n_boot=n_boot, progress=not quiet)

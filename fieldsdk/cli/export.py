@@ -35,6 +35,19 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
     from fieldsdk.result import read_result
     from fieldsdk.pipeline import Pipeline
 
+    for name, value in (("--include-absent", include_absent or None), ("--coordinates", coordinates),
+                        ("--teams", teams)):
+        if value is not None and fmt not in {"--include-absent": ("parquet", "csv"),
+                                             "--coordinates": ("kloppy",), "--teams": ("kloppy",)}[name]:
+            raise click.UsageError(f"{name} does not apply to --format {fmt}")
+    if coordinates is not None:
+        from fieldsdk.export.kloppy import coordinate_system_names
+
+        names = coordinate_system_names()
+        if coordinates.lower() not in names:
+            raise click.BadParameter(f"unknown coordinate system '{coordinates}'; expected one of "
+                                     f"{', '.join(names)} (or leave it out: fieldsdk's own)",
+                                     param_hint="--coordinates")
     loaded = [read_result(p) for p in results]
     if video is not None:
         pipe = Pipeline()
@@ -50,11 +63,6 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
     team_map = None
     if teams is not None:
         team_map = read_json_object(teams, '{player id: "home" | "away"}')
-    for name, value in (("--include-absent", include_absent or None), ("--coordinates", coordinates),
-                        ("--teams", team_map)):
-        if value is not None and fmt not in {"--include-absent": ("parquet", "csv"),
-                                             "--coordinates": ("kloppy",), "--teams": ("kloppy",)}[name]:
-            raise click.UsageError(f"{name} does not apply to --format {fmt}")
     written = ex.export(loaded, out, fmt, include_absent=include_absent or None,
                         coordinate_system=coordinates, teams=team_map)
     for p in written:

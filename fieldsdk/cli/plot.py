@@ -10,6 +10,8 @@ from fieldsdk.core.errors import InputError
 from fieldsdk.cli.common import read_json_object
 
 KINDS = ("top", "trajectories", "heatmap", "skeleton3d", "overlay")
+#: the --dpi range: below it a figure is unreadable, above it a raster figure takes gigabytes
+DPI_MIN, DPI_MAX = 10, 1200
 
 
 def _frame_range(text: str | None):
@@ -43,7 +45,8 @@ def _frame_range(text: str | None):
               help="JSON object mapping player ids to team labels: colours by team (unlisted ids: 'other')")
 @click.option("--out", "-o", type=click.Path(path_type=Path), default=Path("fig.png"), show_default=True,
               help="figure file: .png, .pdf, .svg or .jpg (written atomically)")
-@click.option("--dpi", type=int, default=120, show_default=True, help="resolution of raster figures")
+@click.option("--dpi", type=click.IntRange(DPI_MIN, DPI_MAX), default=120, show_default=True,
+              help=f"resolution of raster figures (dots per inch, {DPI_MIN} to {DPI_MAX})")
 def plot(data, kind, frame, frames, players, video, sequence, image, teams, out, dpi) -> None:
     """Draw DATA (a result .npz of `fieldsdk run`, or a clip with ground truth) as a figure."""
     from fieldsdk import plots
@@ -52,8 +55,8 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
     from fieldsdk.pipeline import Pipeline
 
     result = seq = None
-    if outputs.is_result_file(data):
-        result = read_result(data)
+    if _is_result_path(data):
+        result = read_result(data)                  # a damaged or foreign .npz: one clear error
         if video is not None:
             pipe = Pipeline()
             opened = pipe.open(video)                # the clip is read once
@@ -83,6 +86,19 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
         fig = plots.plot_heatmap(subject, frames=_frame_range(frames), players=list(players) or None)
     path = plots.save_figure(fig, out, dpi=dpi)
     click.echo(f"wrote {path}")
+
+
+def _is_result_path(data: Path) -> bool:
+    """A ``.npz`` is a result file (read and checked as one) unless an installed pose source reads it."""
+    from fieldsdk.pipeline import Pipeline
+
+    if data.suffix.lower() != ".npz" or data.is_dir():
+        return False
+    try:
+        Pipeline().source_for(data)
+    except InputError:
+        return True
+    return False
 
 
 def _team_labels(path: Path, ids: list[str]) -> list[str]:

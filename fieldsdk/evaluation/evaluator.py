@@ -18,6 +18,7 @@ player-frames of one sequence are resampled together.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -26,7 +27,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import InputError, load_error_message
+from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.coverage import Coverage, sequence_coverage
 from fieldsdk.evaluation.covariates import sequence_covariates
 from fieldsdk.evaluation.intervals import (N_BOOT, Interval, cluster_bootstrap, cluster_bootstrap_ratio,
@@ -81,6 +83,9 @@ def collect(pairs: Iterable[tuple[Result, Sequence]], label: str, description: d
         shapes.append((T, N))
     if not names:
         raise InputError("no sequences to evaluate")
+    if cov.ground_truth == 0:
+        raise InputError(f"no player-frame has ground truth to evaluate against: joints_world_gt has no root "
+                         f"(hip midpoint) anywhere in sequence(s) {', '.join(names)}", field="joints_world_gt")
     return MethodErrors(
         label=label, clusters=np.concatenate(clusters),
         errors={k: (np.concatenate([a for a, _ in v]), np.concatenate([b for _, b in v])) for k, v in errs.items()},
@@ -98,21 +103,38 @@ def load_sequences(data: str | Path, names: list[str] | None = None) -> list[Seq
         if s.joints_world_gt is None:
             raise InputError(f"sequence '{s.name}' has no ground truth (joints_world_gt) to evaluate against",
                              file=str(data))
+    if seqs and not any(np.isfinite(root_of(np.asarray(s.joints_world_gt, dtype=np.float64))).all(-1).any()
+                        for s in seqs):
+        raise InputError(f"no player-frame has ground truth to evaluate against: joints_world_gt is missing "
+                         f"(NaN) in every frame of sequence(s) {', '.join(s.name for s in seqs)}",
+                         file=str(data), field="joints_world_gt")
     return seqs
 
 
 def _read_result_json(path: Path) -> Result:
     try:
         doc = json.loads(Path(path).read_text())
-        arrays = {k: np.array(doc[k], dtype=np.float64) for k in ("joints_world", "root_cam", "root_init_cam")}
-        valid = np.array(doc["valid"], dtype=bool)
-        reason = np.array(doc["invalid_reason"], dtype=np.uint8)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError) as exc:
         raise InputError(f"not a readable fieldsdk result .json ({type(exc).__name__}: {exc})", file=str(path)) from None
-    return Result(sequence=doc.get("sequence", path.stem), fps=float(doc.get("fps") or 50.0),
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object (a result .json of `fieldsdk run`)", file=str(path))
+    missing = [k for k in outputs.RESULT_ARRAYS if k not in doc]
+    if missing:
+        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))
+    arrays = {}
+    for k in outputs.RESULT_ARRAYS:
+        try:          # JSON null is NaN in the float arrays
+            arrays[k] = np.array(doc[k], dtype=np.float64 if k not in ("valid", "invalid_reason") else None)
+        except (ValueError, TypeError) as exc:
+            raise InputError(f"expected a rectangular nested list of numbers, could not read it ({exc})",
+                             file=str(path), field=k) from None
+    meta = {k: v for k, v in doc.items() if k not in outputs.RESULT_ARRAYS}
+    outputs.check_result_metadata(meta, str(path))
+    outputs.check_result_arrays({**arrays, "metadata": meta}, str(path))
+    return Result(sequence=doc.get("sequence") or path.stem, fps=float(doc.get("fps") or 50.0),
                   joints_world=arrays["joints_world"].astype(np.float32), root_cam=arrays["root_cam"],
-                  root_init_cam=arrays["root_init_cam"], valid=valid, invalid_reason=reason,
-                  player_ids=doc.get("player_ids"))
+                  root_init_cam=arrays["root_init_cam"], valid=arrays["valid"].astype(bool),
+                  invalid_reason=arrays["invalid_reason"].astype(np.uint8), player_ids=doc.get("player_ids"))
 
 
 def read_prediction(path: Path) -> Result:
@@ -121,12 +143,20 @@ def read_prediction(path: Path) -> Result:
     return _read_result_json(path) if path.suffix.lower() == ".json" else read_result(path)
 
 
+def _is_result_file(path: Path) -> bool:
+    """:func:`~fieldsdk.io.outputs.is_result_file`, with a damaged archive reported as one clear error."""
+    try:
+        return outputs.is_result_file(path)
+    except (ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(load_error_message(exc, "result .npz"), file=str(path)) from None
+
+
 def load_predictions(pred: str | Path) -> dict[str, Result]:
     """``{sequence: Result}`` from a result file or a directory of per-sequence result files."""
     pred = Path(pred)
     if pred.is_dir():
         files = sorted(p for p in pred.iterdir() if p.suffix.lower() in (".npz", ".json") and
-                       (p.suffix.lower() == ".json" or outputs.is_result_file(p)))
+                       (p.suffix.lower() == ".json" or _is_result_file(p)))
         if not files:
             raise InputError("holds no result files (.npz or .json of `fieldsdk run`)", file=str(pred))
     elif pred.is_file():

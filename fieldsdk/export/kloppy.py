@@ -48,6 +48,31 @@ def fieldsdk_coordinate_system(pitch_length: float = PITCH_LENGTH, pitch_width: 
                                   pitch_dimensions=dims)
 
 
+def coordinate_system_names() -> list[str]:
+    """The provider names kloppy can transform a tracking dataset to (``coordinate_system="..."``)."""
+    require("kloppy", "the kloppy export")
+    from kloppy.domain import DatasetType, Provider, build_coordinate_system
+
+    names = []
+    for p in Provider:
+        try:
+            build_coordinate_system(p, dataset_type=DatasetType.TRACKING, pitch_length=PITCH_LENGTH,
+                                    pitch_width=PITCH_WIDTH)
+        except Exception:     # a provider without a coordinate system of its own (e.g. OTHER)
+            continue
+        names.append(p.name.lower())
+    return names
+
+
+def check_coordinate_system(coordinate_system: Any) -> None:
+    """Refuse a coordinate system name kloppy does not know, listing the ones it does."""
+    if isinstance(coordinate_system, str):
+        names = coordinate_system_names()
+        if coordinate_system.lower() not in names:
+            raise InputError(f"unknown coordinate system '{coordinate_system}'; expected one of {', '.join(names)} "
+                             "(or none: fieldsdk's own)", field="coordinate_system")
+
+
 def to_kloppy(result: "Result", *, teams: Mapping[str, str] | None = None,
               pitch_length: float = PITCH_LENGTH, pitch_width: float = PITCH_WIDTH,
               coordinate_system: Any = None, orientation: Any = None):
@@ -70,6 +95,7 @@ def to_kloppy(result: "Result", *, teams: Mapping[str, str] | None = None,
     )
     from kloppy.domain.services.frame_factory import create_frame
 
+    check_coordinate_system(coordinate_system)
     ids = player_names(result)
     teams = dict(teams or {})
     unknown = sorted(set(teams) - set(ids))

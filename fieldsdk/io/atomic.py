@@ -56,8 +56,15 @@ def _kill_point(target: Path) -> None:
 
 
 def _temp_beside(target: Path) -> str:
+    """A new hidden temporary file beside ``target``. A failure to make it (a missing or read-only
+    directory) is raised naming ``target``, the file the user asked for, not the temporary."""
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    except OSError as exc:
+        if exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror or os.strerror(exc.errno), str(target)) from exc
     os.close(fd)
     return tmp
 

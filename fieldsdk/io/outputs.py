@@ -5,7 +5,9 @@ A result ``.npz`` holds ``joints_world`` ``(T, N, 25, 3)`` float32 (NaN where in
 ``invalid_reason`` ``(T, N)`` uint8 and ``metadata``: a JSON string with the sequence,
 fps, player ids, the plugins used (name, package, version, config), the fieldsdk version,
 the reason-code legend and the run summary. ``.json`` holds the same as one document.
-No pickles anywhere: read with :func:`read_result_npz`.
+No pickles anywhere: read with :func:`read_result_npz` (or :func:`fieldsdk.result.read_result`,
+which also checks every array's shape against the others: :func:`check_result_arrays`). A file
+whose metadata records a newer format ``version`` than :data:`RESULT_VERSION` is refused.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
+from fieldsdk import __version__
 from fieldsdk.core.errors import InputError, load_error_message
+from fieldsdk.core.joints import NUM_JOINTS
 from fieldsdk.core.validity import Invalid
 from fieldsdk.io.atomic import atomic_path, atomic_paths
 
@@ -141,15 +145,126 @@ def write_results(results: Sequence["Result"], paths: Sequence[Path], format: st
 
 
 def read_result_npz(path: Path) -> dict:
-    """Arrays and decoded metadata of a result ``.npz`` (no pickles)."""
+    """Arrays and decoded metadata of a result ``.npz`` (no pickles).
+
+    The metadata must be the JSON object fieldsdk writes, of a format version this fieldsdk
+    reads (:func:`check_result_metadata`); the arrays are checked by :func:`check_result_arrays`
+    (``read_result`` does both).
+    """
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             out = {k: z[k] for k in z.files if k != "metadata"}
-            out["metadata"] = json.loads(str(z["metadata"])) if "metadata" in z.files else {}
-    except Exception as exc:  # any damage to the archive or its metadata JSON
+            raw = z["metadata"] if "metadata" in z.files else None
+    except Exception as exc:  # any damage to the archive
         raise InputError(load_error_message(exc, "result .npz"), file=str(path)) from None
+    out["metadata"] = {} if raw is None else _decode_metadata(raw, str(path))
+    check_result_metadata(out["metadata"], str(path))
     return out
+
+
+def _decode_metadata(raw: np.ndarray, file: str) -> dict:
+    if raw.shape != () or raw.dtype.kind not in "US":
+        raise InputError(f"expected one JSON text (a 0-d string array), found {_describe(raw)}",
+                         file=file, field="metadata")
+    try:
+        meta = json.loads(str(raw))
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}); expected the "
+                         "JSON object fieldsdk writes", file=file, field="metadata") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"expected a JSON object, found a JSON {_json_kind(meta)}", file=file, field="metadata")
+    return meta
+
+
+def _json_kind(value: Any) -> str:
+    return {list: "array", str: "string", bool: "boolean", type(None): "null"}.get(
+        type(value), "number" if isinstance(value, (int, float)) else type(value).__name__)
+
+
+def _shape_text(shape: Sequence) -> str:
+    return "(" + ", ".join(str(int(d)) if not isinstance(d, str) else d for d in shape) + ")"
+
+
+def _describe(a: np.ndarray) -> str:
+    kind = {"U": "text", "S": "bytes", "b": "booleans", "O": "Python objects", "V": "raw records"}.get(
+        a.dtype.kind, a.dtype.name)
+    return f"{kind} of shape {_shape_text(a.shape)}"
+
+
+def check_result_metadata(meta: dict, file: str | None = None) -> None:
+    """Refuse metadata of another format, of a newer format version than :data:`RESULT_VERSION`,
+    or whose ``sequence``, ``fps`` or ``player_ids`` have the wrong type."""
+    fmt = meta.get("format")
+    if fmt is not None and fmt != RESULT_FORMAT:
+        raise InputError(f"format is '{fmt}', expected '{RESULT_FORMAT}': not a fieldsdk result",
+                         file=file, field="metadata.format")
+    version = meta.get("version")
+    if version is not None:
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise InputError(f"expected a format version number (1 to {RESULT_VERSION}), found "
+                             f"{json.dumps(version)}", file=file, field="metadata.version")
+        if version > RESULT_VERSION:
+            by = meta.get("fieldsdk_version")
+            raise InputError(f"result format version {version} is newer than this fieldsdk ({__version__}) reads "
+                             f"(version {RESULT_VERSION} or older){f'; the file says fieldsdk {by} wrote it' if by else ''}"
+                             ": upgrade fieldsdk to read it", file=file, field="metadata.version")
+    seq = meta.get("sequence")
+    if seq is not None and not isinstance(seq, str):
+        raise InputError(f"expected the sequence name as a string, found a JSON {_json_kind(seq)}",
+                         file=file, field="metadata.sequence")
+    fps = meta.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float))
+                            or not np.isfinite(fps) or fps <= 0):
+        raise InputError(f"expected a positive frame rate, found {json.dumps(fps)}", file=file,
+                         field="metadata.fps")
+    ids = meta.get("player_ids")
+    if ids is not None and (not isinstance(ids, list) or not all(isinstance(i, str) for i in ids)):
+        raise InputError("expected a list of player id strings (one per track)", file=file,
+                         field="metadata.player_ids")
+
+
+def check_result_arrays(arrays: dict, file: str | None = None) -> None:
+    """Check that ``arrays`` (and ``arrays["metadata"]`` when present) are a result's:
+    ``joints_world`` ``(T, N, 25, 3)`` floats, ``root_cam`` and ``root_init_cam`` ``(T, N, 3)``
+    floats, ``valid`` ``(T, N)`` booleans, ``invalid_reason`` ``(T, N)`` known reason codes and
+    ``player_ids`` N of them. Raises :class:`InputError` naming the file, the array, and the
+    shape expected and found."""
+    missing = [k for k in RESULT_ARRAYS if k not in arrays]
+    if missing:
+        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=file)
+    jw = np.asarray(arrays["joints_world"])
+    if jw.ndim != 4 or jw.shape[2:] != (NUM_JOINTS, 3):
+        raise InputError(f"expected shape (T, N, {NUM_JOINTS}, 3) (frames, tracks, BODY_25 joints, xyz), "
+                         f"found {_shape_text(jw.shape)}", file=file, field="joints_world")
+    T, N = jw.shape[:2]
+    expected = {"root_cam": (T, N, 3), "root_init_cam": (T, N, 3), "valid": (T, N), "invalid_reason": (T, N)}
+    for key, shape in expected.items():
+        a = np.asarray(arrays[key])
+        if a.shape != shape:
+            names = ("T", "N", "3")[:len(shape)]
+            raise InputError(f"expected shape {_shape_text(names)} = {_shape_text(shape)} to match joints_world's "
+                             f"{T} frames x {N} tracks, found {_shape_text(a.shape)}", file=file, field=key)
+    for key in ("joints_world", "root_cam", "root_init_cam"):
+        a = np.asarray(arrays[key])
+        if a.dtype.kind != "f":
+            raise InputError(f"expected floating-point numbers (metres), found {_describe(a)}", file=file, field=key)
+    valid = np.asarray(arrays["valid"])
+    if valid.dtype.kind != "b" and not (valid.dtype.kind in "iu" and np.isin(valid, (0, 1)).all()):
+        raise InputError(f"expected booleans (or 0/1), found {_describe(valid)}", file=file, field="valid")
+    reason = np.asarray(arrays["invalid_reason"])
+    if reason.dtype.kind not in "iub":
+        raise InputError(f"expected integer reason codes, found {_describe(reason)}", file=file,
+                         field="invalid_reason")
+    bad = ~np.isin(reason, [int(c) for c in Invalid])
+    if bad.any():
+        f, n = (int(i) for i in np.argwhere(bad)[0])
+        raise InputError(f"unknown reason code {int(reason[f, n])}; expected one of 0 to {max(map(int, Invalid))} "
+                         f"(fieldsdk.core.validity.Invalid)", file=file, field="invalid_reason", frame=f, player=n)
+    ids = (arrays.get("metadata") or {}).get("player_ids")
+    if ids is not None and len(ids) != N:
+        raise InputError(f"expected {N} player ids (one per track of joints_world), found {len(ids)}",
+                         file=file, field="metadata.player_ids")
 
 
 #: metadata keys that are the file's own, not the run's (dropped when a Result is rebuilt)
@@ -195,4 +310,5 @@ def is_result_file(path: str | Path) -> bool:
 
 __all__ = ["FORMATS", "result_arrays", "result_metadata", "write_npz", "write_json",
            "write_fifa_submission", "write_result", "write_results", "read_result_npz",
-           "read_submission", "FILE_KEYS", "RESULT_ARRAYS", "attach_ground_truth", "is_result_file"]
+           "read_submission", "FILE_KEYS", "RESULT_ARRAYS", "attach_ground_truth", "is_result_file",
+           "check_result_arrays", "check_result_metadata"]

@@ -18,6 +18,8 @@ from fieldsdk.result import Result
 
 TEAM_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e")
 GT_COLOUR = "#111111"
+#: the largest raster figure side :func:`save_figure` writes, in pixels (matplotlib's own limit is 2**16)
+MAX_PIXELS = 20_000
 
 
 @dataclass
@@ -111,6 +113,14 @@ def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
     if fmt not in ("png", "pdf", "svg", "jpg", "jpeg"):
         raise InputError(f"unknown figure format '{path.suffix}'; expected .png, .pdf, .svg or .jpg",
                          file=str(path))
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)) or not np.isfinite(dpi) \
+            or dpi <= 0:
+        raise InputError(f"expected a positive resolution in dots per inch, got {dpi}", field="dpi")
+    if fmt in ("png", "jpg", "jpeg"):
+        w, h = (float(v) * float(dpi) for v in fig.get_size_inches())
+        if max(w, h) > MAX_PIXELS:
+            raise InputError(f"{float(dpi):g} dpi makes a {w:.0f} x {h:.0f} pixel image; expected at most "
+                             f"{MAX_PIXELS} pixels a side (a lower dpi)", field="dpi")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=fmt, dpi=dpi)
     return path

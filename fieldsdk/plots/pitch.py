@@ -48,12 +48,45 @@ def to_pitch_coords(xy: np.ndarray, length: float = PITCH_LENGTH, width: float =
 
 
 def _frames(tracks: WorldTracks, frames) -> slice:
+    """``frames`` (None, a slice or ``(start, stop)``) as a slice that selects at least one frame."""
     if frames is None:
         return slice(None)
     if isinstance(frames, slice):
-        return frames
-    start, stop = frames
-    return slice(start, stop)
+        sl = frames
+    else:
+        try:
+            start, stop = frames
+        except (TypeError, ValueError):
+            raise InputError(f"expected a slice or (start, stop), got {type(frames).__name__}",
+                             field="frames") from None
+        sl = slice(start, stop)
+    try:
+        start, stop, step = sl.indices(tracks.num_frames)
+    except TypeError:
+        raise InputError(f"expected whole frame numbers START:STOP, got {_frames_text(sl)}", field="frames") from None
+    if len(range(start, stop, step)) == 0:
+        raise InputError(f"frames {_frames_text(sl)} select no frame of the {tracks.num_frames} "
+                         f"(0..{tracks.num_frames - 1}); expected START < STOP", field="frames")
+    return sl
+
+
+def _frames_text(sl: slice) -> str:
+    """``5:2`` for ``slice(5, 2)`` (the way ``--frames`` is written)."""
+    text = f"{'' if sl.start is None else sl.start}:{'' if sl.stop is None else sl.stop}"
+    return text + (f":{sl.step}" if sl.step is not None else "")
+
+
+def _players(tracks: WorldTracks, players) -> list[int] | None:
+    """Track indices ``players`` checked against the tracks there are (None: all)."""
+    if players is None:
+        return None
+    N = len(tracks.ids)
+    sel = [int(p) for p in players]
+    bad = [p for p in sel if not -N <= p < N]
+    if bad:
+        raise InputError(f"player index {bad[0]} is out of range; there are {N} tracks (0..{N - 1})",
+                         field="players")
+    return sel
 
 
 def facing(joints: np.ndarray) -> np.ndarray:
@@ -141,8 +174,6 @@ def plot_trajectories(data: "Result | Sequence", *, frames: "slice | tuple[int, 
     tr = world_tracks(data)
     sl = _frames(tr, frames)
     roots = tr.roots[sl]
-    if roots.shape[0] == 0:
-        raise InputError(f"frames {frames} select no frame of {tr.num_frames}", field="frames")
     pitch, ax = _axes(ax, length, width)
     colours = player_colours(roots.shape[1], teams)
     xy = to_pitch_coords(roots, length, width)
@@ -181,8 +212,9 @@ def plot_heatmap(data: "Result | Sequence", *, frames: "slice | tuple[int, int] 
     """
     tr = world_tracks(data)
     roots = tr.roots[_frames(tr, frames)]
+    players = _players(tr, players)
     if players is not None:
-        roots = roots[:, list(players)]
+        roots = roots[:, players]
     pts = roots.reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(-1)]
     if len(pts) == 0:

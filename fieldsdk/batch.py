@@ -219,6 +219,36 @@ def run_jobs(pipeline: Pipeline, jobs: list[Job], *, executor: str = "serial", r
     ``keep_going``: a job that fails with a fieldsdk error yields ``{..., "error": message}``
     and the others still run (:func:`run_job`); otherwise the first such error is raised.
     """
+    created = _missing_directories(jobs)
+    try:
+        yield from _run_jobs(pipeline, jobs, executor, ray_address, resume, chunk, progress, keep_going)
+    finally:
+        # a run that stopped before writing anything leaves no empty output directory of its own behind
+        _remove_empty(created)
+
+
+def _missing_directories(jobs: list[Job]) -> list[Path]:
+    """The directories above the jobs' outputs that do not exist yet (the run will create them), deepest first."""
+    missing: set[Path] = set()
+    for j in jobs:
+        for d in Path(j.target).parents:
+            if d.exists() or d == d.parent:
+                break
+            missing.add(d)
+    return sorted(missing, key=lambda d: len(d.parts), reverse=True)
+
+
+def _remove_empty(directories: list[Path]) -> None:
+    """Remove those of ``directories`` (deepest first) that exist and are empty; never anything else."""
+    for d in directories:
+        try:
+            d.rmdir()                     # fails (and is left) unless empty
+        except OSError:
+            pass
+
+
+def _run_jobs(pipeline: Pipeline, jobs: list[Job], executor: str, ray_address: str | None, resume: bool,
+              chunk: int, progress: ProgressCallback | None, keep_going: bool) -> Iterator[dict[str, Any]]:
     kept = [j for j in jobs if resume and is_done(j)]
     todo = [j for j in jobs if j not in kept]
     current = pipeline.describe()

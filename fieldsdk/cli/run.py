@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -20,30 +21,55 @@ if TYPE_CHECKING:  # torch and kornia load only when a command runs the pipeline
     from fieldsdk.result import Result
 
 
-def output_targets(names: list[str], out: Path | None, fmt: str) -> list[Path]:
+def _as_directory(out: str | Path) -> tuple[Path, bool]:
+    """``out`` as a path, and whether it names a directory: it ends in a slash (which ``pathlib`` drops)
+    or is an existing directory."""
+    text = str(out)
+    trailing = text.endswith("/") or (os.sep != "/" and text.endswith(os.sep))
+    path = Path(out)
+    if trailing and path.exists() and not path.is_dir():
+        raise InputError("exists and is not a directory (the name ends in '/')", file=str(path))
+    return path, trailing or path.is_dir()
+
+
+def output_targets(names: list[str], out: str | Path | None, fmt: str) -> list[Path]:
     """Where ``fieldsdk run`` writes: checked before any work is done.
 
-    One sequence: ``out`` itself (``.npz``/``.json`` added when it has no suffix). Several:
-    ``out/{sequence}.npz`` (or ``.json``). ``fifa-submission``: one ``submission.npz``
-    (``out`` when it ends in ``.npz``, else ``out/submission.npz``). Without ``out``:
-    ``poses.npz`` / ``poses.json``, ``poses/`` for several sequences, ``submission.npz``.
+    A directory (a name ending in ``/``, or one that exists) gets ``out/{sequence}.npz`` (or
+    ``.json``) per sequence, created where missing. Otherwise one sequence is written to ``out``
+    itself, which must end in the format's suffix (``.npz``/``.json``; one is added to a name
+    without a suffix); several sequences need a directory. ``fifa-submission``: one
+    ``submission.npz``: ``out`` when it ends in ``.npz``, ``out/submission.npz`` for a directory
+    or a name without a suffix. Without ``out``: ``poses.npz`` / ``poses.json``, ``poses/`` for
+    several sequences, ``submission.npz``.
     """
     if out is None:
         out = Path("submission.npz" if fmt == "fifa-submission" else
                    "poses" if len(names) > 1 else f"poses{outputs.SUFFIX[fmt]}")
+    out, is_dir = _as_directory(out)
     if fmt == "fifa-submission":
-        return [out if out.suffix == ".npz" else out / "submission.npz"]
+        if is_dir or not out.suffix:
+            return [out / "submission.npz"]
+        if out.suffix.lower() != ".npz":
+            raise InputError(f"a submission file's name must end in .npz, not {out.suffix} (a name without a "
+                             "suffix, or ending in '/', is a directory for submission.npz)", file=str(out))
+        return [out]
     suffix = outputs.SUFFIX[fmt]
+    if is_dir:
+        return [out / f"{n}{suffix}" for n in names]
     if out.suffix.lower() in (".npz", ".json") and out.suffix.lower() != suffix:
         raise InputError(f"the name ends in {out.suffix} but --format is {fmt}; name it *{suffix}",
                          file=str(out))
     if len(names) == 1:
-        if out.is_dir():
-            return [out / f"{names[0]}{suffix}"]
-        return [out if out.suffix else out.with_suffix(suffix)]
+        if not out.suffix:
+            return [out.with_suffix(suffix)]
+        if out.suffix.lower() != suffix:
+            raise InputError(f"an output file's name must end in {suffix} (--format {fmt}), not {out.suffix}; "
+                             "end the name with '/' to write into a directory of that name", file=str(out))
+        return [out]
     if out.suffix:
         raise InputError(f"{len(names)} sequences need an output directory, not a file "
-                         f"(or pick one with --sequence)", file=str(out))
+                         f"(end the name with '/' for a directory, or pick one with --sequence)", file=str(out))
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a directory", file=str(out))
     return [out / f"{n}{suffix}" for n in names]
@@ -136,7 +162,7 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
     """The jobs of a run: one clip keeps ``output_targets``'s naming, several (or a folder of clips) write
     ``OUT/{sequence}.npz``; ``unreadable`` collects the clips of a folder whose names cannot be read
     (``--keep-going``)."""
-    from fieldsdk.batch import Job, plan_jobs
+    from fieldsdk.batch import Job, clip_paths, plan_jobs
 
     if len(data) == 1:
         try:
@@ -151,10 +177,14 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
                 opened = pipe.open(data[0])            # its own errors (a missing file, ...) come first
                 names = pipe.select(opened, sequence or None)
             return [Job(str(data[0]), n, str(t)) for n, t in zip(names, output_targets(names, out, fmt))]
-    if out is not None and out.suffix:
-        raise InputError("several clips need an output directory, not a file", file=str(out))
-    return plan_jobs(pipe, list(data), out or Path("poses"), fmt, sequences=list(sequence) or None,
-                     unreadable=unreadable)
+    out_dir, is_dir = _as_directory(out) if out is not None else (Path("poses"), True)
+    if not is_dir and out_dir.suffix:
+        clips = clip_paths(list(data), pipe)       # 'no clip here' comes first
+        raise InputError(f"{'several clips need' if len(clips) > 1 else 'a folder of clips needs'} an output "
+                         "directory, not a file (end the name with '/' for a directory)", file=str(out_dir))
+    if not is_dir and out_dir.exists():
+        raise InputError("exists and is not a directory", file=str(out_dir))
+    return plan_jobs(pipe, list(data), out_dir, fmt, sequences=list(sequence) or None, unreadable=unreadable)
 
 
 @click.command()
@@ -163,9 +193,10 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
               help="run only this sequence of a FIFA directory (repeatable)")
 @stage_options
 @click.option("--calibration", type=click.Path(path_type=Path), help="path the calibration source reads")
-@click.option("--out", "-o", type=click.Path(path_type=Path), default=None,
-              help="output file (one sequence) or directory (several)  [default: poses.npz, poses.json, "
-                   "poses/ for several sequences, submission.npz]")
+@click.option("--out", "-o", type=click.Path(path_type=str), default=None,
+              help="output file (one sequence; named *.npz or *.json as --format) or directory (several; a "
+                   "name ending in '/' is always one)  [default: poses.npz, poses.json, poses/ for several "
+                   "sequences, submission.npz]")
 @click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default="npz", show_default=True,
               help="npz / json per sequence, or the challenge's submission.npz")
 @click.option("--resume", is_flag=True, help="skip sequences whose output file is already complete")

@@ -36,6 +36,11 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
             data = json.loads(Path(config_file).read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise InputError(f"not a readable JSON config ({exc})", file=str(config_file)) from None
+        if not isinstance(data, dict):
+            kind = {list: "a list", str: "a string", bool: "true/false", type(None): "null"}.get(
+                type(data), "a number")
+            raise InputError(f"expected a JSON object (a mapping of settings, e.g. {{\"noise\": {{\"enabled\": "
+                             f"false}}}}), got {kind}", file=str(config_file)) from None
     data = _apply_overrides(data, overrides)
     if no_noise:
         data.setdefault("noise", {})["enabled"] = False

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import click
 
-
 from fieldsdk.cli.common import parse_key_values
+from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
 
 
@@ -23,9 +26,12 @@ from fieldsdk.io.atomic import atomic_path
 @click.option("--val-data", "val_data", multiple=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="select the model on this root's val split instead of DATA's (repeatable; e.g. an "
                    "out-of-family validation set); DATA then needs no val split")
-@click.option("--resume", is_flag=True, help="continue from OUT/last.safetensors")
+@click.option("--resume", is_flag=True,
+              help="continue from OUT/last.safetensors; where there is none yet, start from scratch (with a "
+                   "note saying so), so that a job restarted after a crash or pre-emption can always pass it")
 @click.option("--install", type=click.Path(dir_okay=False, path_type=Path),
-              help="also copy the selected model here (e.g. fieldsdk/refiners/shipped/tcn.safetensors)")
+              help="also copy the selected model here (e.g. fieldsdk/refiners/shipped/tcn.safetensors); "
+                   "checked to be writable before training starts")
 @click.option("--quiet", is_flag=True, help="no progress bars")
 def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...], val_data: tuple[Path, ...],
           resume: bool, install: Path | None, quiet: bool) -> None:
@@ -33,21 +39,46 @@ def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...],
 
     Several roots pool their splits (e.g. clips on the operator camera and on real camera rigs).
     """
-    import shutil
-
     from fieldsdk.training import load_config
     from fieldsdk.training import train as run_training
 
     overrides = parse_key_values(sets, "--set")
     if val_data:
         overrides["data.val_roots"] = [str(p) for p in val_data]
+    from fieldsdk.training.trainer import json_safe
+
     cfg = load_config(config, overrides)
-    summary = run_training(cfg, list(data), out, resume=resume, progress=not quiet, log=click.echo)
-    click.echo(json.dumps(summary, indent=1))
     if install is not None:
-        with atomic_path(install) as tmp:       # never a half-copied weights file under that name
-            shutil.copyfile(summary["model"], tmp)
+        check_writable(install, "--install")     # before the training, not after it
+    summary = run_training(cfg, list(data), out, resume=resume, progress=not quiet, log=click.echo)
+    click.echo(json.dumps(json_safe(summary), indent=1, allow_nan=False))
+    if install is not None:
+        try:
+            with atomic_path(install) as tmp:       # never a half-copied weights file under that name
+                shutil.copyfile(summary["model"], tmp)
+        except OSError as exc:
+            raise InputError(f"--install: could not write the model there ({exc.strerror or exc}); it is in "
+                             f"{summary['model']}", file=str(install)) from None
         click.echo(f"installed {summary['model']} -> {install}")
+
+
+def check_writable(path: Path, option: str) -> None:
+    """Raise a one-line :class:`InputError` naming ``path`` unless a file can be written there: its
+    nearest existing ancestor must be a directory in which a (hidden, at once removed) file can be made."""
+    if path.is_dir():
+        raise InputError(f"{option}: is a directory; expected a file name (e.g. tcn.safetensors)", file=str(path))
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"{option}: cannot create a file there: {parent} is not a directory", file=str(path))
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".check", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"{option}: cannot write there ({exc.strerror or exc}); nothing was trained",
+                         file=str(path)) from None
 
 
 @click.command()
@@ -111,7 +142,7 @@ def install_weights(model: Path, dest: Path, dtype: str) -> None:
 @click.option("--max-sequences", type=click.IntRange(min=1), default=None,
               help="evaluate only the first N sequences of the split (default: all)")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), help="also write rows as JSON")
-@click.option("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+@click.option("--threads", type=click.IntRange(min=1), default=None, help="torch CPU threads (default: torch's)")
 @click.option("--smoother", default="none", show_default=True,
               help="smoother after every row's refiner ('none': the refiners alone, as in the docs' tables)")
 def bench_refiners(data: Path, split: str, models: tuple[str, ...], initializer: str, max_sequences: int | None,

@@ -96,6 +96,10 @@ def run_study(data: str | Path, rows=DEFAULT_ROWS, *, initializer: str = "ray-gr
     data = Path(data)
     names = sequence_names(data)[:max_sequences]
     seqs = [read_sequence(data, n) for n in names]
+    for s in seqs:            # before any model runs: the study compares every row against it
+        if s.joints_world_gt is None:
+            raise InputError(f"sequence '{s.name}' has no ground truth (joints_3d_gt/{s.name}.npy) to evaluate "
+                             "against", file=str(data))
     out = []
     for row in rows:
         pipe = Pipeline(initializer=initializer, refiner=row.refiner, refiner_config=row.config(), smoother=smoother)

@@ -31,6 +31,10 @@ FORMAT = "fieldsdk.video"
 VERSION = 1
 SUPPORTED_VERSIONS = (1,)
 SCHEMA_ID = "urn:fieldsdk:video:1"
+#: the highest frame rate a clip may declare (broadcast video runs at 25-60 fps, high-speed cameras at a few
+#: hundred); beyond it the value is a mistake (e.g. a timestamp), and the smoothers' per-second settings
+#: would become arrays of absurd size
+MAX_FPS = 1000.0
 _DTYPES = {"float32": "<f4", "float64": "<f8", "bool": "|b1", "uint8": "|u1"}
 
 
@@ -91,7 +95,8 @@ class VideoDocument(BaseModel):
     format: Literal["fieldsdk.video"] = FORMAT
     version: Literal[1] = VERSION
     name: str = Field(description="sequence name (no path separators)")
-    fps: float = Field(50.0, gt=0)
+    fps: float = Field(50.0, gt=0, le=MAX_FPS, allow_inf_nan=False,
+                       description=f"frames per second (0 < fps <= {MAX_FPS:g})")
     image_size: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]] = Field(
         (1920, 1080), description="(width, height) pixels")
     player_ids: list[str] | None = Field(None, description="N track identifiers")
@@ -176,13 +181,25 @@ def parse_document(raw: Any, file: str | None = None) -> VideoDocument:
         raise InputError(f"unsupported version {version!r}; this fieldsdk reads version "
                          f"{', '.join(map(str, SUPPORTED_VERSIONS))}", file=file, field="version")
     try:
-        return VideoDocument.model_validate(raw)
+        doc = VideoDocument.model_validate(raw)
     except ValidationError as exc:
         errors = exc.errors()
         e = errors[0]
         more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
         got = "" if e["type"] == "missing" else f", got {_short(e.get('input'))}"
         raise InputError(f"{e['msg']}{got}{more}", file=file, field=_loc(e) or None) from None
+    _check_unique_ids(doc.player_ids, file)
+    return doc
+
+
+def _check_unique_ids(ids: list[str] | None, file: str | None) -> None:
+    """Every track has its own id: outputs and exports name their columns by it."""
+    first: dict[str, int] = {}
+    for i, pid in enumerate(ids or ()):
+        if pid in first:
+            raise InputError(f"player id '{pid}' is given twice, to tracks {first[pid]} and {i}; "
+                             "expected one distinct id per track", file=file, field="player_ids")
+        first[pid] = i
 
 
 def _short(value: Any) -> str:

@@ -16,7 +16,7 @@ from typing import Any, Callable, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import nn
 
 from fieldsdk.core.data import Sequence
@@ -67,11 +67,18 @@ class ModelSpec(BaseModel):
     initializer: str = "ray-ground"
     #: the initializer's config the residual was trained on (empty: its defaults)
     initializer_config: dict[str, Any] = {}
-    window: int = WINDOW
-    stride: int = STRIDE
+    window: int = Field(WINDOW, ge=1, description="frames per window")
+    stride: int = Field(STRIDE, ge=1, description="frames between the starts of two windows")
     features: FeatureConfig = FeatureConfig()
     feature_stats: FeatureStats
     target_stats: TargetStats
+
+    @model_validator(mode="after")
+    def _stride_fits_the_window(self) -> "ModelSpec":
+        if self.stride > self.window:      # frames between two windows would get no answer
+            raise ValueError(f"stride {self.stride} is more than the window of {self.window} frames; "
+                             "expected 1 <= stride <= window")
+        return self
 
 
 @dataclass

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -97,15 +98,22 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
     tensors, meta = load_tensors(path)
     if meta.get("format") != FORMAT:
         raise WeightsError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    if not isinstance(meta.get("spec"), dict):
+        raise WeightsError(f"{path}: metadata has no model spec ('spec', a JSON object)")
     try:
         spec = ModelSpec.model_validate(meta["spec"])
-    except (KeyError, ValidationError) as exc:
-        raise WeightsError(f"{path}: invalid model spec in metadata ({str(exc).splitlines()[0]})") from None
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        where = ".".join(str(x) for x in ("spec", *e["loc"]))
+        got = "" if e["type"] in ("missing", "extra_forbidden") or not e["loc"] else _got(e.get("input"))
+        msg = e["msg"].removeprefix("Value error, ")
+        raise WeightsError(f"{path}: invalid model spec in metadata: field '{where}': {msg}{got}") from None
     if arch is not None and spec.arch != arch:
         raise WeightsError(f"{path}: holds a '{spec.arch}' refiner, expected '{arch}'")
     if len(spec.feature_stats.mean) != spec.features.size or len(spec.feature_stats.std) != spec.features.size:
         raise WeightsError(f"{path}: feature statistics have {len(spec.feature_stats.mean)} columns, "
                            f"the enabled feature groups {spec.features.size}")
+    _check_statistics(path, spec)
     try:
         model = RefinerModel.create(spec)
     except (TypeError, ValueError) as exc:
@@ -127,6 +135,43 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
     if "adaptation" in meta:                   # adapted weights: what they were adapted from and on
         model.metadata["adaptation"] = meta["adaptation"]
     return model
+
+
+#: the largest target mean and standard deviation (metres, camera axes) weights may hold, per mode: a root
+#: residual of 100 m, or (direct mode: the root itself) a camera distance of 1 km, is no training split's
+MAX_TARGET_M = {"residual": 100.0, "direct": 1000.0}
+
+
+def _got(value: Any) -> str:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return f", got {value:g}"
+    if isinstance(value, str) and len(value) <= 40:
+        return f", got '{value}'"
+    return ""
+
+
+def _check_statistics(path: Path, spec: ModelSpec) -> None:
+    """The standardisation statistics of ``spec`` are usable: every mean finite, every std finite and > 0,
+    the target's within :data:`MAX_TARGET_M`. Otherwise a :class:`WeightsError` names the field."""
+    fs, ts = spec.feature_stats, spec.target_stats
+    if not (math.isfinite(fs.clip) and fs.clip > 0):
+        raise WeightsError(f"{path}: field 'spec.feature_stats.clip': expected a finite number > 0, got {fs.clip:g}")
+    if len(ts.mean) != 3 or len(ts.std) != 3:
+        raise WeightsError(f"{path}: field 'spec.target_stats': expected 3 means and 3 stds (x, y, z), got "
+                           f"{len(ts.mean)} and {len(ts.std)}")
+    top = MAX_TARGET_M[spec.mode]
+    for name, values, ok, expected in (
+            ("feature_stats.mean", fs.mean, math.isfinite, "finite"),
+            ("feature_stats.std", fs.std, lambda v: math.isfinite(v) and v > 0, "finite and > 0"),
+            ("target_stats.mean", ts.mean, lambda v: math.isfinite(v) and abs(v) < top,
+             f"finite and within +-{top:g} m in {spec.mode} mode"),
+            ("target_stats.std", ts.std, lambda v: math.isfinite(v) and 0 < v < top,
+             f"finite, > 0 and below {top:g} m in {spec.mode} mode")):
+        bad = next((i for i, v in enumerate(values) if not ok(v)), None)
+        if bad is not None:
+            which = "xyz"[bad] if name.startswith("target") else f"column {bad}"
+            raise WeightsError(f"{path}: field 'spec.{name}': {which} is {values[bad]:g}; expected {expected}; "
+                               "the weights are damaged or were not made by fieldsdk")
 
 
 def default_weights_path(arch: str, variant: str | None = None) -> Path:

@@ -17,6 +17,7 @@ frame-0 rotation are the real ones; only the rotation after frame 0 is synthesis
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,14 +70,36 @@ def load_real_camera(path: Path) -> RealCamera:
     """Read a real FIFA camera ``.npz`` (K per frame, k per frame, R/t of frame 0)."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise InputError("expected an .npz archive (K, k, R, t), got a single .npy array", file=str(path))
+        with z:
+            missing = [k for k in ("K", "k", "R", "t") if k not in z.files]
+            if missing:
+                raise InputError(f"missing array {', '.join(repr(m) for m in missing)}; expected K, k, R, t "
+                                 f"(the file has {', '.join(sorted(z.files)) or 'none'})", file=str(path),
+                                 field=missing[0])
             data = {k: np.asarray(z[k], dtype=np.float64) for k in ("K", "k", "R", "t")}
-    except KeyError as exc:
-        raise InputError(f"missing array {exc}; expected K, k, R, t", file=str(path)) from None
-    except (ValueError, OSError, EOFError) as exc:
+    except InputError:
+        raise
+    except (ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        # BadZipFile: a truncated or damaged archive (not a ValueError/OSError)
         raise InputError(load_error_message(exc, "camera .npz"), file=str(path)) from None
+    for key, per_frame, shape in (("K", 9, "(T, 3, 3)"), ("R", 9, "(T, 3, 3) or (1, 3, 3)"),
+                                  ("t", 3, "(T, 3) or (1, 3)")):
+        a = data[key]
+        if a.size == 0 or a.size % per_frame:
+            raise InputError(f"expected shape {shape}, got {tuple(a.shape)}", file=str(path), field=key)
     K, k = data["K"].reshape(-1, 3, 3), data["k"]
-    k = k.reshape(len(K), -1) if k.size != k.shape[-1] else np.repeat(k.reshape(1, -1), len(K), 0)
+    if k.ndim and k.size and k.size == k.shape[-1]:            # one row for every frame
+        k = np.repeat(k.reshape(1, -1), len(K), 0)
+    elif k.ndim and k.size and k.size % len(K) == 0:
+        k = k.reshape(len(K), -1)
+    else:
+        k = np.zeros((0, 0))
+    if k.shape[1] < 2:
+        raise InputError(f"expected distortion (T, 5) = (k1, k2, p1, p2, k3) for the {len(K)} frames of K, "
+                         f"got {tuple(data['k'].shape)}", file=str(path), field="k")
     return RealCamera(path=path, K=K, dist=k[:, :2].copy(), R0=data["R"].reshape(-1, 3, 3)[0],
                       t0=data["t"].reshape(-1, 3)[0])
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -19,25 +19,30 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+#: a finite number (no NaN, no infinity): every numeric setting of the optimiser, schedule and loss
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
 class LossConfig(_Strict):
     """Weights of the objective's terms (see :mod:`fieldsdk.training.losses`)."""
 
-    root: float = Field(1.0, ge=0, description="Smooth L1 on the normalised root (residual)")
-    axis_weights: tuple[float, float, float] = Field((1.0, 1.0, 2.0), description="x, y, z (depth) weights")
-    velocity: float = Field(0.5, ge=0, description="Smooth L1 on first differences (normalised)")
-    acceleration: float = Field(0.25, ge=0, description="Smooth L1 on second differences (normalised)")
-    consistency: float = Field(1.0, ge=0, description="masked camera-space joint distance, metres")
-    reprojection: float = Field(0.1, ge=0, description="reprojected joints vs observed 2D keypoints, 100 px units")
-    beta: float = Field(0.5, gt=0, description="Smooth L1 transition point (normalised units)")
+    root: Finite = Field(1.0, ge=0, description="Smooth L1 on the normalised root (residual)")
+    axis_weights: tuple[Annotated[Finite, Field(ge=0)], Annotated[Finite, Field(ge=0)],
+                        Annotated[Finite, Field(ge=0)]] = Field((1.0, 1.0, 2.0), description="x, y, z (depth) weights")
+    velocity: Finite = Field(0.5, ge=0, description="Smooth L1 on first differences (normalised)")
+    acceleration: Finite = Field(0.25, ge=0, description="Smooth L1 on second differences (normalised)")
+    consistency: Finite = Field(1.0, ge=0, description="masked camera-space joint distance, metres")
+    reprojection: Finite = Field(0.1, ge=0, description="reprojected joints vs observed 2D keypoints, 100 px units")
+    beta: Finite = Field(0.5, gt=0, description="Smooth L1 transition point (normalised units)")
 
 
 class OptimConfig(_Strict):
-    lr: float = 1.6788e-4
-    weight_decay: float = 3.2001e-4
+    lr: Finite = Field(1.6788e-4, gt=0, description="learning rate (peak of the cosine schedule)")
+    weight_decay: Finite = Field(3.2001e-4, ge=0, description="AdamW's decoupled weight decay")
     batch_size: int = Field(64, ge=1, description="windows per step")
     epochs: int = Field(60, ge=1, le=60)
     steps_per_epoch: int | None = Field(None, ge=1, description="cap on steps per epoch (None: a full pass)")
-    grad_clip: float = 1.0
+    grad_clip: Finite = Field(1.0, gt=0, description="clip the gradient's norm to this")
     patience: int = Field(10, ge=1, description="early stopping: epochs without a better val root error")
     bf16: bool | Literal["auto"] = Field("auto", description=(
         "run the network's forward/backward under bfloat16 autocast (weights and loss stay float32). "
@@ -49,8 +54,8 @@ class OptimConfig(_Strict):
         "lr * min_lr_ratio over epochs x steps-per-epoch steps (resuming with another optim.epochs "
         "stretches what is left of it)"))
     warmup_steps: int = Field(0, ge=0, description="linear warm-up steps (cosine schedule only)")
-    min_lr_ratio: float = Field(0.02, ge=0, le=1, description="final lr as a fraction of lr (cosine schedule only)")
-    time_limit_min: float | None = Field(None, gt=0, description=(
+    min_lr_ratio: Finite = Field(0.02, ge=0, le=1, description="final lr as a fraction of lr (cosine schedule only)")
+    time_limit_min: Finite | None = Field(None, gt=0, description=(
         "stop after the first epoch that ends past this many minutes of this process (None: no limit); "
         "the run stays reproducible with optim.epochs set to the epochs it completed"))
 
@@ -68,10 +73,10 @@ class DataConfig(_Strict):
     mirror: bool = Field(False, description=(
         "add every training clip's mirror image (pitch reflected across the halfway line, camera with "
         "it, image flipped, left/right swapped: fieldsdk.core.mirror) to the training split"))
-    airborne_weight: float = Field(1.0, ge=1.0, description=(
+    airborne_weight: Finite = Field(1.0, ge=1.0, description=(
         "sample training windows with an airborne frame (lowest true foot > 20 cm) this many times more "
         "often (1: uniform)"))
-    group_dropout: float = Field(0.0, ge=0, lt=1, description=(
+    group_dropout: Finite = Field(0.0, ge=0, lt=1, description=(
         "augmentation: blank each feature group of dropout_groups in a training window with this "
         "probability (its standardised values set to 0, the training mean), each group and window drawn "
         "on its own, so that the refiner learns to answer from the cues left when one is wrong (0: off)"))
@@ -84,8 +89,8 @@ class TrainConfig(_Strict):
     mode: Literal["residual", "direct"] = "residual"
     initializer: str = "ray-ground"
     initializer_config: dict[str, Any] = {}
-    window: int = WINDOW
-    stride: int = STRIDE
+    window: int = Field(WINDOW, ge=1, description="frames per training window")
+    stride: int = Field(STRIDE, ge=1, description="frames between the starts of two windows")
     net: dict[str, Any] = {}
     features: FeatureConfig = FeatureConfig()
     loss: LossConfig = LossConfig()
@@ -102,6 +107,13 @@ class TrainConfig(_Strict):
         "fine-tune: start from this weights file's (or shipped weights' name, e.g. tcn) network and "
         "keep its feature and target statistics "
         "(its architecture, net sizes, mode and feature groups must match this config)"))
+
+    @model_validator(mode="after")
+    def _stride_fits_the_window(self) -> "TrainConfig":
+        if self.stride > self.window:
+            raise ValueError(f"stride: {self.stride} is more than the window of {self.window} frames (frames "
+                             "between two windows would never be seen); expected 1 <= stride <= window")
+        return self
 
     @model_validator(mode="after")
     def _dropout_groups_exist(self) -> "TrainConfig":
@@ -140,5 +152,18 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
         return TrainConfig.model_validate(data)
     except ValidationError as exc:
         e = exc.errors()[0]
-        raise InputError(f"{e['msg']}", file=str(path) if path else None,
-                         field=".".join(str(x) for x in e["loc"])) from None
+        got = "" if e["type"] in ("missing", "extra_forbidden") else _got(e.get("input"))
+        msg = e["msg"].removeprefix("Value error, ")
+        raise InputError(f"{msg}{got if e['loc'] else ''}", file=str(path) if path else None,
+                         field=".".join(str(x) for x in e["loc"]) or None) from None
+
+
+def _got(value: Any) -> str:
+    """``", got VALUE"`` for a scalar a setting refused (numbers as written, no Python reprs)."""
+    if isinstance(value, bool) or value is None:
+        return ""
+    if isinstance(value, (int, float)):
+        return f", got {value:g}"
+    if isinstance(value, str) and len(value) <= 40:
+        return f", got '{value}'"
+    return ""

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from fieldsdk.core.errors import WeightsError
+from fieldsdk.core.errors import InputError, WeightsError
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.registry import get_registry
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
@@ -96,6 +96,23 @@ def learning_rate(o, step: int, total_steps: int) -> float:
     return o.lr * (o.min_lr_ratio + (1.0 - o.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
 
 
+# -- strict JSON -------------------------------------------------------------------------------
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float (NaN, +-inf) as None, so that ``json.dumps`` writes strict
+    JSON (``null``, never the bare ``NaN`` / ``Infinity`` tokens other JSON readers refuse)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
 # -- checkpoints -------------------------------------------------------------------------------
 def _save_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
     tensors = {f"net.{k}": v for k, v in model.net.state_dict().items()}
@@ -105,7 +122,7 @@ def _save_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer,
             tensors[f"opt.{i}.{k}"] = v if torch.is_tensor(v) else torch.tensor(v)
     save_tensors(out / "last.safetensors", tensors, {"param_groups": sd["param_groups"], "state": state})
     with atomic_path(out / "last.json") as tmp:
-        Path(tmp).write_text(json.dumps(state, indent=1))
+        Path(tmp).write_text(json.dumps(json_safe(state), indent=1, allow_nan=False))
 
 
 def _load_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer) -> dict[str, Any]:
@@ -116,6 +133,8 @@ def _load_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer)
         state = meta["state"] if "state" in meta else json.loads((out / "last.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise WeightsError(f"{out / 'last.json'}: unreadable checkpoint state ({exc})") from None
+    if state.get("best") is None:           # last.json writes a best of infinity (no epoch yet) as null
+        state["best"] = math.inf
     net_sd = {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}
     try:
         model.net.load_state_dict(net_sd)
@@ -142,6 +161,22 @@ def _resumable(cfg: dict | None) -> dict | None:
     for k in ("epochs", "patience", "time_limit_min"):
         c.get("optim", {}).pop(k, None)
     return c
+
+
+def _no_model_error(history: list[dict[str, Any]], lr: float, out: Path) -> InputError:
+    """Why a run that ended wrote no model: it diverged (a non-finite loss or validation error), or its
+    validation split had nothing to measure."""
+    bad = next((r for r in history if not _finite(r.get("train_loss"))
+                or (not _finite(r.get("val_root_error_cm")) and r.get("val_player_frames", 0) > 0)), None)
+    if bad is not None:
+        return InputError(f"training diverged (non-finite loss or validation error in epoch {bad['epoch'] + 1}), "
+                          f"so no model was written to {out}; try a lower learning rate than {lr:g}",
+                          field="optim.lr")
+    if history and all(r.get("val_player_frames", 0) == 0 for r in history):
+        return InputError("the validation split has no player-frame with ground truth to select a model on, "
+                          f"so no model was written to {out}", field="data.val")
+    return InputError(f"no epoch gave a finite validation root error, so no model was written to {out}; "
+                      f"try a lower learning rate than {lr:g}", field="optim.lr")
 
 
 # -- training ----------------------------------------------------------------------------------
@@ -271,7 +306,9 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     opt = torch.optim.AdamW(model.net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
     state: dict[str, Any] = {"epoch": -1, "best_epoch": -1, "best": math.inf, "bad_epochs": 0, "history": [],
                              "config": cfg.model_dump(mode="json")}
-    if resume and (out / "last.safetensors").is_file():
+    if resume and not (out / "last.safetensors").is_file():
+        log(f"Note: --resume: no checkpoint {out / 'last.safetensors'} to continue from; starting from scratch")
+    elif resume:
         state = _load_checkpoint(out, model, opt)
         if _resumable(state.get("config")) != _resumable(cfg.model_dump(mode="json")):
             raise WeightsError(f"{out}: checkpoint was written by a different config; use another --out "
@@ -339,7 +376,9 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
                "window_frames_per_s": steps * o.batch_size * cfg.window / train_s,
                "player_frames_per_s": frames / train_s}
         state["history"].append(rec)
-        improved = val["root_error_cm"] < state["best"]
+        diverged = not _finite(rec["train_loss"]) or (
+            not _finite(val["root_error_cm"]) and val["player_frames"] > 0)
+        improved = not diverged and val["root_error_cm"] < state["best"]
         if improved:
             state.update(best=val["root_error_cm"], best_epoch=epoch, bad_epochs=0)
             if ctx.is_main:
@@ -354,13 +393,18 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
         log(f"epoch {epoch + 1}: loss {rec['train_loss']:.4f}  val root {val['root_error_cm']:.2f} cm "
             f"(init {val['init_root_error_cm']:.2f})  mpjpe {val['mpjpe_cm']:.2f} cm  "
             f"{rec['player_frames_per_s']:.0f} player-frames/s{'  *' if improved else ''}")
+        if diverged:        # the network's weights are no longer finite: later epochs cannot recover
+            log(f"training diverged in epoch {epoch + 1} (non-finite loss or validation error); stopping")
+            break
         if o.time_limit_min is not None and time.perf_counter() - t0 > 60 * o.time_limit_min:
             log(f"time limit of {o.time_limit_min} min reached after epoch {epoch + 1}")
             break
     if ctx.is_main:
         with atomic_path(out / "history.json") as tmp:
-            Path(tmp).write_text(json.dumps(state["history"], indent=1))
+            Path(tmp).write_text(json.dumps(json_safe(state["history"]), indent=1, allow_nan=False))
     ctx.barrier()
+    if state["best_epoch"] < 0 or not (out / "model.safetensors").is_file():
+        raise _no_model_error(state["history"], o.lr, out)
     best = load_model(out / "model.safetensors") if (out / "model.safetensors").is_file() else None
     h = state["history"]
     return {"best_epoch": state["best_epoch"], "best_val_root_error_cm": state["best"],

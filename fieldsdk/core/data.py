@@ -21,8 +21,10 @@ import warnings
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 
+from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
+from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's cameras, re-exported)
 from fieldsdk.core.errors import BadValueWarning, InputError
 from fieldsdk.core.joints import MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
@@ -30,32 +32,9 @@ from fieldsdk.core.values import (  # noqa: F401
     bad_value_message, implausible_poses, is_strict, keypoints_out_of_range, out_of_range, strict_values,
 )
 
-#: Largest ``|R^T R - I|`` entry accepted for a rotation.
-ORTHO_TOL = 1e-3
 #: A pose whose hip midpoint is closer than this to the origin (metres) counts as already
 #: centred and is left bit-for-bit untouched (a sub-micrometre shift would only add rounding).
 CENTRED_TOL = 1e-6
-#: focal lengths (``fx``, ``fy``) a camera may have, in image widths: a 170-degree to a 0.6-degree
-#: horizontal field of view
-FOCAL_RANGE = (0.05, 100.0)
-#: the most the radial distortion may magnify a radius inside the image (broadcast lenses: ~1.3)
-MAX_DISTORTION = 10.0
-
-
-def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
-    """Index tuple of the first True entry of ``mask``."""
-    return tuple(int(i) for i in np.argwhere(mask)[0])
-
-
-def _as_array(value: Any, field: str, dtype=np.float64) -> np.ndarray:
-    """``value`` as a real float array; anything else (text, complex, ragged) is an InputError."""
-    kind = getattr(value, "dtype", None)
-    if kind is not None and np.dtype(kind).kind == "c":
-        raise InputError(f"expected real numbers, got dtype {kind}", field=field)
-    try:
-        return np.asarray(value, dtype=dtype)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise InputError(f"expected a numeric array ({exc})", field=field) from None
 
 
 def ordered_xyxy(boxes: np.ndarray) -> np.ndarray:
@@ -87,128 +66,7 @@ def recentre_pose(pose: np.ndarray) -> np.ndarray:
     return pose - shift[..., None, :]
 
 
-def _check_shape(arr: np.ndarray, field: str, shape: tuple, names: str) -> None:
-    """``shape`` holds ints or None (any size); ``names`` spells the expectation, e.g. '(T, 3, 3)'."""
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-        raise InputError(f"expected shape {names}, got {tuple(arr.shape)}", field=field)
-
-
-class _ArrayModel(BaseModel):
-    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", validate_assignment=False)
-
-
-class Cameras(_ArrayModel):
-    """Per-frame calibrated cameras of one sequence.
-
-    Attributes:
-        K: ``(T, 3, 3)`` intrinsics (zero skew).
-        R: ``(T, 3, 3)`` world-to-camera rotation.
-        t: ``(T, 3)`` world-to-camera translation (metres).
-        dist: ``(T, 2)`` radial distortion ``(k1, k2)``.
-        image_size: ``(width, height)`` in pixels.
-    """
-
-    K: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
-    dist: np.ndarray
-    image_size: tuple[int, int] = (1920, 1080)
-
-    @field_validator("K", "R", "t", "dist", mode="before")
-    @classmethod
-    def _to_float(cls, v: Any, info) -> np.ndarray:
-        return _as_array(v, f"cameras.{info.field_name}")
-
-    @model_validator(mode="after")
-    def _check(self) -> "Cameras":
-        _check_shape(self.K, "cameras.K", (None, 3, 3), "(T, 3, 3)")
-        # T: the frame count most of the four arrays agree on, so that the odd one out is the one named
-        frames = [a.shape[0] for a in (self.K, self.R, self.t, self.dist) if a.ndim >= 1]
-        T = max(frames, key=lambda n: (frames.count(n), n == self.K.shape[0]))
-        others = "as the other camera arrays have"
-        _check_shape(self.K, "cameras.K", (T, 3, 3), f"(T={T}, 3, 3) {others}")
-        _check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3) {others}")
-        _check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3) {others}")
-        _check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2), T {others}")
-        for name in ("K", "R", "t", "dist"):
-            arr = getattr(self, name)
-            bad = ~np.isfinite(arr)
-            if bad.any():
-                raise InputError("expected finite values, got NaN or inf", field=f"cameras.{name}",
-                                 frame=_first_bad(bad)[0])
-        fx, fy = self.K[:, 0, 0], self.K[:, 1, 1]
-        bottom = np.abs(self.K[:, 2] - np.array([0.0, 0.0, 1.0])).max(axis=1)
-        skew = np.abs(self.K[:, 0, 1]) + np.abs(self.K[:, 1, 0])
-        bad = (fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (skew > 1e-9)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(
-                f"K is not an invertible zero-skew pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, "
-                f"skew={self.K[f, 0, 1]:g}, last row {self.K[f, 2].tolist()}); expected fx, fy > 0, "
-                "zero skew and last row [0, 0, 1]", field="cameras.K", frame=f)
-        w, h = self.image_size
-        if w <= 0 or h <= 0:
-            raise InputError(f"expected positive image size, got {self.image_size}",
-                             field="cameras.image_size")
-        self._check_lens(fx, fy, w, h)
-        RtR = np.einsum("tji,tjk->tik", self.R, self.R)
-        ortho = np.abs(RtR - np.eye(3)).max(axis=(1, 2))
-        det = np.linalg.det(self.R)
-        bad = (ortho > ORTHO_TOL) | (det <= 0)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(
-                f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
-                "expected an orthonormal matrix with det +1", field="cameras.R", frame=f)
-        return self
-
-    def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:
-        """Intrinsics no lens has: a focal length outside ``FOCAL_RANGE`` image widths, a principal point
-        more than an image size outside the image, or a distortion that magnifies the image's radii more
-        than ``MAX_DISTORTION`` times (the image would hold a sliver of the scene)."""
-        lo, hi = FOCAL_RANGE
-        bad = ~((fx >= lo * w) & (fx <= hi * w) & (fy >= lo * w) & (fy <= hi * w))
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(f"focal lengths fx={fx[f]:g}, fy={fy[f]:g} px are no lens's for a {w} px wide image; "
-                             f"expected {lo * w:g} to {hi * w:g} px", field="cameras.K", frame=f)
-        cx, cy = self.K[:, 0, 2], self.K[:, 1, 2]
-        bad = ~((cx >= -w) & (cx <= 2 * w) & (cy >= -h) & (cy <= 2 * h))
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(f"principal point ({cx[f]:g}, {cy[f]:g}) px lies more than an image size outside "
-                             f"the {w} x {h} image", field="cameras.K", frame=f)
-        r_max = np.hypot(np.maximum(cx, w - cx) / fx, np.maximum(cy, h - cy) / fy)         # (T,) image corner
-        r2 = (r_max[:, None] * np.linspace(0.0, 1.0, 33)) ** 2                            # (T, 33)
-        gain = 1.0 + r2 * (self.dist[:, :1] + self.dist[:, 1:] * r2)
-        worst = gain.max(axis=1)
-        bad = ~(worst <= MAX_DISTORTION)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(f"distortion (k1, k2) = ({self.dist[f, 0]:g}, {self.dist[f, 1]:g}) magnifies radii in "
-                             f"the image up to {worst[f]:.3g} times; expected at most {MAX_DISTORTION:g} (a lens's)",
-                             field="cameras.dist", frame=f)
-
-    @property
-    def num_frames(self) -> int:
-        return int(self.K.shape[0])
-
-    @property
-    def centers(self) -> np.ndarray:
-        """``(T, 3)`` camera centres in world coordinates, ``C = -R^T t``."""
-        return -np.einsum("tji,tj->ti", self.R, self.t)
-
-    @property
-    def forward(self) -> np.ndarray:
-        """``(T, 3)`` optical axes in world coordinates (third row of R)."""
-        return self.R[:, 2, :].copy()
-
-    def slice(self, frames: slice | np.ndarray) -> "Cameras":
-        return Cameras(K=self.K[frames], R=self.R[frames], t=self.t[frames],
-                       dist=self.dist[frames], image_size=self.image_size)
-
-
-class Observations(_ArrayModel):
+class Observations(ArrayModel):
     """Upstream observations of N player tracks over T frames.
 
     Attributes:
@@ -235,7 +93,7 @@ class Observations(_ArrayModel):
     @field_validator("boxes", "keypoints_2d", "pose_3d", mode="before")
     @classmethod
     def _to_float(cls, v: Any, info) -> np.ndarray:
-        return _as_array(v, f"observations.{info.field_name}")
+        return as_array(v, f"observations.{info.field_name}")
 
     @field_validator("joint_valid", mode="before")
     @classmethod
@@ -250,19 +108,19 @@ class Observations(_ArrayModel):
     @model_validator(mode="after")
     def _check(self) -> "Observations":
         b = self.boxes
-        _check_shape(b, "observations.boxes", (None, None, 4), "(T, N, 4)")
+        check_shape(b, "observations.boxes", (None, None, 4), "(T, N, 4)")
         T, N = b.shape[:2]
         if T == 0:
             raise InputError("expected at least one frame, got 0", field="observations.boxes")
-        _check_shape(self.keypoints_2d, "observations.keypoints_2d", (T, N, NUM_JOINTS, 2),
+        check_shape(self.keypoints_2d, "observations.keypoints_2d", (T, N, NUM_JOINTS, 2),
                      f"(T={T}, N={N}, 25, 2) as observations.boxes has")
-        _check_shape(self.pose_3d, "observations.pose_3d", (T, N, NUM_JOINTS, 3),
+        check_shape(self.pose_3d, "observations.pose_3d", (T, N, NUM_JOINTS, 3),
                      f"(T={T}, N={N}, 25, 3) as observations.boxes has")
         if self.invalid is None:
             self.invalid = np.zeros((T, N), dtype=np.uint8)
         else:
-            inv = _as_array(self.invalid, "observations.invalid", np.int64)
-            _check_shape(inv, "observations.invalid", (T, N), f"(T={T}, N={N}) as observations.boxes has")
+            inv = as_array(self.invalid, "observations.invalid", np.int64)
+            check_shape(inv, "observations.invalid", (T, N), f"(T={T}, N={N}) as observations.boxes has")
             if ((inv < 0) | (inv > max(Invalid))).any():
                 raise InputError(f"expected Invalid codes 0..{int(max(Invalid))}", field="observations.invalid")
             self.invalid = inv.astype(np.uint8)
@@ -272,21 +130,21 @@ class Observations(_ArrayModel):
             arr = getattr(self, name)
             bad = np.isinf(arr)
             if bad.any():
-                idx = _first_bad(bad)
+                idx = first_bad(bad)
                 self.mark_bad(bad.reshape(T, N, -1).any(-1), code, InputError(
                     "expected finite values or NaN (missing), got inf",
                     field=f"observations.{name}", frame=idx[0], player=idx[1]))
         b = self.boxes
         part = np.isnan(b).any(-1) & ~np.isnan(b).all(-1)
         if part.any():
-            f, p = _first_bad(part)
+            f, p = first_bad(part)
             self.mark_bad(part, Invalid.BAD_BOX, InputError(
                 f"box {b[f, p].tolist()} is partly NaN; expected 4 numbers or all NaN",
                 field="observations.boxes", frame=f, player=p))
         with np.errstate(invalid="ignore"):
             neg = (b[..., 2] < b[..., 0]) | (b[..., 3] < b[..., 1])
         if neg.any():
-            f, p = _first_bad(neg)
+            f, p = first_bad(neg)
             self.mark_bad(neg, Invalid.BAD_BOX, InputError(
                 f"box {b[f, p].tolist()} has negative size; expected x2 >= x1, y2 >= y1",
                 field="observations.boxes", frame=f, player=p))
@@ -297,7 +155,7 @@ class Observations(_ArrayModel):
             self.joint_valid = finite
         else:
             jv = np.asarray(self.joint_valid)
-            _check_shape(jv, "observations.joint_valid", (T, N, NUM_JOINTS),
+            check_shape(jv, "observations.joint_valid", (T, N, NUM_JOINTS),
                          f"(T={T}, N={N}, 25) as observations.boxes has")
             if jv.dtype != bool:
                 try:
@@ -307,7 +165,7 @@ class Observations(_ArrayModel):
                                      field="observations.joint_valid") from None
                 notflag = ~np.isin(flags, (0.0, 1.0))
                 if notflag.any():
-                    f, p, j = _first_bad(notflag)
+                    f, p, j = first_bad(notflag)
                     raise InputError(f"joint {j} has flag {flags[f, p, j]:g}; expected true/false or 0/1",
                                      field="observations.joint_valid", frame=f, player=p)
                 jv = flags.astype(bool)
@@ -379,7 +237,7 @@ class Observations(_ArrayModel):
         return tuple(self.boxes.shape[:2])  # type: ignore[return-value]
 
 
-class Sequence(_ArrayModel):
+class Sequence(ArrayModel):
     """One clip: T frames of N player tracks seen by a calibrated camera.
 
     ``joints_world_gt`` ``(T, N, 25, 3)`` (world metres, NaN absent) is optional ground truth.
@@ -398,7 +256,7 @@ class Sequence(_ArrayModel):
     @field_validator("joints_world_gt", "pitch_points", mode="before")
     @classmethod
     def _to_float(cls, v: Any, info) -> np.ndarray | None:
-        return None if v is None else _as_array(v, info.field_name)
+        return None if v is None else as_array(v, info.field_name)
 
     @model_validator(mode="after")
     def _check(self) -> "Sequence":
@@ -410,18 +268,18 @@ class Sequence(_ArrayModel):
             raise InputError(f"cameras have {self.cameras.num_frames} frames, observations {T}",
                              field="cameras")
         if self.joints_world_gt is not None:
-            gt = _as_array(self.joints_world_gt, "joints_world_gt")
-            _check_shape(gt, "joints_world_gt", (T, N, NUM_JOINTS, 3), f"(T={T}, N={N}, 25, 3)")
+            gt = as_array(self.joints_world_gt, "joints_world_gt")
+            check_shape(gt, "joints_world_gt", (T, N, NUM_JOINTS, 3), f"(T={T}, N={N}, 25, 3)")
             if np.isinf(gt).any():
-                f, p = _first_bad(np.isinf(gt))[:2]
+                f, p = first_bad(np.isinf(gt))[:2]
                 raise InputError("expected finite values or NaN, got inf", field="joints_world_gt",
                                  frame=f, player=p)
             self.joints_world_gt = gt
         if self.pitch_points is not None:
-            pp = _as_array(self.pitch_points, "pitch_points")
-            _check_shape(pp, "pitch_points", (None, 3), "(P, 3)")
+            pp = as_array(self.pitch_points, "pitch_points")
+            check_shape(pp, "pitch_points", (None, 3), "(P, 3)")
             if not np.isfinite(pp).all():
-                raise InputError(f"expected finite points, got NaN/inf in row {_first_bad(~np.isfinite(pp))[0]}",
+                raise InputError(f"expected finite points, got NaN/inf in row {first_bad(~np.isfinite(pp))[0]}",
                                  field="pitch_points")
             self.pitch_points = pp
         if self.player_ids is not None and len(self.player_ids) != N:

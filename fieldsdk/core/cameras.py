@@ -1,0 +1,135 @@
+"""Per-frame calibrated cameras of a sequence, checked to be a lens's.
+
+Conventions (also in ``docs/concepts.md``): OpenCV axes (x right, y down, z forward),
+``X_cam = R X_world + t``; radial distortion on normalised coordinates,
+``x_d = x (1 + k1 r^2 + k2 r^4)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pydantic import field_validator, model_validator
+
+from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
+from fieldsdk.core.errors import InputError
+
+#: Largest ``|R^T R - I|`` entry accepted for a rotation.
+ORTHO_TOL = 1e-3
+#: focal lengths (``fx``, ``fy``) a camera may have, in image widths: a 170-degree to a 0.6-degree
+#: horizontal field of view
+FOCAL_RANGE = (0.05, 100.0)
+#: the most the radial distortion may magnify a radius inside the image (broadcast lenses: ~1.3)
+MAX_DISTORTION = 10.0
+
+
+class Cameras(ArrayModel):
+    """Per-frame calibrated cameras of one sequence.
+
+    Attributes:
+        K: ``(T, 3, 3)`` intrinsics (zero skew).
+        R: ``(T, 3, 3)`` world-to-camera rotation.
+        t: ``(T, 3)`` world-to-camera translation (metres).
+        dist: ``(T, 2)`` radial distortion ``(k1, k2)``.
+        image_size: ``(width, height)`` in pixels.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    dist: np.ndarray
+    image_size: tuple[int, int] = (1920, 1080)
+
+    @field_validator("K", "R", "t", "dist", mode="before")
+    @classmethod
+    def _to_float(cls, v: Any, info) -> np.ndarray:
+        return as_array(v, f"cameras.{info.field_name}")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Cameras":
+        check_shape(self.K, "cameras.K", (None, 3, 3), "(T, 3, 3)")
+        # T: the frame count most of the four arrays agree on, so that the odd one out is the one named
+        frames = [a.shape[0] for a in (self.K, self.R, self.t, self.dist) if a.ndim >= 1]
+        T = max(frames, key=lambda n: (frames.count(n), n == self.K.shape[0]))
+        others = "as the other camera arrays have"
+        check_shape(self.K, "cameras.K", (T, 3, 3), f"(T={T}, 3, 3) {others}")
+        check_shape(self.R, "cameras.R", (T, 3, 3), f"(T={T}, 3, 3) {others}")
+        check_shape(self.t, "cameras.t", (T, 3), f"(T={T}, 3) {others}")
+        check_shape(self.dist, "cameras.dist", (T, 2), f"(T={T}, 2) = (k1, k2), T {others}")
+        for name in ("K", "R", "t", "dist"):
+            arr = getattr(self, name)
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise InputError("expected finite values, got NaN or inf", field=f"cameras.{name}",
+                                 frame=first_bad(bad)[0])
+        fx, fy = self.K[:, 0, 0], self.K[:, 1, 1]
+        bottom = np.abs(self.K[:, 2] - np.array([0.0, 0.0, 1.0])).max(axis=1)
+        skew = np.abs(self.K[:, 0, 1]) + np.abs(self.K[:, 1, 0])
+        bad = (fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (skew > 1e-9)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(
+                f"K is not an invertible zero-skew pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, "
+                f"skew={self.K[f, 0, 1]:g}, last row {self.K[f, 2].tolist()}); expected fx, fy > 0, "
+                "zero skew and last row [0, 0, 1]", field="cameras.K", frame=f)
+        w, h = self.image_size
+        if w <= 0 or h <= 0:
+            raise InputError(f"expected positive image size, got {self.image_size}",
+                             field="cameras.image_size")
+        self._check_lens(fx, fy, w, h)
+        RtR = np.einsum("tji,tjk->tik", self.R, self.R)
+        ortho = np.abs(RtR - np.eye(3)).max(axis=(1, 2))
+        det = np.linalg.det(self.R)
+        bad = (ortho > ORTHO_TOL) | (det <= 0)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(
+                f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
+                "expected an orthonormal matrix with det +1", field="cameras.R", frame=f)
+        return self
+
+    def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:
+        """Intrinsics no lens has: a focal length outside ``FOCAL_RANGE`` image widths, a principal point
+        more than an image size outside the image, or a distortion that magnifies the image's radii more
+        than ``MAX_DISTORTION`` times (the image would hold a sliver of the scene)."""
+        lo, hi = FOCAL_RANGE
+        bad = ~((fx >= lo * w) & (fx <= hi * w) & (fy >= lo * w) & (fy <= hi * w))
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(f"focal lengths fx={fx[f]:g}, fy={fy[f]:g} px are no lens's for a {w} px wide image; "
+                             f"expected {lo * w:g} to {hi * w:g} px", field="cameras.K", frame=f)
+        cx, cy = self.K[:, 0, 2], self.K[:, 1, 2]
+        bad = ~((cx >= -w) & (cx <= 2 * w) & (cy >= -h) & (cy <= 2 * h))
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(f"principal point ({cx[f]:g}, {cy[f]:g}) px lies more than an image size outside "
+                             f"the {w} x {h} image", field="cameras.K", frame=f)
+        r_max = np.hypot(np.maximum(cx, w - cx) / fx, np.maximum(cy, h - cy) / fy)         # (T,) image corner
+        r2 = (r_max[:, None] * np.linspace(0.0, 1.0, 33)) ** 2                            # (T, 33)
+        gain = 1.0 + r2 * (self.dist[:, :1] + self.dist[:, 1:] * r2)
+        worst = gain.max(axis=1)
+        bad = ~(worst <= MAX_DISTORTION)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(f"distortion (k1, k2) = ({self.dist[f, 0]:g}, {self.dist[f, 1]:g}) magnifies radii in "
+                             f"the image up to {worst[f]:.3g} times; expected at most {MAX_DISTORTION:g} (a lens's)",
+                             field="cameras.dist", frame=f)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.K.shape[0])
+
+    @property
+    def centers(self) -> np.ndarray:
+        """``(T, 3)`` camera centres in world coordinates, ``C = -R^T t``."""
+        return -np.einsum("tji,tj->ti", self.R, self.t)
+
+    @property
+    def forward(self) -> np.ndarray:
+        """``(T, 3)`` optical axes in world coordinates (third row of R)."""
+        return self.R[:, 2, :].copy()
+
+    def slice(self, frames: slice | np.ndarray) -> "Cameras":
+        return Cameras(K=self.K[frames], R=self.R[frames], t=self.t[frames],
+                       dist=self.dist[frames], image_size=self.image_size)

@@ -340,4 +340,11 @@ def assemble_result(seq: Sequence, init: RootEstimate, refined: RootEstimate,
         root_cam=np.where(valid[..., None], refined.root_cam, nan3),
         root_init_cam=np.where((init.code == 0)[..., None], init.root_cam, nan3),
         valid=valid, invalid_reason=code, metadata=metadata, player_ids=seq.player_ids,
-        joints_world_gt=seq.joints_world_gt)
+        joints_world_gt=seq.joints_world_gt, init_fallback=fallback_of(init, valid))
+
+
+def fallback_of(init: RootEstimate, valid: np.ndarray) -> np.ndarray | None:
+    """``(T, N)`` bool: the valid player-frames the initializer answered with its fallback
+    (``extras['fallback']``, e.g. skeleton-fit's ray-ground roots), None without one."""
+    fb = init.extras.get("fallback")
+    return None if fb is None else np.asarray(fb, bool) & valid

@@ -29,6 +29,9 @@ class Result(BaseModel):
         invalid_reason: ``(T, N)`` uint8 :class:`~fieldsdk.core.validity.Invalid` codes.
         metadata: plugins used, their configs, versions.
         joints_world_gt: ground truth when the input had it.
+        init_fallback: ``(T, N)`` bool where the initializer answered with its fallback (``skeleton-fit``:
+            ray-ground's root where the skeleton could not be fitted), None for initializers without
+            one; counted in the summary, not written to files.
     """
 
     model_config = ConfigDict(arbitrary_types_allowed=True)
@@ -43,6 +46,7 @@ class Result(BaseModel):
     metadata: dict[str, Any] = {}
     player_ids: list[str] | None = None
     joints_world_gt: np.ndarray | None = None
+    init_fallback: np.ndarray | None = None
 
     @property
     def root_world(self) -> np.ndarray:
@@ -78,6 +82,8 @@ class Result(BaseModel):
             "valid": int(self.valid.sum()), "invalid": {k: v for k, v in self.counts().items()
                                                         if k not in ("OK", "ABSENT")},
         }
+        if self.init_fallback is not None:
+            out["initializer_fallback"] = int((self.init_fallback & self.valid).sum())
         m = self.metrics()
         if m is not None:
             out["metrics"] = m
@@ -126,6 +132,8 @@ def format_summary(s: dict[str, Any]) -> str:
     inv = ", ".join(f"{k.lower()} {v:,}" for k, v in s["invalid"].items()) or "none"
     line = (f"{s['sequence']}: {s['frames']} frames, {s['tracks']} tracks; {s['player_frames_present']:,} "
             f"player-frames present: {s['valid']:,} valid (invalid: {inv})")
+    if s.get("initializer_fallback"):
+        line += f", {s['initializer_fallback']:,} of them from the initializer's fallback"
     m = s.get("metrics")
     if m:
         no_hip = s.get("valid_hip_missing", 0)

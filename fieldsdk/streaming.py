@@ -76,7 +76,7 @@ def cut(result: Result, lo: int, hi: int) -> Result:
         return None if a is None else a[lo:hi]
     return result.model_copy(update={k: part(getattr(result, k)) for k in
                                      ("joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason",
-                                      "joints_world_gt")})
+                                      "joints_world_gt", "init_fallback")})
 
 
 def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = DEFAULT_CHUNK,
@@ -136,26 +136,31 @@ def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: 
     """Chunks through the initializer and refiner, each refined chunk observed by the streaming
     smoother and the initial estimate spilled to disk; then the smoother's blocks assembled."""
     meta = pipeline.describe()
-    init_root = init_code = None
+    init_root = init_code = init_fallback = None
     try:
         for s, e, lo, sub, init, refined in _refined_chunks(pipeline, read, frames, chunk, margin, progress):
             if init_root is None:
                 N = init.code.shape[1]
                 init_root, init_code = Spill((frames, N, 3), np.float64), Spill((frames, N), np.uint8)
+                if "fallback" in init.extras:
+                    init_fallback = Spill((frames, N), np.uint8)
             init_root.write(s, init.root_cam[s - lo:e - lo])
             init_code.write(s, init.code[s - lo:e - lo])
+            if init_fallback is not None:
+                init_fallback.write(s, init.extras["fallback"][s - lo:e - lo].astype(np.uint8))
             smoother.observe(s, sub.cameras.slice(slice(s - lo, e - lo)), _estimate(refined, s - lo, e - lo))
             if report is not None:
                 report(e // 2, frames)
         for a, seq, smoothed in smoother.results(read, chunk):
             b = a + seq.num_frames
-            init = RootEstimate(root_cam=init_root.read(a, b), code=init_code.read(a, b))
+            init = RootEstimate(root_cam=init_root.read(a, b), code=init_code.read(a, b),
+                                extras={} if init_fallback is None else {"fallback": init_fallback.read(a, b) != 0})
             if report is not None:
                 report((frames + b) // 2, frames)
             yield a, assemble_result(seq, init, smoothed, meta)
     finally:
         smoother.close()
-        for f in (init_root, init_code):
+        for f in (init_root, init_code, init_fallback):
             if f is not None:
                 f.close()
 
@@ -226,7 +231,8 @@ def run_streaming(pipeline: Pipeline, read: Reader, frames: int, chunk: int = DE
     cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in
            ("joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason")}
     gt = None if parts[0].joints_world_gt is None else np.concatenate([p.joints_world_gt for p in parts])
-    return parts[0].model_copy(update={**cat, "joints_world_gt": gt})
+    fb = None if parts[0].init_fallback is None else np.concatenate([p.init_fallback for p in parts])
+    return parts[0].model_copy(update={**cat, "joints_world_gt": gt, "init_fallback": fb})
 
 
 class StreamedResult(Result):
@@ -318,7 +324,7 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
     files: dict[str, _NpyAppender] = {}
     try:
         first: Result | None = None
-        valid = reason = None
+        valid = reason = fallback = None
         scores = _Scores()
         for start, res in chunks:
             arrays = result_arrays(res)
@@ -326,11 +332,14 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
                 first = res
                 N = res.valid.shape[1]
                 valid, reason = np.zeros((frames, N), bool), np.zeros((frames, N), np.uint8)
+                fallback = None if res.init_fallback is None else np.zeros((frames, N), bool)
                 files = {k: _NpyAppender(tmp / f"{k}.npy", (frames, *a.shape[1:]), a.dtype) for k, a in arrays.items()}
             for k, a in arrays.items():
                 files[k].append(a)
             valid[start:start + len(res.valid)] = res.valid
             reason[start:start + len(res.valid)] = res.invalid_reason
+            if fallback is not None and res.init_fallback is not None:
+                fallback[start:start + len(res.valid)] = res.init_fallback
             scores.add(start, res, frames)
         if first is None:
             raise ValueError("no chunks to write")
@@ -340,7 +349,7 @@ def write_streamed_npz(chunks: Iterable[tuple[int, Result]], path: str | Path, f
         light = StreamedResult(**{**dict(first), **{
             "joints_world": np.broadcast_to(nan, (frames, *first.joints_world.shape[1:])),
             "root_cam": np.broadcast_to(nan, (frames, 3)), "root_init_cam": np.broadcast_to(nan, (frames, 3)),
-            "valid": valid, "invalid_reason": reason, "joints_world_gt": None}})
+            "valid": valid, "invalid_reason": reason, "joints_world_gt": None, "init_fallback": fallback}})
         light._metrics = scores.metrics()
         light._hip_missing = scores.hip_missing       # reported with the metrics, so only with ground truth
         meta = json.dumps(result_metadata(light), allow_nan=False)

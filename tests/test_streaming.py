@@ -136,3 +136,26 @@ def test_a_bad_value_late_in_a_streamed_clip_is_placed_by_the_clip_frame_and_war
     with pytest.warns(UserWarning, match="frame 255, player 1"):
         chunk = read_sequence(tmp_path / "clip", seq.name, frames=slice(250, 300))
     assert "frame 255" in str(chunk.observations.strict_error())
+
+
+@pytest.mark.parametrize("smoother", ["rts", "none"])
+def test_skeleton_fit_fallbacks_are_counted_whole_and_streamed(seq, tmp_path, smoother):
+    """Player-frames with too few joints for the fit take ray-ground's root: the summary counts them,
+    the same whether the clip runs whole or streamed (either streaming path)."""
+    o = seq.observations
+    jv = o.joint_valid.copy()
+    jv[100:160, 1, :] = False
+    jv[100:160, 1, [19, 22]] = True                   # two feet: ray-ground answers, the fit cannot
+    sparse = seq.model_copy(update={"observations": Observations(
+        boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=o.pose_3d, joint_valid=jv)})
+    pipe = Pipeline(initializer="skeleton-fit", smoother=smoother)
+    whole = pipe.process(sparse)
+    init = pipe.initializer_stage.initialize(sparse)
+    n = whole.summary()["initializer_fallback"]
+    assert n == int((init.extras["fallback"] & whole.valid).sum()) and n >= 50
+    assert f"{n:,} of them from the initializer's fallback" in whole.format_summary()
+    T = sparse.num_frames
+    streamed = write_streamed_npz(stream_results(pipe, reader_of(sparse), T, chunk=70), tmp_path / "a.npz", T)
+    assert streamed.summary()["initializer_fallback"] == n
+    assert read_result_npz(tmp_path / "a.npz")["metadata"]["summary"]["initializer_fallback"] == n
+    assert "initializer_fallback" not in Pipeline(smoother=smoother).process(sparse).summary()

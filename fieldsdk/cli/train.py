@@ -45,7 +45,7 @@ def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...],
     overrides = parse_key_values(sets, "--set")
     if val_data:
         overrides["data.val_roots"] = [str(p) for p in val_data]
-    from fieldsdk.training.trainer import json_safe
+    from fieldsdk.io.outputs import json_safe
 
     cfg = load_config(config, overrides)
     if install is not None:

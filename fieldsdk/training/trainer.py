@@ -24,6 +24,7 @@ from tqdm.auto import tqdm
 
 from fieldsdk.core.errors import InputError, WeightsError
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.io.outputs import json_safe
 from fieldsdk.registry import get_registry
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model, load_tensors, save_model, save_tensors
@@ -94,19 +95,6 @@ def learning_rate(o, step: int, total_steps: int) -> float:
     span = max(total_steps - o.warmup_steps, 1)
     progress = min((step - o.warmup_steps) / span, 1.0)
     return o.lr * (o.min_lr_ratio + (1.0 - o.min_lr_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
-
-
-# -- strict JSON -------------------------------------------------------------------------------
-def json_safe(value: Any) -> Any:
-    """``value`` with every non-finite float (NaN, +-inf) as None, so that ``json.dumps`` writes strict
-    JSON (``null``, never the bare ``NaN`` / ``Infinity`` tokens other JSON readers refuse)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    return value
 
 
 def _finite(x: Any) -> bool:

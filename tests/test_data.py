@@ -136,6 +136,17 @@ def test_negative_box_size_when_strict(seq):
     expect("negative size", strict(lambda: Observations(**kw)), field="observations.boxes", frame=4, player=1)
 
 
+def test_a_box_without_area_is_bad_not_present(seq):
+    """[0, 0, 0, 0] is some trackers' 'no detection': marked bad (counted, warned), or rejected strictly."""
+    kw = obs_kw(seq)
+    kw["boxes"][5, 0] = 0.0
+    kw["boxes"][2, 2, 2] = kw["boxes"][2, 2, 0]
+    expect("has no area", strict(lambda: Observations(**kw)), field="observations.boxes", frame=2, player=2)
+    obs = Observations(**kw)
+    assert obs.invalid[5, 0] == Invalid.BAD_BOX and obs.invalid[2, 2] == Invalid.BAD_BOX
+    assert (obs.invalid[np.isfinite(seq.observations.boxes).all(-1)] != 0).sum() == 2
+
+
 def test_partly_nan_box_when_strict(seq):
     kw = obs_kw(seq)
     kw["boxes"][5, 0, 2] = np.nan

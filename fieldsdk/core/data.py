@@ -148,6 +148,13 @@ class Observations(ArrayModel):
             self.mark_bad(neg, Invalid.BAD_BOX, InputError(
                 f"box {b[f, p].tolist()} has negative size; expected x2 >= x1, y2 >= y1",
                 field="observations.boxes", frame=f, player=p))
+        with np.errstate(invalid="ignore"):
+            flat = ~neg & ((b[..., 2] == b[..., 0]) | (b[..., 3] == b[..., 1]))
+        if flat.any():         # [0, 0, 0, 0] is some trackers' "no detection": NaN says that here
+            f, p = first_bad(flat)
+            self.mark_bad(flat, Invalid.BAD_BOX, InputError(
+                f"box {b[f, p].tolist()} has no area; expected x2 > x1, y2 > y1 (a box of NaN marks an "
+                "absent player)", field="observations.boxes", frame=f, player=p))
         self._blank_invalid()
         self.pose_3d = recentre_pose(self.pose_3d)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)

@@ -23,7 +23,7 @@ class Invalid(IntEnum):
     BEHIND_CAMERA = 6     #: the ray meets the pitch plane behind the camera
     NO_SCALE = 7          #: box-height: too few keypoints or zero extent to measure size
     REFINER = 8           #: the refiner had no valid input for this frame, or it (or the smoother) gave no usable answer: non-finite, or > 10 m from the initial root
-    BAD_BOX = 9           #: the box holds inf, is partly NaN, has negative size or is out of range
+    BAD_BOX = 9           #: the box holds inf, is partly NaN, has negative size or no area, or is out of range
     BAD_KEYPOINTS = 10    #: a 2D keypoint holds inf or lies more than an image size outside the image
     BAD_POSE_3D = 11      #: the relative pose holds inf, or is no person's (a joint 3 m out, or all within 1 cm)
     NO_POSE_3D = 12       #: a player in view without a relative 3D pose (all NaN, or no hip to centre it on)

@@ -15,6 +15,7 @@ its config, so results equal the serial run's.
 
 from __future__ import annotations
 
+import json
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -97,14 +98,19 @@ def plan_jobs(pipeline: Pipeline, inputs: list[Path], out: Path, fmt: str = "npz
 
 
 def is_done(job: Job) -> bool:
-    """The job's output exists and is a complete result file (atomic writes make that all-or-nothing)."""
+    """The job's output exists and is a complete result file of this job's sequence (atomic writes make
+    a file of fieldsdk's all-or-nothing; a truncated, foreign or other sequence's file is redone)."""
     target = Path(job.target)
     if not target.is_file():
         return False
     try:
-        return target.suffix != ".npz" or outputs.is_result_file(target)
+        if target.suffix == ".npz" and not outputs.is_result_file(target):
+            return False
     except (OSError, ValueError, EOFError, zipfile.BadZipFile):      # not an archive (a stray or broken file)
         return False
+    meta = written_by(target)
+    return (meta is not None and meta.get("format") == outputs.RESULT_FORMAT
+            and meta.get("sequence") == job.sequence)
 
 
 #: the stages whose name and config a resumed run must share with the files it keeps
@@ -112,8 +118,16 @@ RESUMED_STAGES = ("calibration_source", "initializer", "refiner", "smoother")
 
 
 def written_by(target: Path) -> dict[str, Any] | None:
-    """The pipeline description stored in a result ``.npz`` (None for other formats or without one)."""
-    return outputs.read_result_metadata(target) if target.suffix == ".npz" else None
+    """The metadata (pipeline, sequence, ...) stored in a result ``.npz`` or ``.json`` (None where the
+    file is unreadable or holds none)."""
+    if target.suffix == ".npz":
+        return outputs.read_result_metadata(target)
+    try:
+        with open(target, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):                   # not JSON, not UTF-8, truncated
+        return None
+    return doc if isinstance(doc, dict) and {"joints_world", "valid"} <= doc.keys() else None
 
 
 def _stage_key(d: dict[str, Any] | None) -> tuple | None:
@@ -277,7 +291,12 @@ def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: 
         raise InputError("--executor ray needs Ray: pip install 'fieldsdk[ray]'", field="executor") from None
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        except (ValueError, ConnectionError, RuntimeError, TimeoutError) as exc:
+            raise InputError(f"could not start or reach Ray at {address or 'a local instance'} ({exc}); expected "
+                             "HOST:PORT of a Ray head, ray://HOST:10001 (needs 'ray[client]') or auto",
+                             field="ray-address") from None
     try:
         task = ray.remote(run_job)
         pending = [task.remote(spec, j, chunk, None, keep_going) for j in jobs]

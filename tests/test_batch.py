@@ -67,6 +67,32 @@ def test_a_directory_of_clips_writes_each_sequence_and_resumes(tmp_path, clips):
     assert res.exit_code == 0 and "already written (--resume)" in res.output and "wrote" not in res.output
 
 
+def test_resume_redoes_json_outputs_that_are_broken_foreign_or_of_another_sequence(tmp_path, clips):
+    """.json results are checked as .npz ones are: a truncated, foreign or other sequence's file is redone,
+    and one written by another pipeline refuses the resume."""
+    pipe = Pipeline(smoother="none")
+    jobs = plan_jobs(pipe, [clips / "matchA"], tmp_path / "j", fmt="json")
+    list(run_jobs(pipe, jobs))
+    assert all(is_done(j) for j in jobs)
+    a1, a2 = (tmp_path / "j" / f"{n}.json" for n in ("a1", "a2"))
+    a1.write_text(a1.read_text()[:1000])                                    # truncated
+    assert not is_done(jobs[0]) and is_done(jobs[1])
+    a1.write_text(json.dumps({"not": "a result"}))                          # foreign
+    assert not is_done(jobs[0])
+    a1.write_text(a2.read_text())                                           # another sequence's result
+    assert not is_done(jobs[0])
+    again = list(run_jobs(pipe, jobs, resume=True))
+    assert [d["sequence"] for d in again if d.get("skipped")] == ["a2"]
+    assert json.loads(a1.read_text())["sequence"] == "a1"
+    other = Pipeline(refiner="tcn", smoother="none")
+    with pytest.raises(InputError, match="written by another pipeline"):
+        list(run_jobs(other, plan_jobs(other, [clips / "matchA"], tmp_path / "j", fmt="json"), resume=True))
+    npz = plan_jobs(pipe, [clips / "matchA"], tmp_path / "n")
+    list(run_jobs(pipe, npz))
+    (tmp_path / "n" / "a1.npz").write_bytes((tmp_path / "n" / "a2.npz").read_bytes())
+    assert not is_done(npz[0]) and is_done(npz[1])
+
+
 def test_each_video_json_is_parsed_once(tmp_path, clips, monkeypatch):
     """Planning reads a video.json's name from its head; the job parses the document, once."""
     calls = []

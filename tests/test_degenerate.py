@@ -27,10 +27,10 @@ def seq():
     return noisy_toy(4, frames=30, players=5)
 
 
-def _on_the_pitch(seq):
-    """The same cameras moved down onto the pitch plane (centre z = 0, up to rounding)."""
+def _lowered(seq, height):
+    """The same cameras moved down to ``height`` metres above the pitch."""
     C = seq.cameras.centers.copy()
-    C[:, 2] = 0.0
+    C[:, 2] = height
     return _with_cameras(seq, t=-np.einsum("tij,tj->ti", seq.cameras.R, C))
 
 
@@ -40,19 +40,18 @@ def _looking_up(seq):
 
 
 class TestCameraOnThePitch:
-    @pytest.mark.parametrize("initializer", ["ray-ground", "skeleton-fit", "contact-aware"])
-    def test_every_ray_meets_the_pitch_at_the_camera_no_answer(self, seq, initializer):
-        res = Pipeline(initializer=initializer).process(_on_the_pitch(seq))
-        present = res.invalid_reason != Invalid.ABSENT
-        assert present.any() and not res.valid.any()
-        assert set(np.unique(res.invalid_reason[present])) <= {Invalid.BEHIND_CAMERA, Invalid.NO_FOOT,
-                                                                Invalid.NO_POSE_3D}
+    @pytest.mark.parametrize("height", [0.0, -18.5])
+    def test_a_camera_on_or_below_the_pitch_is_refused(self, seq, height):
+        with pytest.raises(InputError, match="on or below the pitch") as err:
+            _lowered(seq, height)
+        assert err.value.field == "cameras.t" and err.value.frame == 0
 
-    def test_the_loop_agrees(self, seq):
-        s = _on_the_pitch(seq)
-        loop = ray_ground_loop(s)
-        ok = Pipeline().initializer_stage.initialize(s)
-        np.testing.assert_array_equal(loop.code, ok.code)
+    def test_the_loop_agrees_on_a_low_camera(self, seq):
+        """0.2 m above the pitch: steep rays meet it within a metre (BEHIND_CAMERA), the others beyond."""
+        s = _lowered(seq, 0.2)
+        code = Pipeline().initializer_stage.initialize(s).code
+        assert (code == Invalid.BEHIND_CAMERA).any() and (code == 0).any()
+        np.testing.assert_array_equal(ray_ground_loop(s).code, code)
 
     def test_a_hit_nearer_than_a_metre_is_behind_the_camera(self):
         R = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))[None]   # looks straight down

@@ -105,7 +105,7 @@ def test_camera_frames_must_match_the_boxes(tmp_path):
 
 def test_tangential_distortion_warns(tmp_path):
     path = save_cam(tmp_path / "c.npz", k=np.tile([0.3, 0.6, 0.01, 0, 0], (3, 1)), R=np.tile(np.eye(3), (3, 1, 1)),
-                    t=np.tile([0.0, 5, 60], (3, 1)))
+                    t=np.tile([0.0, 5, -60], (3, 1)))
     with pytest.warns(UserWarning, match="not modelled"):
         fifa_cameras.read_cameras(path)
 
@@ -296,8 +296,10 @@ def small_sequences(draw):
     a = draw(hnp.arrays(np.float64, T, elements=st.floats(-3.1, 3.1, **fin)))
     R = np.stack([np.array([[np.cos(x), -np.sin(x), 0], [np.sin(x), np.cos(x), 0], [0, 0, 1.0]]) for x in a])
     K = np.tile(np.array([[2000.0, 0, 960], [0, 2000.0, 540], [0, 0, 1]]), (T, 1, 1))
+    t = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-99, 99, **fin)))
+    t[:, 2] = -(np.abs(t[:, 2]) + 0.5)               # R keeps z: the centre's height is -t_z, above the pitch
     seq = Sequence(name=draw(st.from_regex(r"[A-Za-z0-9_]{1,10}", fullmatch=True)),
-                   cameras=Cameras(K=K, R=R, t=draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-99, 99, **fin))),
+                   cameras=Cameras(K=K, R=R, t=t,
                                    dist=draw(hnp.arrays(np.float64, (T, 2), elements=st.floats(-0.5, 1, **fin)))),
                    observations=Observations(boxes=boxes, keypoints_2d=kp, pose_3d=pose))
     return seq

@@ -231,7 +231,9 @@ def sequences(draw):
     R = np.stack([_rot(a) for a in angles])
     K = np.tile(np.array([[2000.0, 0, 960], [0, 2000.0, 540], [0, 0, 1]]), (T, 1, 1))
     K[:, 0, 0] = K[:, 1, 1] = draw(hnp.arrays(np.float64, T, elements=st.floats(1000, 9000, **finite)))
-    t = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-100, 100, **finite)))
+    C = draw(hnp.arrays(np.float64, (T, 3), elements=st.floats(-100, 100, **finite)))
+    C[:, 2] = np.abs(C[:, 2]) + 0.5                   # a camera stands above the pitch
+    t = -np.einsum("tij,tj->ti", R, C)
     dist = draw(hnp.arrays(np.float64, (T, 2), elements=st.floats(-0.5, 1.0, **finite)))
     name = draw(st.text(st.characters(blacklist_characters="/\\\0", blacklist_categories=("Cs",)),
                         min_size=1, max_size=12).filter(lambda s: s not in (".", "..")))
@@ -311,7 +313,7 @@ def test_compact_for_a_2000_frame_22_player_clip():
     rng = np.random.default_rng(0)
     lo = rng.uniform(0, 1800, (T, N, 2))
     cams = Cameras(K=np.tile(np.array([[3000.0, 0, 960], [0, 3000, 540], [0, 0, 1]]), (T, 1, 1)),
-                   R=np.tile(np.eye(3), (T, 1, 1)), t=np.zeros((T, 3)), dist=np.zeros((T, 2)))
+                   R=np.tile(np.eye(3), (T, 1, 1)), t=np.tile([0.0, 0.0, -15.0], (T, 1)), dist=np.zeros((T, 2)))
     obs = Observations(boxes=np.concatenate((lo, lo + 50), -1), keypoints_2d=rng.uniform(0, 1900, (T, N, 25, 2)),
                        pose_3d=rng.normal(0, 0.5, (T, N, 25, 3)))
     text = json.dumps(vj.sequence_to_document(Sequence(name="big", cameras=cams, observations=obs)),

@@ -22,6 +22,9 @@ ORTHO_TOL = 1e-3
 FOCAL_RANGE = (0.05, 100.0)
 #: the most the radial distortion may magnify a radius inside the image (broadcast lenses: ~1.3)
 MAX_DISTORTION = 10.0
+#: the lowest a camera centre may stand above the pitch (metres): below it every ray meets the pitch at
+#: the lens or behind it
+MIN_CAMERA_HEIGHT_M = 0.1
 
 
 class Cameras(ArrayModel):
@@ -87,6 +90,13 @@ class Cameras(ArrayModel):
             raise InputError(
                 f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
                 "expected an orthonormal matrix with det +1", field="cameras.R", frame=f)
+        height = self.centers[:, 2]
+        bad = ~(height >= MIN_CAMERA_HEIGHT_M)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(
+                f"the camera centre is at z = {height[f]:.3g} m, on or below the pitch; expected a camera above "
+                f"it (at least {MIN_CAMERA_HEIGHT_M:g} m; world z up, the pitch at z = 0)", field="cameras.t", frame=f)
         return self
 
     def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:

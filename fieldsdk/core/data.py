@@ -252,7 +252,7 @@ class Sequence(ArrayModel):
     """
 
     name: str
-    fps: float = Field(50.0, gt=0, le=1000)
+    fps: float = Field(50.0, ge=1, le=1000, allow_inf_nan=False)
     cameras: Cameras
     observations: Observations
     joints_world_gt: np.ndarray | None = None

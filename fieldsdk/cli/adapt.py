@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from fieldsdk.cli.common import parse_key_values
+from fieldsdk.cli.common import parse_key_values, validation_error
 
 
 @click.command()
@@ -43,15 +43,13 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
     """
     from pydantic import ValidationError
 
-    from fieldsdk.core.errors import InputError
     from fieldsdk.training.adaptation import AdaptConfig, adapt_refiner
     from fieldsdk.training.simulated_adaptation import SimulateConfig
 
     try:
         cfg = (SimulateConfig if method == "simulate" else AdaptConfig).model_validate(parse_key_values(sets, "--set"))
     except ValidationError as exc:
-        e = exc.errors()[0]
-        raise InputError(e["msg"], field=".".join(str(x) for x in e["loc"])) from None
+        raise validation_error(exc) from None
     summary = adapt_refiner(data, out, refiner=refiner, weights=weights, initializer=initializer, config=cfg,
                             sequences=list(sequences) or None, progress=not quiet, log=click.echo)
     for k in ("history", "statistics", "matched_statistics", "distances"):

@@ -71,13 +71,45 @@ def _close_progress_bars() -> None:
             pass
 
 
+def read_text(path: Path) -> str:
+    """The text of ``path``, decoded as UTF-8; a one-line error naming the file when it is not UTF-8.
+
+    (System errors, e.g. a missing file, are left to the caller.)
+    """
+    data = Path(path).read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start} cannot be decoded); "
+                         "expected a UTF-8 text file", file=str(path)) from None
+
+
+def validation_error(exc, file: str | None = None) -> InputError:
+    """A pydantic ``ValidationError`` of settings as one line naming the setting (its first error)."""
+    e = exc.errors()[0]
+    loc = ""
+    for part in e["loc"]:
+        loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
+    msg = str(e["msg"])
+    for prefix in ("Value error, ", "Assertion failed, "):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix):]
+    value = e.get("input")
+    if e["type"] not in ("missing", "extra_forbidden", "value_error") and not isinstance(value, bool):
+        if isinstance(value, (int, float)):
+            msg += f", got {value:g}"
+        elif isinstance(value, str) and len(value) <= 40:
+            msg += f", got '{value}'"
+    return InputError(msg, file=file, field=loc or None)
+
+
 def read_json_object(path: Path, expected: str) -> dict:
     """The JSON object in ``path``; a clear one-line error naming the file otherwise.
 
     ``expected`` describes the object for the error message, e.g. ``{player id: team}``.
     """
     try:
-        value = json.loads(Path(path).read_text())
+        value = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON: {exc.msg}", file=str(path)) from None
     if not isinstance(value, dict):

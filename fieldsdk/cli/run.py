@@ -230,6 +230,14 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
     """
     from fieldsdk.batch import run_jobs
 
+    # options that mean nothing without another: refused rather than silently ignored
+    if calibration is not None and stage_args.get("calibration_source") is None:
+        raise click.UsageError("--calibration needs --calibration-source NAME (the plugin that reads that path); "
+                               "without one the clips' own cameras are used")
+    if stage_args.get("calibration_source_opt") and stage_args.get("calibration_source") is None:
+        raise click.UsageError("--calibration-source-opt needs --calibration-source NAME")
+    if ray_address is not None and executor != "ray":
+        raise click.UsageError("--ray-address needs --executor ray (the sequences run one after another otherwise)")
     seen: set[str] = set()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore" if quiet else "always")

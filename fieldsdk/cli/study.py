@@ -96,7 +96,6 @@ def study(ctx, data_root, out, runs, quick, reuse, main_weights, sets, ablation_
 
     budget = dict(paper_study.SHORT_BUDGET)
     if quick:
-        paper_study.prepare_quick_data(data_root, progress=not quiet)
         budget.update(paper_study.QUICK_BUDGET)
     budget.update(parse_key_values(sets, "--set"))
     plan = paper_study.StudyPlan(
@@ -104,6 +103,10 @@ def study(ctx, data_root, out, runs, quick, reuse, main_weights, sets, ablation_
         ablation_budget=parse_key_values(ablation_sets, "--ablation-set"),
         only=list(only) or None, max_test_sequences=max_test_sequences, n_boot=n_boot, quick=quick,
         command=command)
+    # before any data is simulated or anything trained
+    paper_study.check_plan(plan, {"only": "--only", "budget": "--set", "ablation_budget": "--ablation-set"})
+    if quick:
+        paper_study.prepare_quick_data(data_root, progress=not quiet)
     res = paper_study.run_paper_study(plan, progress=not quiet, log=click.echo)
     paths = write_study_report(res, out, notes=list(notes))
     click.echo(f"wrote {', '.join(str(p) for p in paths.values())}")

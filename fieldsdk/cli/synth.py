@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from fieldsdk.cli.common import parse_key_values
+from fieldsdk.cli.common import parse_key_values, read_text, validation_error
 from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
 
@@ -33,7 +33,7 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
     data: dict = {}
     if config_file is not None:
         try:
-            data = json.loads(Path(config_file).read_text())
+            data = json.loads(read_text(Path(config_file)))
         except (OSError, json.JSONDecodeError) as exc:
             raise InputError(f"not a readable JSON config ({exc})", file=str(config_file)) from None
         if not isinstance(data, dict):
@@ -47,9 +47,7 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
     try:
         return SynthConfig.model_validate(data)
     except ValidationError as exc:
-        e = exc.errors()[0]
-        raise InputError(e["msg"], file=str(config_file) if config_file else None,
-                         field=".".join(str(x) for x in e["loc"])) from None
+        raise validation_error(exc, file=str(config_file) if config_file else None) from None
 
 
 @click.command()
@@ -80,7 +78,13 @@ def synth(out, sequences, frames, seed, split, cameras_dir, motions_dir, report,
           overrides, no_noise, clips_per_rig, quiet) -> None:
     """Simulate calibrated broadcast clips with exact ground truth (simulated data, not real)."""
     from fieldsdk.synth import generate_dataset
+    from fieldsdk.synth.config import MAX_FRAMES
 
+    if frames > MAX_FRAMES:
+        raise click.BadParameter(
+            f"{frames:,} frames per clip is more than the simulator's limit of {MAX_FRAMES:,} (about 160 KB of "
+            f"memory per frame: {MAX_FRAMES:,} frames need about 16 GB); simulate a longer match as several clips "
+            "(--sequences)", param_hint="'--frames'")
     cfg = load_config(config_file, overrides, no_noise)
     acc = None
     if report:

@@ -82,8 +82,44 @@ def git_commit(where: Path) -> str:
         return "unknown"
 
 
+def _check_data_dir(root: Path) -> None:
+    if Path(root).exists() and not Path(root).is_dir():
+        raise InputError("expected a data directory (train/, val/ and test/ of `fieldsdk synth --split`), "
+                         "got a file", file=str(root))
+
+
+def check_plan(plan: StudyPlan, names: dict[str, str] | None = None) -> None:
+    """Refuse a plan that could never run as asked, before anything is trained: unknown ``only`` keys, or
+    training overrides (``budget``, ``ablation_budget``) that no configuration accepts.
+
+    ``names`` labels the fields in the messages (the CLI's option names, e.g. ``{"only": "--only"}``).
+    """
+    label = {"only": "only", "budget": "budget", "ablation_budget": "ablation_budget", **(names or {})}
+    every = configurations(plan.main_weights)
+    known = [c.key for c in every]
+    unknown = [k for k in plan.only or [] if k not in known]
+    if unknown:
+        raise InputError(f"{label['only']}: {', '.join(unknown)} is not a configuration of the study "
+                         f"(expected some of: {', '.join(known)})")
+    chosen = [c for c in every if plan.only is None or c.key in plan.only]
+    # the budget alone (reported even when only unaffected rows are trained), then every trained row's own
+    checks = [("budget", ARCHS[0], plan.budget)]
+    checks += [("ablation_budget", ARCHS[0], {**plan.budget, **plan.ablation_budget})] if plan.ablation_budget else []
+    checks += [("ablation_budget" if c.budget == "ablation" else "budget", c.arch,
+                {**plan.budget, **(plan.ablation_budget if c.budget == "ablation" else {}), **c.overrides()})
+               for c in chosen]
+    for what, arch, overrides in checks:
+        try:
+            load_config(arch, overrides)
+        except InputError as exc:
+            where = f" '{exc.field}'" if exc.field else ""
+            detail = "not a training setting" if exc.detail == "Extra inputs are not permitted" else exc.detail
+            raise InputError(f"{label[what]}{where}: {detail}") from None
+
+
 def prepare_quick_data(root: Path, progress: bool = True) -> Path:
     """The ``--quick`` data set: a few tiny simulated clips (train/val/test), generated once."""
+    _check_data_dir(root)
     if not (Path(root) / "test").is_dir():
         generate_dataset(Path(root), split=True, progress=progress, **QUICK_DATA)
     return Path(root)
@@ -137,6 +173,8 @@ def run_paper_study(plan: StudyPlan, *, progress: bool = True, log: Callable[[st
     torch.set_num_threads(1)
     plan.commit = plan.commit or git_commit(Path(__file__).resolve().parent)
     root = Path(plan.data_root)
+    _check_data_dir(root)
+    check_plan(plan)
     if not (root / plan.split).is_dir():
         raise InputError(f"has no {plan.split}/ split (a data root of `fieldsdk synth --split`)", file=str(root))
     t_start = time.perf_counter()

@@ -30,7 +30,7 @@ from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.fifa import write_fifa_dir
 from fieldsdk.io.videojson import write_video_json
 from fieldsdk.synth.cameras import CameraRig, load_real_camera, real_rig, sample_rig
-from fieldsdk.synth.config import SynthConfig
+from fieldsdk.synth.config import MAX_FRAMES, SynthConfig
 from fieldsdk.synth.scene import SynthClip, list_real_cameras, simulate
 
 SPLITS = ("train", "val", "test")
@@ -125,6 +125,10 @@ def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, se
     :class:`~fieldsdk.synth.report.ReportAccumulator`'s ``add``). Returns the manifest
     (also written to ``out_dir/synth_manifest.json``).
     """
+    if not 2 <= int(frames) <= MAX_FRAMES:
+        raise InputError(f"{int(frames):,} frames per clip: expected 2 to {MAX_FRAMES:,} (about 160 KB of memory "
+                         "per frame while a clip is simulated; simulate a longer match as several clips)",
+                         field="frames")
     cfg = (config or SynthConfig()).model_copy(deep=True)
     cfg.frames = int(frames)
     if cameras_dir is not None:
@@ -133,6 +137,9 @@ def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, se
         cfg.motion.source = "mocap"
         cfg.motion.motions_dir = Path(motions_dir)
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("expected an output directory (the FIFA layout is written below it), got a file",
+                         file=str(out_dir))
     rigs = plan_rigs(cfg, n_sequences, seed, split=split, clips_per_rig=clips_per_rig,
                      val_fraction=val_fraction, test_fraction=test_fraction)
     counts = _sequences_per_split(n_sequences, rigs)

@@ -44,16 +44,15 @@ from fieldsdk.refiners.weights import FORMAT, default_weights_path, load_model, 
 from fieldsdk.registry import get_registry
 from fieldsdk.stages import follow_trained_settings
 from fieldsdk.training import adaptation_losses as L
-from fieldsdk.training.adaptation_data import (AdaptConfig, AdaptData, check_clip, clip_digest, file_digest,
-                                               prepare_clips, sample_segments, segment_clip, segment_name,
-                                               segment_starts)
+from fieldsdk.training.adaptation_data import (LABEL_FREE, AdaptConfig, AdaptData, check_clip, clip_digest,
+                                               file_digest, prepare_clips, sample_segments, segment_clip,
+                                               segment_name, segment_starts)
 from fieldsdk.training.losses import anchored_root
 from fieldsdk.training.simulated_adaptation import SimulateConfig, adapt_by_simulation
 
 __all__ = ["AdaptConfig", "AdaptData", "adapt", "adapt_refiner", "save_adapted", "load_sequences", "objective",
            "criterion", "label_free_terms", "adoption_guard", "prepare_clips", "check_clip", "read_adaptation"]
 
-LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency", "box_ground")
 REPROJECTION_JOINTS = {"all": None, "hips": L.HIPS}
 
 

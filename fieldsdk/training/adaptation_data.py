@@ -12,11 +12,11 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from tqdm.auto import tqdm
 
 from fieldsdk.core import geometry as geo
@@ -31,10 +31,15 @@ FIELDS = ("x", "in_mask", "init", "pose3d", "kp2d", "jvalid", "K", "dist", "R", 
           "gvalid")
 
 
+#: the label-free terms (the names of ``criterion_weights``)
+LABEL_FREE = ("reprojection", "smoothness", "contact", "consistency", "box_ground")
+
+
 class AdaptConfig(BaseModel):
     """Settings of :func:`adapt` (recorded in the adapted weights' metadata)."""
 
-    model_config = ConfigDict(extra="forbid")
+    # every number finite (no NaN, no infinity)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     steps: int = Field(300, ge=0, description="optimizer steps at most")
     box_convention: BoxConventionSetting = Field("match", description=(
@@ -60,7 +65,7 @@ class AdaptConfig(BaseModel):
     a_max: float = Field(15.0, gt=0, description="root acceleration players stay under, m/s^2")
     rest_height_m: float = Field(0.05, gt=0, description="a foot within this of the pose's lowest point may rest")
     rest_speed: float = Field(1.5, gt=0, description="...if the source model moves it slower than this, m/s")
-    criterion_weights: dict[str, float] = Field(
+    criterion_weights: dict[str, Annotated[float, Field(ge=0, allow_inf_nan=False)]] = Field(
         {"reprojection": 10.0, "smoothness": 1.0, "contact": 1.0, "consistency": 0.0}, description=(
             "weights of the source-normalised label-free terms in the early-stopping criterion: the data term "
             "(reprojection) dominates, the priors the model can satisfy by drifting count less, and window "
@@ -91,6 +96,18 @@ class AdaptConfig(BaseModel):
     min_joint_share: float = Field(0.5, ge=0, le=1, description="refuse a clip with fewer observed 2D joints")
     seed: int = 0
     threads: int | None = Field(1, ge=1, description="torch CPU threads (None: torch's default)")
+
+    @field_validator("criterion_weights")
+    @classmethod
+    def _known_terms(cls, value: dict[str, float]) -> dict[str, float]:
+        unknown = [k for k in value if k not in LABEL_FREE]
+        if unknown:
+            raise ValueError(f"{', '.join(unknown)} is not a label-free term "
+                             f"(expected some of: {', '.join(LABEL_FREE)})")
+        if not any(w > 0 for w in value.values()):
+            raise ValueError("every weight is 0: the criterion could not tell two models apart (expected at least "
+                             "one weight > 0)")
+        return value
 
 
 @dataclass

@@ -34,7 +34,7 @@ from __future__ import annotations
 import copy
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Annotated, Any, Callable
 
 import numpy as np
 import torch
@@ -47,7 +47,7 @@ from fieldsdk.refiners.box_convention import BoxConventionSetting, spec_with_set
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.stages import follow_trained_settings
 from fieldsdk.synth.cameras import RealCamera, real_rig
-from fieldsdk.synth.config import NoiseConfig, SynthConfig
+from fieldsdk.synth.config import MAX_FRAMES, NoiseConfig, SynthConfig
 from fieldsdk.synth.families import BOX_CONVENTIONS, FAMILIES_2D, FAMILIES_3D
 from fieldsdk.synth.scene import simulate
 from fieldsdk.training.config import LossConfig
@@ -67,23 +67,26 @@ DEFAULT_MATCH = {"family2d": ("independent", 1.0), "family3d": ("orient-scale", 
 class SimulateConfig(BaseModel):
     """Settings of ``fieldsdk adapt --method simulate`` (``--set KEY=VALUE``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    # every number finite (no NaN, no infinity)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     box_convention: BoxConventionSetting = Field("match", description=(
         "the boxes fine-tuned on, as the refiners' option of that name feeds them at inference (match, its "
         "default: every simulated clip's boxes mapped toward the training convention; auto: as the source "
         "weights were trained); recorded in the weights' features.box_convention"))
-    strengths: list[float] = Field([0.6, 1.0, 1.6, 2.2], min_length=1,
-                                   description="strength factors tried for each family")
+    strengths: list[Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]] = Field(
+        [0.6, 1.0, 1.6, 2.2], min_length=1, description=(
+            "strength factors tried for each family (factors on its error magnitudes, > 0: at 0 every family of a "
+            "kind would be the same exact observations)"))
     rounds: int = Field(2, ge=1, description="coordinate-descent rounds over the kinds")
     reference_clips: int = Field(3, ge=2, description="simulated clips per candidate observation model")
-    reference_frames: int = Field(500, ge=50, description="frames of each reference clip (at most the clips')")
+    reference_frames: int = Field(500, ge=50, le=MAX_FRAMES, description="frames of each reference clip (at most the clips')")
     relative_floor: float = Field(0.03, ge=0, description=(
         "a statistic's scale is at least this share of its value (its standard error when larger)"))
     train_clips: int = Field(12, ge=1, description="matched clips to fine-tune on")
     val_clips: int = Field(3, ge=1, description="matched clips to early-stop on")
-    frames: int = Field(500, ge=50, description="frames of each matched clip")
-    strength_spread: float = Field(1.25, ge=1.0, description=(
+    frames: int = Field(500, ge=50, le=MAX_FRAMES, description="frames of each matched clip")
+    strength_spread: float = Field(1.25, ge=1.0, le=10, description=(
         "the matched clips draw each kind's strength in [s / spread, s * spread] around the matched s"))
     minutes: float = Field(10.0, gt=0, description="fine-tuning wall-clock budget")
     max_steps: int | None = Field(None, ge=1, description="stop after this many steps (unset: the time budget)")

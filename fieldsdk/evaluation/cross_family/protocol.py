@@ -339,9 +339,13 @@ def load_protocol(path: str | Path | None) -> Protocol:
         return default_protocol()
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
+        raw = p.read_bytes()
+        data = tomllib.loads(raw.decode("utf-8"))
     except OSError as exc:
         raise InputError(f"cannot read the protocol ({exc.strerror or exc})", file=str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start} cannot be decoded); "
+                         "expected a TOML protocol", file=str(p)) from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"not valid TOML ({exc})", file=str(p)) from None
     return validate_protocol(data, source=str(p))

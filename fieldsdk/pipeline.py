@@ -219,6 +219,8 @@ class Pipeline(_StageFields):
         processed and yielded before the next is read, so memory holds one sequence.
         ``progress(done, total)`` receives the slow stages' per-frame progress.
         """
+        if isinstance(sequences, str):             # one name, not its characters
+            sequences = [sequences]
         opened = self.open(video)
         for name in self.select(opened, sequences):
             with self._reporting(progress):
@@ -242,6 +244,11 @@ class Pipeline(_StageFields):
 
     def process(self, seq: Sequence, progress: ProgressCallback | None = None) -> Result:
         """Initializer -> refiner -> smoother -> anchor and world transform, on one sequence."""
+        if not isinstance(seq, Sequence):
+            what = (f"a path ('{seq}')" if isinstance(seq, (str, Path)) else
+                    "an opened input" if isinstance(seq, OpenedInput) else f"a {type(seq).__name__}")
+            raise InputError(f"process() takes a loaded Sequence, got {what}; use run() (or run_all()) for a "
+                             "path or an opened input, or load() it first", field="seq")
         self._check_trained_initializer()
         self._check_values(seq)
         with self._reporting(progress):

@@ -48,21 +48,40 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
             raise click.BadParameter(f"unknown coordinate system '{coordinates}'; expected one of "
                                      f"{', '.join(names)} (or leave it out: fieldsdk's own)",
                                      param_hint="--coordinates")
+    seen: dict[Path, Path] = {}
+    for p in results:
+        key = p.resolve() if p.exists() else p
+        if key in seen:
+            raise InputError("the same result file is given twice: two results would share a sequence name; "
+                             "give each result file once", file=str(p))
+        seen[key] = p
     loaded = [read_result(p) for p in results]
+    by_name: dict[str, Path] = {}
+    for p, r in zip(results, loaded):
+        if r.sequence in by_name:
+            raise InputError(f"two results share a sequence name ('{r.sequence}', also in {by_name[r.sequence]}); "
+                             "the export tells clips apart by it: give each clip's result once", file=str(p))
+        by_name[r.sequence] = p
+    team_map = None
+    if teams is not None:
+        from fieldsdk.export.kloppy import check_teams
+
+        team_map = read_json_object(teams, '{player id: "home" | "away"}')
+        for r in loaded:
+            check_teams(team_map, ex.player_names(r), r.sequence, file=str(teams))
+    if not (fmt == "rerun" and len(loaded) > 1):     # the name's suffix, before any clip is read
+        ex.check_suffix(ex._target(out, fmt, loaded), fmt)
     if video is not None:
         pipe = Pipeline()
         opened = pipe.open(video)                    # the clip is read once
         names = opened.names
         with_gt = []
-        for r in loaded:
+        for p, r in zip(results, loaded):
             name = r.sequence if len(names) > 1 else None
             if name is not None and name not in names:
                 raise InputError(f"has no sequence '{r.sequence}' (available: {', '.join(names)})", file=str(video))
-            with_gt.append(attach_ground_truth(r, pipe.load(opened, name)))
+            with_gt.append(attach_ground_truth(r, pipe.load(opened, name), result_file=p, clip=video))
         loaded = with_gt
-    team_map = None
-    if teams is not None:
-        team_map = read_json_object(teams, '{player id: "home" | "away"}')
     written = ex.export(loaded, out, fmt, include_absent=include_absent or None,
                         coordinate_system=coordinates, teams=team_map)
     for p in written:

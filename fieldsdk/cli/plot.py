@@ -14,6 +14,11 @@ KINDS = ("top", "trajectories", "heatmap", "skeleton3d", "overlay")
 DPI_MIN, DPI_MAX = 10, 1200
 
 
+#: the kinds that use each option (any other kind refuses it rather than ignoring it)
+USES = {"--frames": ("trajectories", "heatmap"), "--player": ("skeleton3d", "heatmap"),
+        "--teams": ("top", "trajectories", "skeleton3d", "overlay"), "--image": ("overlay",)}
+
+
 def _frame_range(text: str | None):
     if text is None:
         return None
@@ -25,13 +30,38 @@ def _frame_range(text: str | None):
         raise click.BadParameter(f"expected START:STOP frame numbers, got '{text}'", param_hint="--frames")
 
 
+def _check_kind_options(kind: str, given: dict) -> None:
+    """Refuse an option ``kind`` does not use, saying which kinds use it."""
+    for name, value in given.items():
+        if value and kind not in USES[name]:
+            raise click.UsageError(f"{name} does not apply to --kind {kind}; it is used by "
+                                   f"{_and(USES[name])}")
+
+
+def _and(names) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
+def _check_players(players, n: int) -> None:
+    """Every ``--player`` index names one of the ``n`` tracks."""
+    for p in players:
+        if not -n <= p < n:
+            raise InputError(f"player index {p} is out of range; there are {n} tracks (0..{n - 1})",
+                             field="players")
+
+
+def _check_frame(frame: int, T: int) -> None:
+    if not -T <= frame < T:
+        raise InputError(f"frame {frame} is out of range; the sequence has {T} frames (0..{T - 1})", field="frame")
+
+
 @click.command()
 @click.argument("data", type=click.Path(path_type=Path))
 @click.option("--kind", "-k", type=click.Choice(KINDS), default="top", show_default=True,
               help="top: positions at a frame; trajectories; heatmap; skeleton3d: 3D skeletons at a frame; "
                    "overlay: the broadcast frame with projected skeletons, boxes and pitch lines")
-@click.option("--frame", "-f", type=int, default=0, show_default=True,
-              help="frame for top, skeleton3d and overlay (negative counts from the end)")
+@click.option("--frame", "-f", type=int, default=None,
+              help="frame for top, skeleton3d and overlay (negative counts from the end)  [default: 0]")
 @click.option("--frames", metavar="START:STOP", help="frame range for trajectories and heatmap (default all)")
 @click.option("--player", "-p", "players", type=int, multiple=True,
               help="only this track index (repeatable; skeleton3d and heatmap)")
@@ -54,6 +84,9 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
     from fieldsdk.result import read_result
     from fieldsdk.pipeline import Pipeline
 
+    sl = _frame_range(frames)                       # a malformed range is refused whatever the kind
+    _check_kind_options(kind, {"--frames": frames is not None, "--player": bool(players),
+                               "--teams": teams is not None, "--image": image is not None})
     result = seq = None
     if _is_result_path(data):
         result = read_result(data)                  # a damaged or foreign .npz: one clear error
@@ -63,13 +96,17 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
             if sequence is None and len(opened.names) > 1:
                 sequence = result.sequence          # a FIFA directory: the result names its clip
             seq = pipe.load(opened, sequence)
-            result = outputs.attach_ground_truth(result, seq)
+            result = outputs.attach_ground_truth(result, seq, result_file=data, clip=video)
     else:
         if video is not None:
             raise click.UsageError("--video goes with a result .npz; DATA is already a clip")
         seq = Pipeline().load(data, sequence)
     subject = result if result is not None else seq
     n = result.valid.shape[1] if result is not None else seq.num_players
+    _check_players(players, n)
+    if frame is not None:                          # trajectories and heatmap draw every frame of --frames
+        _check_frame(frame, result.valid.shape[0] if result is not None else seq.observations.shape[0])
+    frame = 0 if frame is None else frame
     labels = None if teams is None else _team_labels(teams, subject.player_ids or [str(i) for i in range(n)])
     if kind == "overlay":
         if seq is None:
@@ -81,9 +118,9 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
     elif kind == "skeleton3d":
         fig = plots.plot_skeleton_3d(subject, frame, players=list(players) or None, teams=labels)
     elif kind == "trajectories":
-        fig = plots.plot_trajectories(subject, frames=_frame_range(frames), teams=labels)
+        fig = plots.plot_trajectories(subject, frames=sl, teams=labels)
     else:
-        fig = plots.plot_heatmap(subject, frames=_frame_range(frames), players=list(players) or None)
+        fig = plots.plot_heatmap(subject, frames=sl, players=list(players) or None)
     path = plots.save_figure(fig, out, dpi=dpi)
     click.echo(f"wrote {path}")
 
@@ -108,4 +145,14 @@ def _team_labels(path: Path, ids: list[str]) -> list[str]:
     if unknown:
         raise InputError(f"ids not in the result: {', '.join(unknown[:5])}; its ids: {', '.join(ids[:8])}"
                          f"{', ...' if len(ids) > 8 else ''}", file=str(path))
+    for pid, label in mapping.items():
+        if not isinstance(label, str) or not label.strip():
+            got = "an empty string" if isinstance(label, str) else f"a JSON {_json_kind(label)}"
+            raise InputError(f"player '{pid}': expected a team label (a non-empty string), got {got}",
+                             file=str(path), field="teams")
     return [str(mapping.get(i, "other")) for i in ids]
+
+
+def _json_kind(value) -> str:
+    return {list: "array", dict: "object", bool: "boolean", type(None): "null"}.get(
+        type(value), "number" if isinstance(value, (int, float)) else type(value).__name__)

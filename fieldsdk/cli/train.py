@@ -127,6 +127,9 @@ def install_weights(model: Path, dest: Path, dtype: str) -> None:
     """Copy trained weights MODEL to DEST (e.g. fieldsdk/refiners/shipped/tcn.safetensors), checked and re-stored."""
     from fieldsdk.refiners.weights import convert_weights, load_model
 
+    if dest.suffix.lower() != ".safetensors":
+        raise InputError("install-weights writes a .safetensors file; expected a name ending in .safetensors"
+                         + (f", got '{dest.suffix}'" if dest.suffix else ""), file=str(dest))
     out = convert_weights(model, dest, dtype)
     m = load_model(out)
     click.echo(f"{model} -> {out} ({m.spec.arch}, {dtype}, {out.stat().st_size / 1e6:.2f} MB)")

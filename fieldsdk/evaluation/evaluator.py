@@ -153,6 +153,11 @@ def _is_result_file(path: Path) -> bool:
 
 def load_predictions(pred: str | Path) -> dict[str, Result]:
     """``{sequence: Result}`` from a result file or a directory of per-sequence result files."""
+    return {name: r for name, (r, _) in _load_predictions(pred).items()}
+
+
+def _load_predictions(pred: str | Path) -> dict[str, tuple[Result, Path]]:
+    """``{sequence: (Result, its file)}``: :func:`load_predictions` with where each came from."""
     pred = Path(pred)
     if pred.is_dir():
         files = sorted(p for p in pred.iterdir() if p.suffix.lower() in (".npz", ".json") and
@@ -163,26 +168,28 @@ def load_predictions(pred: str | Path) -> dict[str, Result]:
         files = [pred]
     else:
         raise InputError("no such result file or directory", file=str(pred))
-    out: dict[str, Result] = {}
+    out: dict[str, tuple[Result, Path]] = {}
     for f in files:
         r = read_prediction(f)
         if r.sequence in out:
-            raise InputError(f"a second result for sequence '{r.sequence}'", file=str(f))
-        out[r.sequence] = r
+            raise InputError(f"a second result for sequence '{r.sequence}' (the first is in {out[r.sequence][1]})",
+                             file=str(f))
+        out[r.sequence] = (r, f)
     return out
 
 
 def evaluate_predictions(seqs: list[Sequence], pred: str | Path, label: str | None = None,
                          progress: bool = False) -> MethodErrors:
     """Result files (``fieldsdk run``'s output) against the sequences' ground truth."""
-    preds = load_predictions(pred)
+    found = _load_predictions(pred)
     pairs = []
     for s in seqs:
-        if s.name not in preds:
-            raise InputError(f"no prediction for sequence '{s.name}' (results there: {', '.join(sorted(preds))})",
+        if s.name not in found:
+            raise InputError(f"no prediction for sequence '{s.name}' (results there: {', '.join(sorted(found))})",
                              file=str(pred))
-        pairs.append((outputs.attach_ground_truth(preds[s.name], s), s))
-    meta = next(iter(preds.values())).metadata if preds else {}
+        result, file = found[s.name]
+        pairs.append((outputs.attach_ground_truth(result, s, result_file=file), s))
+    meta = next(iter(found.values()))[0].metadata if found else {}
     return collect(pairs, label or Path(pred).name, {"predictions": str(pred), **meta}, progress)
 
 
@@ -273,6 +280,14 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
     options and weights win).
     The report's ``roles`` name the MLP row and the temporal rows for the regime breakdown.
     """
+    predictions = [Path(p) for p in predictions]
+    seen: dict[Path, Path] = {}
+    for p in predictions:                          # before any work: each --pred once
+        key = p.resolve() if p.exists() else p
+        if key in seen:
+            raise InputError("the same prediction is given twice (--pred); give each result file or "
+                             "directory once", file=str(p))
+        seen[key] = p
     seqs = load_sequences(data, sequences)
     methods: list[MethodErrors] = []
     roles: dict[str, Any] = {"reference": None, "temporal": []}

@@ -20,6 +20,7 @@ from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.outputs import write_fifa_submission
 from fieldsdk.export._optional import MissingDependencyError, require
+from fieldsdk.export.names import SUFFIX, SUFFIXES, check_suffix, check_unique_sequences
 from fieldsdk.export.kloppy import fieldsdk_coordinate_system, kloppy_positions, to_kloppy
 from fieldsdk.export.rerun import write_rerun
 from fieldsdk.export.table import COLUMNS, player_names, to_columns, to_dataframe, write_table
@@ -29,11 +30,6 @@ if TYPE_CHECKING:
 
 #: ``fieldsdk export --format`` choices.
 FORMATS = ("parquet", "csv", "kloppy", "fifa-submission", "rerun")
-#: default file suffix per format
-SUFFIX = {"parquet": ".parquet", "csv": ".csv", "kloppy": ".parquet", "fifa-submission": ".npz",
-          "rerun": ".rrd"}
-
-
 def write_kloppy(results: "Result | Iterable[Result]", path: str | Path, *,
                  coordinate_system: Any = None, teams: dict[str, str] | None = None) -> Path:
     """Write kloppy's own tracking table (``TrackingDataset.to_df()``: ``frame_id``, ``timestamp``,
@@ -48,7 +44,9 @@ def write_kloppy(results: "Result | Iterable[Result]", path: str | Path, *,
     """
     pd = require("pandas", "the kloppy export")
     path = Path(path)
+    check_suffix(path, "kloppy")
     results = [results] if hasattr(results, "joints_world") else list(results)
+    check_unique_sequences(results, "kloppy")
     parts = []
     for r in results:
         df = to_kloppy(r, teams=teams, coordinate_system=coordinate_system).to_df(engine="pandas")
@@ -114,7 +112,10 @@ def export(results: "Result | Iterable[Result]", path: str | Path, format: str, 
     if extra:
         raise InputError(f"option(s) {', '.join(extra)} do not apply to the {format} export")
     options = {k: v for k, v in options.items() if k in known and v is not None}
+    check_unique_sequences(results, format)
     path = _target(path, format, results)
+    if not (format == "rerun" and len(results) > 1):
+        check_suffix(path, format)
     if format in ("parquet", "csv"):
         return [write_table(results, path, format, **options)]
     if format == "kloppy":
@@ -126,12 +127,9 @@ def export(results: "Result | Iterable[Result]", path: str | Path, format: str, 
     if path.suffix:
         raise InputError(f"{len(results)} results make {len(results)} .rrd files: expected a directory",
                          file=str(path))
-    names = [r.sequence for r in results]
-    if len(set(names)) != len(names):
-        raise InputError(f"two results share a sequence name ({', '.join(names)}); one .rrd each needs unique names")
     return [write_rerun(r, path / f"{r.sequence}.rrd", **options) for r in results]
 
 
-__all__ = ["FORMATS", "SUFFIX", "COLUMNS", "export", "to_columns", "to_dataframe", "write_table", "to_kloppy",
+__all__ = ["FORMATS", "SUFFIX", "SUFFIXES", "check_suffix", "check_unique_sequences", "COLUMNS", "export", "to_columns", "to_dataframe", "write_table", "to_kloppy",
            "kloppy_positions", "fieldsdk_coordinate_system", "write_kloppy", "write_rerun",
            "MissingDependencyError", "require"]

@@ -19,6 +19,7 @@ There is no ball.
 
 from __future__ import annotations
 
+import json
 from datetime import timedelta
 from typing import TYPE_CHECKING, Any, Mapping
 
@@ -73,6 +74,24 @@ def check_coordinate_system(coordinate_system: Any) -> None:
                              "(or none: fieldsdk's own)", field="coordinate_system")
 
 
+def check_teams(teams: Mapping[str, Any] | None, ids: list[str], sequence: str | None = None,
+                file: str | None = None) -> dict[str, str]:
+    """``teams`` (player id -> ``"home"`` or ``"away"``) checked against the result's player ``ids``;
+    an :class:`InputError` (field ``teams``) names the first player id that is unknown or whose team is
+    neither."""
+    teams = dict(teams or {})
+    for pid, team in teams.items():
+        if team not in ("home", "away"):
+            got = json.dumps(team) if isinstance(team, (str, int, float, bool, type(None))) else type(team).__name__
+            raise InputError(f"player '{pid}': team must be 'home' or 'away', got {got}", file=file, field="teams")
+    unknown = [pid for pid in teams if pid not in set(ids)]
+    if unknown:
+        of = f"result '{sequence}'" if sequence else "result"
+        raise InputError(f"player '{unknown[0]}' is not in the {of} (its ids: {', '.join(ids[:8])}"
+                         f"{', ...' if len(ids) > 8 else ''})", file=file, field="teams")
+    return teams
+
+
 def to_kloppy(result: "Result", *, teams: Mapping[str, str] | None = None,
               pitch_length: float = PITCH_LENGTH, pitch_width: float = PITCH_WIDTH,
               coordinate_system: Any = None, orientation: Any = None):
@@ -97,13 +116,7 @@ def to_kloppy(result: "Result", *, teams: Mapping[str, str] | None = None,
 
     check_coordinate_system(coordinate_system)
     ids = player_names(result)
-    teams = dict(teams or {})
-    unknown = sorted(set(teams) - set(ids))
-    if unknown:
-        raise InputError(f"teams names players the result does not have: {unknown[:5]}", field="teams")
-    bad = {v for v in teams.values() if v not in ("home", "away")}
-    if bad:
-        raise InputError(f"team must be 'home' or 'away', got {sorted(bad)}", field="teams")
+    teams = check_teams(teams, ids, result.sequence)
     home = Team(team_id="home", name="home", ground=Ground.HOME)
     away = Team(team_id="away", name="away", ground=Ground.AWAY)
     players = []

@@ -34,6 +34,7 @@ from fieldsdk.core.joints import BODY25_NAMES, NUM_JOINTS
 from fieldsdk.evaluation.metrics import joint_errors, root_errors
 from fieldsdk.core.validity import Invalid
 from fieldsdk.export._optional import require
+from fieldsdk.export.names import check_suffix, check_unique_sequences
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -111,6 +112,9 @@ def write_table(results: "Result | Iterable[Result]", path: str | Path, format: 
     fmt = format or ("csv" if path.suffix.lower() == ".csv" else "parquet")
     if fmt not in ("parquet", "csv"):
         raise InputError(f"unknown table format '{fmt}'; expected parquet or csv", file=str(path))
+    check_suffix(path, fmt)
+    results = [results] if hasattr(results, "joints_world") else list(results)
+    check_unique_sequences(results, fmt)
     if fmt == "parquet":
         require("pyarrow", "the Parquet export")
     df = to_dataframe(results, include_absent)

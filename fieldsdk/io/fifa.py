@@ -23,8 +23,9 @@ import numpy as np
 
 from fieldsdk.calibration.fifa import LOAD_ERRORS, read_cameras
 from fieldsdk.core.data import Cameras, Observations, Sequence
-from fieldsdk.core.errors import InputError, load_error_message
+from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.io.outputs import numpy_load_message
 
 REQUIRED = ("cameras", "boxes", "skel_2d", "skel_3d")
 
@@ -93,7 +94,7 @@ def _load_array(path: Path, mmap: bool = True) -> np.ndarray:
                 raise
             arr = np.load(path, allow_pickle=False)     # not mappable (e.g. objects): the plain load says why
     except LOAD_ERRORS as exc:
-        raise InputError(load_error_message(exc, ".npy array"), file=str(path)) from None
+        raise InputError(numpy_load_message(exc, path, ".npy array"), file=str(path)) from None
     if not isinstance(arr, np.ndarray):
         arr.close()
         raise InputError("expected a .npy array, got an .npz archive", file=str(path))

@@ -83,8 +83,10 @@ def plot_skeleton_3d(data: "Result | Sequence", frame: int = 0, *, players: Seq[
         sel = busiest_group(roots, radius, around)
     else:
         sel = np.arange(N) if players is None else np.asarray(list(players), int)
-        if sel.size and (sel.min() < -N or sel.max() >= N):
-            raise InputError(f"player index out of range; there are {N} tracks", field="players")
+        bad = [int(p) for p in sel if not -N <= p < N]
+        if bad:
+            raise InputError(f"player index {bad[0]} is out of range; there are {N} tracks (0..{N - 1})",
+                             field="players")
         sel = sel[tr.valid[f, sel]]
     if ax is None:
         fig = new_figure((10, 7))

@@ -86,6 +86,14 @@ def save_model(path: str | Path, model: RefinerModel, *, dtype: str = "float32",
     """Save a :class:`RefinerModel` (tensors in ``dtype``: float32 or float16)."""
     dt = {"float32": torch.float32, "float16": torch.float16}[dtype]
     tensors = {k: v.to(dt) if v.is_floating_point() else v for k, v in model.net.state_dict().items()}
+    for k, v in model.net.state_dict().items():
+        if v.is_floating_point():
+            over = torch.isinf(tensors[k]) & torch.isfinite(v)
+            if over.any():
+                big = float(v[over].abs().max())
+                raise WeightsError(f"tensor '{k}' holds {big:g}, beyond what {dtype} can store "
+                                   f"(at most {torch.finfo(dt).max:g}): stored as {dtype} it would become inf; "
+                                   "store the weights as float32 (--dtype float32)")
     meta = {"format": FORMAT, "spec": model.spec.model_dump(mode="json"),
             "training": training if training is not None else model.metadata.get("training", {}),
             "metrics": metrics if metrics is not None else model.metadata.get("metrics", {})}
@@ -128,6 +136,15 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
         if tuple(tensors[k].shape) != tuple(v.shape):
             raise WeightsError(f"{path}: tensor '{k}' has shape {tuple(tensors[k].shape)}, "
                                f"the network expects {tuple(v.shape)}")
+    for k in own:
+        t = tensors[k]
+        if t.is_floating_point():
+            bad = ~torch.isfinite(t)
+            if bad.any():
+                first = t.reshape(-1)[bad.reshape(-1)][0].item()
+                raise WeightsError(f"{path}: tensor '{k}' holds {int(bad.sum())} non-finite value(s) "
+                                   f"({first}) of {t.numel()}; expected finite numbers: the weights are damaged "
+                                   "(a diverged training run?)")
     model.net.load_state_dict({k: tensors[k].to(own[k].dtype) for k in own})
     model.net.eval()
     model.metadata = {"training": meta.get("training", {}), "metrics": meta.get("metrics", {}),
@@ -189,7 +206,10 @@ def convert_weights(src: str | Path, dst: str | Path, dtype: str = "float16") ->
     model = load_model(src)
     training = dict(model.metadata.get("training", {}))
     training["stored_dtype"] = dtype
-    return save_model(dst, model, dtype=dtype, training=training, metrics=model.metadata.get("metrics", {}))
+    try:
+        return save_model(dst, model, dtype=dtype, training=training, metrics=model.metadata.get("metrics", {}))
+    except WeightsError as exc:
+        raise WeightsError(f"{src}: {exc}") from None
 
 
 def describe_weights(path: str | Path) -> list[str]:

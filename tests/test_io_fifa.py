@@ -143,6 +143,16 @@ def test_corrupt_npy_names_file(fifa_dir, content):
     assert err.file == str(path) and "not a readable .npy" in str(err)
 
 
+def test_a_damaged_npy_header_is_said_so(fifa_dir):
+    path = fifa_dir / "skel_2d" / "clip_a.npy"
+    raw = bytearray(path.read_bytes())
+    raw[10] ^= 0xFF
+    raw[20] ^= 0xFF
+    path.write_bytes(bytes(raw))
+    err = error_of(lambda: fifa.read_sequence(fifa_dir, "clip_a"))
+    assert err.file == str(path) and "header is damaged" in str(err) and "TokenError" not in str(err)
+
+
 def test_npy_where_npz_expected_and_back(fifa_dir):
     cam = fifa_dir / "cameras" / "clip_a.npz"
     with open(cam, "wb") as fh:

@@ -109,4 +109,7 @@ def load_error_message(exc: BaseException, what: str) -> str:
             return PICKLE_MESSAGE
         # numpy takes a file that is neither .npy nor .npz for a pickle
         return f"not a readable {what}: neither .npy nor .npz data (a pickle? fieldsdk never loads pickles)"
+    if type(exc).__name__ in ("TokenError", "SyntaxError") or "header" in str(exc).lower():
+        # numpy parses the .npy header as a Python literal: a damaged header fails as a tokenizer error
+        return f"not a readable {what}: its header is damaged (the file is corrupt or not written by numpy)"
     return f"not a readable {what} ({type(exc).__name__}: {exc})"

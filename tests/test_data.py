@@ -147,6 +147,20 @@ def test_a_box_without_area_is_bad_not_present(seq):
     assert (obs.invalid[np.isfinite(seq.observations.boxes).all(-1)] != 0).sum() == 2
 
 
+def test_a_duplicated_track_is_answered_once(seq):
+    """A tracker that repeats a track (the same box and 2D keypoints in a frame): the later copy is
+    DUPLICATE_TRACK there; two players whose boxes coincide but whose keypoints differ are two players."""
+    kw = obs_kw(seq)
+    for name in ("boxes", "keypoints_2d", "pose_3d"):
+        kw[name][3, 2] = kw[name][3, 0]
+    kw["boxes"][4, 2] = kw["boxes"][4, 1]                   # the same box, other keypoints
+    obs = Observations(**kw)
+    assert obs.invalid[3, 2] == Invalid.DUPLICATE_TRACK and obs.invalid[3, 0] == 0
+    assert obs.invalid[4, 2] == 0 and obs.invalid[4, 1] == 0
+    assert (obs.invalid == Invalid.DUPLICATE_TRACK).sum() == 1
+    expect("duplicated track", strict(lambda: Observations(**kw)), field="observations.boxes", frame=3, player=2)
+
+
 def test_partly_nan_box_when_strict(seq):
     kw = obs_kw(seq)
     kw["boxes"][5, 0, 2] = np.nan

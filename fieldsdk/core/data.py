@@ -155,6 +155,7 @@ class Observations(ArrayModel):
             self.mark_bad(flat, Invalid.BAD_BOX, InputError(
                 f"box {b[f, p].tolist()} has no area; expected x2 > x1, y2 > y1 (a box of NaN marks an "
                 "absent player)", field="observations.boxes", frame=f, player=p))
+        self._mark_duplicate_tracks()
         self._blank_invalid()
         self.pose_3d = recentre_pose(self.pose_3d)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
@@ -178,6 +179,34 @@ class Observations(ArrayModel):
                 jv = flags.astype(bool)
             self.joint_valid = jv & finite
         return self
+
+    def _mark_duplicate_tracks(self) -> None:
+        """A track that repeats an earlier track's box and 2D keypoints in a frame (a tracker's duplicate)
+        is ``DUPLICATE_TRACK`` there: the player is answered once, on the earlier track."""
+        b, kp = self.boxes, self.keypoints_2d
+        T, N = b.shape[:2]
+        if N < 2:
+            return
+        dup = np.zeros((T, N), bool)
+        first: tuple[int, int, int] | None = None
+        ok = np.isfinite(b).all(-1) & (self.invalid == 0)
+        for lo in range(0, T, 2048):                              # (frames, N, N) at a time
+            bb, okk = b[lo:lo + 2048], ok[lo:lo + 2048]
+            same = (bb[:, :, None, :] == bb[:, None, :, :]).all(-1) & okk[:, :, None] & okk[:, None, :]
+            t, i, j = np.nonzero(np.triu(same, k=1))
+            if not t.size:
+                continue
+            a, c = kp[lo + t, i], kp[lo + t, j]
+            agree = ((a == c) | (np.isnan(a) & np.isnan(c))).all((-1, -2))
+            t, i, j = t[agree], i[agree], j[agree]
+            dup[lo + t, j] = True
+            if t.size and first is None:
+                first = (int(lo + t[0]), int(j[0]), int(i[0]))
+        if first is not None:
+            f, p, q = first
+            self.mark_bad(dup, Invalid.DUPLICATE_TRACK, InputError(
+                f"the same box and 2D keypoints as player {q} (a duplicated track?); expected one track per "
+                f"player: only player {q} is answered there", field="observations.boxes", frame=f, player=p))
 
     def mark_bad(self, mask: np.ndarray, code: Invalid, error: InputError) -> None:
         """Mark the player-frames in ``mask`` ``(T, N)`` invalid with ``code``; ``error`` describes

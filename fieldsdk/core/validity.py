@@ -28,6 +28,7 @@ class Invalid(IntEnum):
     BAD_POSE_3D = 11      #: the relative pose holds inf, or is no person's (a joint 3 m out, or all within 1 cm)
     NO_POSE_3D = 12       #: a player in view without a relative 3D pose (all NaN, or no hip to centre it on)
     IMPLAUSIBLE = 13      #: the root lies where no player stands: more than 1 m below the pitch or 5 m above it
+    DUPLICATE_TRACK = 14  #: the same box and 2D keypoints as an earlier track in this frame (a tracker's duplicate): answered once, there
 
 
 def combine(*codes: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from typing import Any
 import torch
 
 from fieldsdk import __version__
-from fieldsdk.evaluation.evaluator import MethodErrors, difference, summarize
+from fieldsdk.evaluation.evaluator import difference, summarize
 from fieldsdk.evaluation.figures import write_breakdowns
 from fieldsdk.evaluation.intervals import Interval
 from fieldsdk.evaluation.paper import (ABLATIONS, PAPER_DIRECT_ROOT_CM, PAPER_PARAMS_M, PAPER_ROOT_CM,

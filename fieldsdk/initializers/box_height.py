@@ -19,7 +19,7 @@ from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import L_HIP, R_HIP
 from fieldsdk.core.validity import Invalid
 from fieldsdk.initializers.common import (
-    CHUNK_PLAYER_FRAMES_BOX, combine_codes, frame_chunks, mark, sequence_cameras,
+    CHUNK_PLAYER_FRAMES_BOX, combine_codes, frame_chunks, mark,
     with_observation_codes,
 )
 from fieldsdk.stages import ProgressCallback, RootEstimate

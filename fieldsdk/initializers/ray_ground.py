@@ -25,7 +25,7 @@ from fieldsdk.core.joints import FOOT_JOINTS, NUM_JOINTS
 from fieldsdk.core.validity import Invalid
 from fieldsdk.initializers.common import (
     CHUNK_PLAYER_FRAMES, FOOT, combine_codes, feet_valid_lowest_by_pose, frame_chunks, lowest_foot_joint, lowest_of,
-    mark, sequence_cameras, take_feet, with_observation_codes,
+    mark, take_feet, with_observation_codes,
 )
 from fieldsdk.stages import ProgressCallback, RootEstimate
 

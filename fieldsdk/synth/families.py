@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fieldsdk.core.data import ordered_xyxy
-from fieldsdk.core.joints import BONES, FOOT_JOINTS, NUM_JOINTS, root_of
+from fieldsdk.core.joints import BONES, root_of
 from fieldsdk.synth.config import NoiseConfig
 from fieldsdk.synth.noise import PARTS, _PART_OF, _rotations, box_noise, keypoint_noise, outliers_and_missing, pose_noise
 from fieldsdk.synth.processes import ar1, episodes

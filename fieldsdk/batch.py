@@ -16,6 +16,7 @@ its config, so results equal the serial run's.
 from __future__ import annotations
 
 import json
+import socket
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -283,6 +284,21 @@ def _run_jobs(pipeline: Pipeline, jobs: list[Job], executor: str, ray_address: s
         raise InputError(f"unknown executor '{executor}'; available: serial, ray", field="executor")
 
 
+def _check_reachable(address: str | None, timeout_s: float = 5.0) -> None:
+    """A ``HOST:PORT`` Ray head that does not answer is said at once (Ray itself retries for minutes);
+    ``auto``, ``ray://`` and no address (a local Ray) are left to Ray."""
+    if not address or address == "auto" or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise InputError(f"'{address}' is not HOST:PORT of a Ray head, ray://HOST:10001 or auto", field="ray-address")
+    try:
+        socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise InputError(f"no Ray head answers at {address} ({exc.strerror or exc}); start one with `ray start "
+                         "--head` or give its address", field="ray-address") from None
+
+
 def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: int,
              keep_going: bool = False) -> Iterator[dict[str, Any]]:
     try:
@@ -291,6 +307,7 @@ def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: 
         raise InputError("--executor ray needs Ray: pip install 'fieldsdk[ray]'", field="executor") from None
     started = not ray.is_initialized()
     if started:
+        _check_reachable(address)
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
         except (ValueError, ConnectionError, RuntimeError, TimeoutError) as exc:

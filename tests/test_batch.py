@@ -135,6 +135,17 @@ def test_ray_tasks_equal_the_serial_run(tmp_path, clips):
         np.testing.assert_allclose(got["root_cam"], want.root_cam, atol=1e-5, equal_nan=True)
 
 
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed (pip install 'fieldsdk[ray]')")
+@pytest.mark.parametrize("address,needle", [("127.0.0.1:1", "no Ray head answers at 127.0.0.1:1"),
+                                            ("not an address", "is not HOST:PORT")])
+def test_a_ray_head_that_does_not_answer_is_said_at_once(tmp_path, clips, address, needle):
+    pipe = Pipeline(smoother="none")
+    jobs = plan_jobs(pipe, [clips / "c1.video.json"], tmp_path / "out")
+    with pytest.raises(InputError, match=needle) as err:
+        list(run_jobs(pipe, jobs, executor="ray", ray_address=address))
+    assert err.value.field == "ray-address" and not (tmp_path / "out").exists()
+
+
 def test_keep_going_yields_the_error_and_runs_the_rest(tmp_path, clips):
     """A broken clip among good ones: without keep_going its error is raised; with it, every other
     sequence is written and the broken one's summary holds its one-line error (serial and Ray)."""

@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 import click
 
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import InputError, refused_value
 
 #: system errors that mean "cannot write there", with what to do about them
 _WRITE_HINTS = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
@@ -94,12 +94,8 @@ def validation_error(exc, file: str | None = None) -> InputError:
     for prefix in ("Value error, ", "Assertion failed, "):
         if msg.startswith(prefix):
             msg = msg[len(prefix):]
-    value = e.get("input")
-    if e["type"] not in ("missing", "extra_forbidden", "value_error") and not isinstance(value, bool):
-        if isinstance(value, (int, float)):
-            msg += f", got {value:g}"
-        elif isinstance(value, str) and len(value) <= 40:
-            msg += f", got '{value}'"
+    if e["type"] not in ("missing", "extra_forbidden", "value_error"):
+        msg += refused_value(e.get("input"))
     return InputError(msg, file=file, field=loc or None)
 
 

@@ -35,6 +35,28 @@ from fieldsdk.core.values import (  # noqa: F401
 #: A pose whose hip midpoint is closer than this to the origin (metres) counts as already
 #: centred and is left bit-for-bit untouched (a sub-micrometre shift would only add rounding).
 CENTRED_TOL = 1e-6
+#: the highest frame rate a clip may declare (broadcast video runs at 25-60 fps, high-speed cameras at a few
+#: hundred); beyond it the value is a mistake (e.g. a timestamp), and the smoothers' per-second settings
+#: would become arrays of absurd size
+MAX_FPS = 1000.0
+#: characters a sequence name may not hold: it names output files and submission keys
+SEQUENCE_NAME_FORBIDDEN = "/\\\0"
+
+
+def is_safe_sequence_name(name: str) -> bool:
+    """Non-empty, no path separator or NUL, not ``.`` or ``..``: usable as a file name and a key."""
+    return bool(name) and name not in (".", "..") and not any(ch in name for ch in SEQUENCE_NAME_FORBIDDEN)
+
+
+def check_unique_ids(ids: list[str] | None, file: str | None = None) -> None:
+    """Every track has its own id (outputs and exports name their columns by it); else an InputError
+    naming the id and both tracks."""
+    first: dict[str, int] = {}
+    for i, pid in enumerate(ids or ()):
+        if pid in first:
+            raise InputError(f"player id '{pid}' is given twice, to tracks {first[pid]} and {i}; "
+                             "expected one distinct id per track", file=file, field="player_ids")
+        first[pid] = i
 
 
 def ordered_xyxy(boxes: np.ndarray) -> np.ndarray:
@@ -281,7 +303,7 @@ class Sequence(ArrayModel):
     """
 
     name: str
-    fps: float = Field(50.0, ge=1, le=1000, allow_inf_nan=False)
+    fps: float = Field(50.0, ge=1, le=MAX_FPS, allow_inf_nan=False)
     cameras: Cameras
     observations: Observations
     joints_world_gt: np.ndarray | None = None
@@ -296,7 +318,7 @@ class Sequence(ArrayModel):
 
     @model_validator(mode="after")
     def _check(self) -> "Sequence":
-        if not self.name or any(ch in self.name for ch in '/\\\0') or self.name in (".", ".."):
+        if not is_safe_sequence_name(self.name):
             raise InputError(f"sequence name {self.name!r} must be non-empty and hold no path "
                              "separator (it names output files)", field="name")
         T, N = self.observations.shape
@@ -320,13 +342,7 @@ class Sequence(ArrayModel):
             self.pitch_points = pp
         if self.player_ids is not None and len(self.player_ids) != N:
             raise InputError(f"{len(self.player_ids)} ids for {N} player tracks", field="player_ids")
-        if self.player_ids is not None and len(set(self.player_ids)) != N:
-            seen: dict[str, int] = {}
-            for i, pid in enumerate(self.player_ids):
-                if pid in seen:
-                    raise InputError(f"player id '{pid}' is given twice, to tracks {seen[pid]} and {i}; expected "
-                                     "one distinct id per track", field="player_ids")
-                seen[pid] = i
+        check_unique_ids(self.player_ids)
         self._check_box_range()
         return self
 

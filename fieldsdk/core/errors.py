@@ -3,6 +3,16 @@
 from __future__ import annotations
 
 
+def refused_value(value: object) -> str:
+    """``", got VALUE"`` for a scalar a setting's check refused (numbers as written, short text quoted,
+    nothing for other values: no Python reprs in a message)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return f", got {value:g}"
+    if isinstance(value, str) and len(value) <= 40:
+        return f", got '{value}'"
+    return ""
+
+
 class FieldsdkError(Exception):
     """Base class of every error fieldsdk raises on purpose."""
 

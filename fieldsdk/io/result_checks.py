@@ -17,7 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fieldsdk import __version__
-from fieldsdk.core.data import pose_root
+from fieldsdk.core.data import is_safe_sequence_name, pose_root
 from fieldsdk.core.errors import InputError, is_pickle_error, load_error_message
 from fieldsdk.core.joints import BODY25_NAMES, NUM_JOINTS
 from fieldsdk.core.validity import Invalid
@@ -99,15 +99,10 @@ def _describe(a: np.ndarray) -> str:
     return f"{kind} of shape {_shape_text(a.shape)}"
 
 
-#: characters a sequence name may not hold (the rule of :class:`fieldsdk.core.data.Sequence`, which
-#: video.json and FIFA directories follow: the name names output files and submission keys)
-SEQUENCE_NAME_FORBIDDEN = "/\\\0"
-
-
 def sequence_name_problem(name: str) -> str | None:
     """What is wrong with a sequence name under the rule :class:`~fieldsdk.core.data.Sequence` applies
     (non-empty, no path separator or NUL, not ``.`` or ``..``), or None when it is fine."""
-    if not name or name in (".", "..") or any(ch in name for ch in SEQUENCE_NAME_FORBIDDEN):
+    if not is_safe_sequence_name(name):
         return ("is refused: expected a non-empty name without a path separator ('/' or '\\'), "
                 "NUL, '.' or '..' (it names output files and submission keys), as video.json requires")
     return None

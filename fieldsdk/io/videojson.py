@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
-from fieldsdk.core.data import Cameras, Observations, Sequence
+from fieldsdk.core.data import MAX_FPS, Cameras, Observations, Sequence, check_unique_ids
 from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
 
@@ -31,10 +31,6 @@ FORMAT = "fieldsdk.video"
 VERSION = 1
 SUPPORTED_VERSIONS = (1,)
 SCHEMA_ID = "urn:fieldsdk:video:1"
-#: the highest frame rate a clip may declare (broadcast video runs at 25-60 fps, high-speed cameras at a few
-#: hundred); beyond it the value is a mistake (e.g. a timestamp), and the smoothers' per-second settings
-#: would become arrays of absurd size
-MAX_FPS = 1000.0
 _DTYPES = {"float32": "<f4", "float64": "<f8", "bool": "|b1", "uint8": "|u1"}
 
 
@@ -188,18 +184,8 @@ def parse_document(raw: Any, file: str | None = None) -> VideoDocument:
         more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
         got = "" if e["type"] == "missing" else f", got {_short(e.get('input'))}"
         raise InputError(f"{e['msg']}{got}{more}", file=file, field=_loc(e) or None) from None
-    _check_unique_ids(doc.player_ids, file)
+    check_unique_ids(doc.player_ids, file)
     return doc
-
-
-def _check_unique_ids(ids: list[str] | None, file: str | None) -> None:
-    """Every track has its own id: outputs and exports name their columns by it."""
-    first: dict[str, int] = {}
-    for i, pid in enumerate(ids or ()):
-        if pid in first:
-            raise InputError(f"player id '{pid}' is given twice, to tracks {first[pid]} and {i}; "
-                             "expected one distinct id per track", file=file, field="player_ids")
-        first[pid] = i
 
 
 def _short(value: Any) -> str:

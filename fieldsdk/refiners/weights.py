@@ -26,7 +26,7 @@ from typing import Any
 import torch
 from pydantic import ValidationError
 
-from fieldsdk.core.errors import WeightsError
+from fieldsdk.core.errors import WeightsError, refused_value
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from safetensors import SafetensorError
@@ -113,7 +113,7 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
     except ValidationError as exc:
         e = exc.errors()[0]
         where = ".".join(str(x) for x in ("spec", *e["loc"]))
-        got = "" if e["type"] in ("missing", "extra_forbidden") or not e["loc"] else _got(e.get("input"))
+        got = "" if e["type"] in ("missing", "extra_forbidden") or not e["loc"] else refused_value(e.get("input"))
         msg = e["msg"].removeprefix("Value error, ")
         raise WeightsError(f"{path}: invalid model spec in metadata: field '{where}': {msg}{got}") from None
     if arch is not None and spec.arch != arch:
@@ -157,14 +157,6 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
 #: the largest target mean and standard deviation (metres, camera axes) weights may hold, per mode: a root
 #: residual of 100 m, or (direct mode: the root itself) a camera distance of 1 km, is no training split's
 MAX_TARGET_M = {"residual": 100.0, "direct": 1000.0}
-
-
-def _got(value: Any) -> str:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return f", got {value:g}"
-    if isinstance(value, str) and len(value) <= 40:
-        return f", got '{value}'"
-    return ""
 
 
 def _check_statistics(path: Path, spec: ModelSpec) -> None:

@@ -12,6 +12,8 @@ from typing import Annotated, Literal, get_args
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from fieldsdk.core.data import MAX_FPS
+
 #: the most frames one simulated clip may have: ~160 KB of memory per frame while a clip is simulated
 #: (22 players and a referee), so this many need about 16 GB; simulate a longer match as several clips
 MAX_FRAMES = 100_000
@@ -202,7 +204,7 @@ class SynthConfig(_Cfg):
     """
 
     frames: int = Field(1500, ge=2, le=MAX_FRAMES, description="frames per clip")
-    fps: float = Field(50.0, gt=0, le=1000)
+    fps: float = Field(50.0, gt=0, le=MAX_FPS)
     camera: CameraConfig = Field(default_factory=CameraConfig)
     players: PlayersConfig = Field(default_factory=PlayersConfig)
     motion: MotionConfig = Field(default_factory=MotionConfig)

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import InputError, refused_value
 from fieldsdk.refiners.features import FeatureConfig
 from fieldsdk.refiners.windows import STRIDE, WINDOW
 
@@ -152,18 +152,7 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
         return TrainConfig.model_validate(data)
     except ValidationError as exc:
         e = exc.errors()[0]
-        got = "" if e["type"] in ("missing", "extra_forbidden") else _got(e.get("input"))
+        got = "" if e["type"] in ("missing", "extra_forbidden") else refused_value(e.get("input"))
         msg = e["msg"].removeprefix("Value error, ")
         raise InputError(f"{msg}{got if e['loc'] else ''}", file=str(path) if path else None,
                          field=".".join(str(x) for x in e["loc"]) or None) from None
-
-
-def _got(value: Any) -> str:
-    """``", got VALUE"`` for a scalar a setting refused (numbers as written, no Python reprs)."""
-    if isinstance(value, bool) or value is None:
-        return ""
-    if isinstance(value, (int, float)):
-        return f", got {value:g}"
-    if isinstance(value, str) and len(value) <= 40:
-        return f", got '{value}'"
-    return ""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from fieldsdk.io.videojson import read_video_json, write_video_json
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model, load_tensors, save_tensors
 from fieldsdk.synth.toy import toy_sequence
 
+import cli_errors
 from refiner_data import write_data_root
 
 #: the smallest training the other tests run: a tiny TCN, one epoch of one step
@@ -41,16 +43,9 @@ def video(tmp_path) -> Path:
     return write_video_json(toy_sequence(frames=6, players=3, seed=0, name="clip"), tmp_path / "clip.video.json")
 
 
-def one_line_error(result, *needles: str) -> str:
-    assert result.exit_code == 1, result.output + repr(result.exception)
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.output
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("Error:")]
-    assert len(lines) == 1, result.output
-    for n in needles:
-        assert n in lines[0], lines[0]
-    assert "np.float" not in lines[0]
-    return lines[0]
+#: Python reprs an error line must not hold
+REPRS = ("np.float",)
+one_line_error = partial(cli_errors.one_line_error, forbidden=REPRS)
 
 
 def edited(video: Path, path: Path, **fields) -> Path:

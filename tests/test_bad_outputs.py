@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import json
 import pickle
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from click.testing import CliRunner
 
 from fieldsdk import Pipeline
@@ -20,6 +20,8 @@ from fieldsdk.core.errors import InputError, WeightsError
 from fieldsdk.io.videojson import write_video_json
 from fieldsdk.result import Result, read_result
 from fieldsdk.synth.toy import toy_sequence
+
+import cli_errors
 
 T, N = 6, 3
 
@@ -51,17 +53,9 @@ def runner() -> CliRunner:
     return CliRunner()
 
 
-def one_line_error(result, *needles: str, code: int = 1) -> str:
-    assert result.exit_code == code, result.output + repr(result.exception)
-    assert "Traceback" not in result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("Error:")]
-    assert len(lines) == 1, result.output
-    for n in needles:
-        assert n in lines[0], lines[0]
-    for repr_ in ("slice(", "np.float", "np.int", "Traceback", "['", "PosixPath"):
-        assert repr_ not in lines[0], lines[0]
-    return lines[0]
+#: Python reprs an error line must not hold
+REPRS = ("slice(", "np.float", "np.int", "Traceback", "['", "PosixPath")
+one_line_error = partial(cli_errors.one_line_error, forbidden=REPRS)
 
 
 def _z(path: Path) -> dict:

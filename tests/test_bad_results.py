@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,8 @@ from fieldsdk.core.errors import InputError
 from fieldsdk.io.videojson import write_video_json
 from fieldsdk.result import read_result
 from fieldsdk.synth.toy import toy_sequence
+
+import cli_errors
 
 T, N = 6, 3
 
@@ -36,17 +39,9 @@ def runner() -> CliRunner:
     return CliRunner()
 
 
-def one_line_error(result, *needles: str, code: int = 1) -> str:
-    assert result.exit_code == code, result.output + repr(result.exception)
-    assert "Traceback" not in result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    lines = [ln for ln in result.stderr.splitlines() if ln.startswith("Error:")]
-    assert len(lines) == 1, result.output
-    for n in needles:
-        assert n in lines[0], lines[0]
-    for repr_ in ("slice(", "np.float", "np.int", "Traceback"):
-        assert repr_ not in lines[0], lines[0]
-    return lines[0]
+#: Python reprs an error line must not hold
+REPRS = ("slice(", "np.float", "np.int", "Traceback")
+one_line_error = partial(cli_errors.one_line_error, forbidden=REPRS)
 
 
 def rewrite(src: Path, dst: Path, meta_update: dict | None = None, raw_metadata: str | None = None,

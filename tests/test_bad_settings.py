@@ -3,6 +3,7 @@ what was expected: never a traceback, a run that silently ignores an option, or 
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -16,24 +17,17 @@ from fieldsdk.synth.toy import toy_sequence
 from fieldsdk.training.adaptation import AdaptConfig
 from fieldsdk.training.simulated_adaptation import SimulateConfig
 
+import cli_errors
+
 
 @pytest.fixture()
 def runner() -> CliRunner:
     return CliRunner()
 
 
-def one_line_error(result, *needles: str, code: int = 1) -> str:
-    """The single ``Error:`` line of a failed command (exit ``code``), holding every needle."""
-    assert result.exit_code == code, result.output + repr(result.exception)
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.output
-    lines = [ln for ln in result.output.splitlines() if ln.startswith("Error:")]
-    assert len(lines) == 1, result.output
-    for n in needles:
-        assert n in lines[0], lines[0]
-    for repr_like in ("np.float", "Decimal(", "ValueError", "UnicodeDecodeError", "\\x"):
-        assert repr_like not in lines[0], lines[0]
-    return lines[0]
+#: Python reprs an error line must not hold
+REPRS = ("np.float", "Decimal(", "ValueError", "UnicodeDecodeError", "\\x")
+one_line_error = partial(cli_errors.one_line_error, forbidden=REPRS, stream="output")
 
 
 @pytest.fixture()

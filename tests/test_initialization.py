@@ -417,3 +417,41 @@ def test_a_player_in_view_without_a_relative_pose_is_no_pose_3d_not_no_foot():
         res = Pipeline(initializer=init, refiner="none", smoother="none").run(s)
         assert res.invalid_reason[2, 1] == Invalid.NO_POSE_3D, init
         assert res.summary()["player_frames_present"] == 15 and res.counts()["NO_POSE_3D"] == 1
+
+
+def test_missing_pose_among_some_player_frames_is_the_whole_answer_there():
+    from fieldsdk.synth.toy import toy_sequence
+
+    seq = toy_sequence(frames=6, players=4, seed=3)
+    o = seq.observations
+    pose, boxes = o.pose_3d.copy(), o.boxes.copy()
+    pose[1, 2] = np.nan                                  # no pose
+    pose[3, 0, 15:] = np.nan                             # a partial pose (hips kept) is a pose
+    pose[4, 1] = np.nan
+    boxes[4, 1] = np.nan                                 # no box either: absent, not missing
+    obs = Observations(boxes=boxes, keypoints_2d=o.keypoints_2d, pose_3d=pose)
+    whole = obs.missing_pose()
+    assert whole.sum() == 1 and whole[1, 2]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        among = rng.random(whole.shape) < 0.5
+        np.testing.assert_array_equal(obs.missing_pose(among), whole & among)
+    np.testing.assert_array_equal(obs.missing_pose(np.ones(whole.shape, bool)), whole)
+    assert not obs.missing_pose(np.zeros(whole.shape, bool)).any()
+
+
+def test_ray_ground_codes_with_poses_missing_or_missing_the_foot_match_the_loop():
+    from fieldsdk.initializers.ray_ground import ray_ground_sequence
+    from fieldsdk.initializers.reference import ray_ground_loop
+    from fieldsdk.synth.toy import toy_sequence
+
+    seq = toy_sequence(frames=8, players=5, seed=4)
+    o = seq.observations
+    pose = o.pose_3d.copy()
+    pose[1, 2] = np.nan                                  # no pose: NO_POSE_3D
+    pose[2, 3, 11:] = np.nan                             # the feet missing from the pose: a pose, no root
+    obs = Observations(boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=pose)
+    s = seq.model_copy(update={"observations": obs})
+    fast, slow = ray_ground_sequence(s), ray_ground_loop(s)
+    np.testing.assert_array_equal(fast.code, slow.code)
+    assert fast.code[1, 2] == Invalid.NO_POSE_3D and fast.code[2, 3] not in (0, Invalid.NO_POSE_3D)

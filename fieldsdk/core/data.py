@@ -280,10 +280,20 @@ class Observations(ArrayModel):
         """The error :func:`strict_values` would have raised on construction, if any."""
         return next(iter(self._first_bad.values()), None)
 
-    def missing_pose(self) -> np.ndarray:
+    def missing_pose(self, among: np.ndarray | None = None) -> np.ndarray:
         """``(T, N)``: in view (a box) without a relative 3D pose — the lifter gave none, or none with a
-        hip to centre it on. Missing, not bad: such player-frames are ``NO_POSE_3D``, not warned about."""
-        return self.present & ~np.isfinite(self.pose_3d).any(axis=(-1, -2))
+        hip to centre it on. Missing, not bad: such player-frames are ``NO_POSE_3D``, not warned about.
+
+        ``among`` ``(T, N)`` bool: look only at these player-frames (False elsewhere) — the same
+        answer where a caller knows the others have a pose, without reading every pose.
+        """
+        if among is None:
+            return self.present & ~np.isfinite(self.pose_3d).any(axis=(-1, -2))
+        out = np.zeros(self.shape, dtype=bool)
+        idx = np.nonzero(among)
+        if idx[0].size:
+            out[idx] = np.isfinite(self.boxes[idx]).all(-1) & ~np.isfinite(self.pose_3d[idx]).any(axis=(-1, -2))
+        return out
 
     @property
     def present(self) -> np.ndarray:

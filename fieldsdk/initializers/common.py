@@ -105,11 +105,17 @@ def sequence_cameras(seq: Sequence, dtype=torch.float64):
     return tuple(torch.as_tensor(a, dtype=dtype) for a in (c.K, c.R, c.t, c.dist))
 
 
-def with_observation_codes(seq: Sequence, code: np.ndarray) -> np.ndarray:
+def with_observation_codes(seq: Sequence, code: np.ndarray, pose_needed: bool = False) -> np.ndarray:
     """``code`` ``(T, N)`` with the observation's own codes first: its bad values (BAD_BOX, ...), then
-    NO_POSE_3D where a player in view has no relative pose (:meth:`~fieldsdk.core.data.Observations.missing_pose`)."""
+    NO_POSE_3D where a player in view has no relative pose (:meth:`~fieldsdk.core.data.Observations.missing_pose`).
+
+    ``pose_needed``: the initializer's ``code`` is never OK without a pose and is ``ABSENT``
+    exactly where there is no box, so only the other player-frames it marked need their pose
+    looked at (the same codes, without reading every pose).
+    """
     o = seq.observations
-    no_pose = np.where(o.missing_pose(), np.uint8(Invalid.NO_POSE_3D), np.uint8(0))
+    missing = o.missing_pose((code != 0) & (code != Invalid.ABSENT)) if pose_needed else o.missing_pose()
+    no_pose = np.where(missing, np.uint8(Invalid.NO_POSE_3D), np.uint8(0))
     return combine(no_pose, code) if o.invalid is None else combine(o.invalid, no_pose, code)
 
 

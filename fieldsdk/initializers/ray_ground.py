@@ -268,4 +268,6 @@ def ray_ground_sequence(seq: Sequence, dtype=torch.float64, chunk: int | None = 
                              root[f].reshape(M, 3), ground[f].reshape(M, 3), joint[f].reshape(M), code[f].reshape(M))
         if progress is not None:
             progress(f.stop, T)
-    return RootEstimate(root, with_observation_codes(seq, code), {"ground_cam": ground, "foot_joint": joint})
+    # a root needs the chosen foot's offset from the pose: every OK row has a pose
+    return RootEstimate(root, with_observation_codes(seq, code, pose_needed=True),
+                        {"ground_cam": ground, "foot_joint": joint})

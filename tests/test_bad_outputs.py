@@ -318,7 +318,16 @@ def test_player_option_refused_where_unused(runner, clip, tmp_path, kind):
 
 
 @pytest.mark.parametrize("kind", ["trajectories", "heatmap"])
-def test_frame_out_of_range_refused_for_every_kind(runner, clip, tmp_path, kind):
+@pytest.mark.parametrize("frame", ["2", "99"])
+def test_frame_refused_where_unused(runner, clip, tmp_path, kind, frame):
+    _, poses = clip                                  # these kinds draw every frame of --frames
+    one_line_error(runner.invoke(cli, ["plot", str(poses), "-k", kind, "-f", frame, "-o", str(tmp_path / "f.png")]),
+                   f"--frame does not apply to --kind {kind}", "top, skeleton3d and overlay", code=2)
+    assert not (tmp_path / "f.png").exists()
+
+
+@pytest.mark.parametrize("kind", ["top", "skeleton3d"])
+def test_frame_out_of_range_refused(runner, clip, tmp_path, kind):
     _, poses = clip
     one_line_error(runner.invoke(cli, ["plot", str(poses), "-k", kind, "-f", "99", "-o", str(tmp_path / "f.png")]),
                    "frame 99 is out of range", f"{T} frames")

@@ -195,7 +195,8 @@ def files(tmp_path_factory, seq, result):
 def test_cli_plot_every_kind(files, kind):
     video, poses, d = files
     out = d / f"{kind}.png"
-    r = CliRunner().invoke(cli, ["plot", str(poses), "--video", str(video), "--kind", kind, "--frame", "2",
+    at = ["--frames", "1:4"] if kind in ("trajectories", "heatmap") else ["--frame", "2"]
+    r = CliRunner().invoke(cli, ["plot", str(poses), "--video", str(video), "--kind", kind, *at,
                                  "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert f"wrote {out}" in r.output

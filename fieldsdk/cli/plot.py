@@ -15,7 +15,7 @@ DPI_MIN, DPI_MAX = 10, 1200
 
 
 #: the kinds that use each option (any other kind refuses it rather than ignoring it)
-USES = {"--frames": ("trajectories", "heatmap"), "--player": ("skeleton3d", "heatmap"),
+USES = {"--frame": ("top", "skeleton3d", "overlay"), "--frames": ("trajectories", "heatmap"), "--player": ("skeleton3d", "heatmap"),
         "--teams": ("top", "trajectories", "skeleton3d", "overlay"), "--image": ("overlay",)}
 
 
@@ -61,7 +61,8 @@ def _check_frame(frame: int, T: int) -> None:
               help="top: positions at a frame; trajectories; heatmap; skeleton3d: 3D skeletons at a frame; "
                    "overlay: the broadcast frame with projected skeletons, boxes and pitch lines")
 @click.option("--frame", "-f", type=int, default=None,
-              help="frame for top, skeleton3d and overlay (negative counts from the end)  [default: 0]")
+              help="frame for top, skeleton3d and overlay (negative counts from the end; the other kinds "
+                   "take --frames)  [default: 0]")
 @click.option("--frames", metavar="START:STOP", help="frame range for trajectories and heatmap (default all)")
 @click.option("--player", "-p", "players", type=int, multiple=True,
               help="only this track index (repeatable; skeleton3d and heatmap)")
@@ -85,7 +86,7 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
     from fieldsdk.pipeline import Pipeline
 
     sl = _frame_range(frames)                       # a malformed range is refused whatever the kind
-    _check_kind_options(kind, {"--frames": frames is not None, "--player": bool(players),
+    _check_kind_options(kind, {"--frame": frame is not None, "--frames": frames is not None, "--player": bool(players),
                                "--teams": teams is not None, "--image": image is not None})
     result = seq = None
     if _is_result_path(data):
@@ -104,7 +105,7 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
     subject = result if result is not None else seq
     n = result.valid.shape[1] if result is not None else seq.num_players
     _check_players(players, n)
-    if frame is not None:                          # trajectories and heatmap draw every frame of --frames
+    if frame is not None:
         _check_frame(frame, result.valid.shape[0] if result is not None else seq.observations.shape[0])
     frame = 0 if frame is None else frame
     labels = None if teams is None else _team_labels(teams, subject.player_ids or [str(i) for i in range(n)])

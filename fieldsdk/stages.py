@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from fieldsdk.core.data import Cameras, Sequence
-from fieldsdk.core.errors import PluginError
+from fieldsdk.core.errors import PluginError, setting_location
 
 
 #: ``progress(done, total)``: how far a slow stage is through the sequence, in frames
@@ -87,7 +87,7 @@ def config_error(kind: str, name: str, config_cls: type[BaseModel], exc: Validat
     e = exc.errors()[0]
     loc = e["loc"]
     # ('mirror', 'bool'): pydantic names the branch of a union it tried; the user wrote 'mirror'
-    field = str(loc[0]) if loc and loc[0] in config_cls.model_fields else ".".join(str(p) for p in loc) or "(config)"
+    field = str(loc[0]) if loc and loc[0] in config_cls.model_fields else setting_location(loc) or "(config)"
     close = (difflib.get_close_matches(field, list(config_cls.model_fields), n=1)
              if e["type"] == "extra_forbidden" else [])
     hint = f" (did you mean '{close[0]}'?)" if close else ""

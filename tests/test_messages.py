@@ -73,3 +73,15 @@ def test_error_after_progress_bars_starts_its_own_line(fifa_dir, tmp_path):
 def test_error_without_progress_bars_has_no_blank_line(tmp_path):
     res = CliRunner().invoke(cli, ["run", str(tmp_path / "nope.video.json")])
     assert res.stderr.startswith("Error: ") and res.stderr.count("\n") == 1, repr(res.stderr)
+
+
+def test_setting_locations_read_as_written():
+    from fieldsdk.core.errors import setting_location, setting_message
+
+    assert setting_location(("frames", 3, "boxes")) == "frames[3].boxes"
+    assert setting_location(("noise", "kp2d", "strength")) == "noise.kp2d.strength"
+    assert setting_location((0, "a")) == "[0].a"
+    assert setting_location(("x", "tag", 2), skip=("tag",)) == "x[2]"
+    assert setting_location(()) == ""
+    assert setting_message({"msg": "Value error, must be positive"}) == "must be positive"
+    assert setting_message({"msg": "Assertion failed, no"}) == "no"

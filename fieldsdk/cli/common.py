@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 import click
 
-from fieldsdk.core.errors import InputError, refused_value
+from fieldsdk.core.errors import InputError, refused_value, setting_location, setting_message
 
 #: system errors that mean "cannot write there", with what to do about them
 _WRITE_HINTS = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
@@ -87,13 +87,8 @@ def read_text(path: Path) -> str:
 def validation_error(exc, file: str | None = None) -> InputError:
     """A pydantic ``ValidationError`` of settings as one line naming the setting (its first error)."""
     e = exc.errors()[0]
-    loc = ""
-    for part in e["loc"]:
-        loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
-    msg = str(e["msg"])
-    for prefix in ("Value error, ", "Assertion failed, "):
-        if msg.startswith(prefix):
-            msg = msg[len(prefix):]
+    loc = setting_location(e["loc"])
+    msg = setting_message(e)
     if e["type"] not in ("missing", "extra_forbidden", "value_error"):
         msg += refused_value(e.get("input"))
     return InputError(msg, file=file, field=loc or None)

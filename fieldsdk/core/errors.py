@@ -13,6 +13,24 @@ def refused_value(value: object) -> str:
     return ""
 
 
+def setting_location(loc, skip=()) -> str:
+    """A pydantic error's ``loc`` as the user writes it: ``frames[3].boxes`` (parts in ``skip`` left out)."""
+    out = ""
+    for part in loc:
+        if part in skip:
+            continue
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def setting_message(error: dict) -> str:
+    """A pydantic error's message without the ``Value error, `` / ``Assertion failed, `` pydantic puts first."""
+    msg = str(error["msg"])
+    for prefix in ("Value error, ", "Assertion failed, "):
+        msg = msg.removeprefix(prefix)
+    return msg
+
+
 class FieldsdkError(Exception):
     """Base class of every error fieldsdk raises on purpose."""
 

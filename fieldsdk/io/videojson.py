@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
 from fieldsdk.core.data import MAX_FPS, Cameras, Observations, Sequence, check_unique_ids
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import InputError, setting_location
 from fieldsdk.io.atomic import atomic_path
 
 FORMAT = "fieldsdk.video"
@@ -149,7 +149,7 @@ def _fill_empty(arr: np.ndarray, tail: tuple[int, ...]) -> np.ndarray:
 
 
 def _loc(err: dict[str, Any]) -> str:
-    return ".".join(str(p) for p in err["loc"] if p not in _TAGS)
+    return setting_location(err["loc"], skip=_TAGS)
 
 
 def _read_text(path: Path) -> str:

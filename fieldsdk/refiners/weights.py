@@ -26,7 +26,7 @@ from typing import Any
 import torch
 from pydantic import ValidationError
 
-from fieldsdk.core.errors import WeightsError, refused_value
+from fieldsdk.core.errors import WeightsError, refused_value, setting_location, setting_message
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from safetensors import SafetensorError
@@ -112,10 +112,9 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
         spec = ModelSpec.model_validate(meta["spec"])
     except ValidationError as exc:
         e = exc.errors()[0]
-        where = ".".join(str(x) for x in ("spec", *e["loc"]))
+        where = setting_location(("spec", *e["loc"]))
         got = "" if e["type"] in ("missing", "extra_forbidden") or not e["loc"] else refused_value(e.get("input"))
-        msg = e["msg"].removeprefix("Value error, ")
-        raise WeightsError(f"{path}: invalid model spec in metadata: field '{where}': {msg}{got}") from None
+        raise WeightsError(f"{path}: invalid model spec in metadata: field '{where}': {setting_message(e)}{got}") from None
     if arch is not None and spec.arch != arch:
         raise WeightsError(f"{path}: holds a '{spec.arch}' refiner, expected '{arch}'")
     if len(spec.feature_stats.mean) != spec.features.size or len(spec.feature_stats.std) != spec.features.size:

@@ -172,7 +172,6 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     idx = np.nonzero(keep)[0]
     joints, uv, z, boxes, present = joints[:, idx], uv[:, idx], z[:, idx], boxes[:, idx], present[:, idx]
     heights = heights[idx]
-    N = len(idx)
     # exact relative poses in the true camera's axes
     Xc = np.einsum("tij,tnkj->tnki", R, joints) + t[:, None, None, :]
     pose_clean = Xc - root_of(Xc)[..., None, :]

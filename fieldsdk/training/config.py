@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from fieldsdk.core.errors import InputError, refused_value
+from fieldsdk.core.errors import InputError, refused_value, setting_location, setting_message
 from fieldsdk.refiners.features import FeatureConfig
 from fieldsdk.refiners.windows import STRIDE, WINDOW
 
@@ -153,6 +153,5 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     except ValidationError as exc:
         e = exc.errors()[0]
         got = "" if e["type"] in ("missing", "extra_forbidden") else refused_value(e.get("input"))
-        msg = e["msg"].removeprefix("Value error, ")
-        raise InputError(f"{msg}{got if e['loc'] else ''}", file=str(path) if path else None,
-                         field=".".join(str(x) for x in e["loc"]) or None) from None
+        raise InputError(f"{setting_message(e)}{got if e['loc'] else ''}", file=str(path) if path else None,
+                         field=setting_location(e["loc"]) or None) from None

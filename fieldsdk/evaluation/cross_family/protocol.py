@@ -45,7 +45,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import InputError, setting_location, setting_message
 from fieldsdk.synth.config import OBSERVATION_MODELS, MotionConfig, NoiseConfig, SynthConfig
 from fieldsdk.synth.families import BOX_CONVENTIONS, FAMILIES_2D, FAMILIES_3D
 
@@ -357,9 +357,7 @@ def validate_protocol(data: dict[str, Any], source: str | None = None) -> Protoc
         return Protocol.model_validate(data)
     except ValidationError as exc:
         e = exc.errors()[0]
-        msg = str(e["msg"]).removeprefix("Value error, ")
-        where = ".".join(str(x) for x in e["loc"]) or None
-        raise InputError(msg, file=source, field=where) from None
+        raise InputError(setting_message(e), file=source, field=setting_location(e["loc"]) or None) from None
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,9 @@ pose source -> (calibration source) -> initializer -> refiner -> smoother -> wor
 
 from __future__ import annotations
 
+import difflib
 import json
+import os
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
@@ -13,15 +15,19 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 import torch
-from pydantic import ConfigDict, Field, PrivateAttr, create_model, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, ValidationError, create_model, model_validator
 
 from fieldsdk import __version__
 from fieldsdk.core import geometry as geo
+from fieldsdk.core.cameras import Cameras
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.values import strict_values
-from fieldsdk.core.errors import InitializerMismatchWarning, InputError, PluginError
+from fieldsdk.core.errors import (
+    InitializerMismatchWarning, InputError, PluginError, refused_value, setting_location, setting_message,
+)
 from fieldsdk.registry import get_registry
 from fieldsdk.result import Result
+from fieldsdk.stage_checks import checked_estimate, stage_calls, stage_label
 from fieldsdk.stages import (
     STAGE_KINDS, Initializer, OpenedInput, PoseSource, ProgressCallback, Refiner, RootEstimate, Smoother, Stage,
     follow_trained_settings,
@@ -66,6 +72,27 @@ class Pipeline(_StageFields):
     _stages: dict[str, Any] = PrivateAttr(default_factory=dict)
     _followed: bool = PrivateAttr(False)
 
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:           # one line naming the field, as the stage configs' errors
+            raise _field_error(exc) from None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in type(self).model_fields:      # the stages are built from the fields once
+            raise PluginError(f"a Pipeline is not changed after it is built (its stages are made from its "
+                              f"fields then): make a new one, e.g. pipe.model_copy(update={{'{name}': ...}}) "
+                              f"or Pipeline(**{{**pipe.model_dump(), '{name}': ...}})")
+        super().__setattr__(name, value)
+
+    def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> "Pipeline":
+        """A copy; with ``update``, a new pipeline built from this one's given fields and ``update``
+        (its stages made anew, so the copy runs what its fields say)."""
+        if not update:
+            return super().model_copy(deep=deep)
+        given = {k: getattr(self, k) for k in self.model_fields_set}
+        return type(self)(**{**given, **update})
+
     @model_validator(mode="after")
     def _build(self) -> "Pipeline":
         reg = get_registry()
@@ -76,6 +103,10 @@ class Pipeline(_StageFields):
             self._stages[k.kind] = reg.create(k.kind, name, getattr(self, f"{k.field}_config"))
         if "calibration-source" in self._stages and self.calibration_path is None:
             raise PluginError(f"calibration source '{self.calibration_source}' needs calibration_path")
+        if self.calibration_path is not None and "calibration-source" not in self._stages:
+            known = ", ".join(reg.names("calibration-source"))
+            raise PluginError(f"calibration_path needs calibration_source=NAME, the reader of that file "
+                              f"(installed: {known})")
         return self
 
     # -- stages --------------------------------------------------------------------------
@@ -129,10 +160,17 @@ class Pipeline(_StageFields):
         if "pose-source" in self._stages:
             return self._stages["pose-source"]
         reg = get_registry()
+        found = []
         for info in reg.list("pose-source"):
-            src = info.cls(self.pose_source_config if info.name == self.pose_source else None)
-            if src.can_read(path):
-                return src
+            src = info.cls(None)
+            with stage_calls(src, f"deciding whether it reads {path}"):
+                if src.can_read(path):
+                    found.append(info.name)
+        if len(found) > 1:
+            raise PluginError(f"{len(found)} pose sources recognise {path}: {', '.join(found)}; pick one "
+                              "with pose_source=NAME (fieldsdk run --pose-source NAME)")
+        if found:            # pose_source_config goes to the source found (checked by its config model)
+            return reg.create("pose-source", found[0], self.pose_source_config)
         known = ", ".join(reg.names("pose-source"))
         if not path.exists():
             raise InputError("no such file or directory", file=str(path))
@@ -144,7 +182,7 @@ class Pipeline(_StageFields):
         """``video`` bound to its pose source (resolved once): its sequence names and a reader."""
         if isinstance(video, OpenedInput):
             return video
-        path = Path(video)
+        path = _input_path(video)
         with strict_values(self.strict):      # a source may read its data to list its names
             return self.source_for(path).open(path)
 
@@ -153,7 +191,7 @@ class Pipeline(_StageFields):
         complete (:meth:`~fieldsdk.stages.PoseSource.listed_names`)."""
         if checked or isinstance(video, OpenedInput):
             return list(self.open(video).names)
-        path = Path(video)
+        path = _input_path(video)
         with strict_values(self.strict):
             return list(self.source_for(path).listed_names(path))
 
@@ -176,7 +214,7 @@ class Pipeline(_StageFields):
             elif isinstance(video, OpenedInput):
                 seq = video.read(sequence if sequence is not None else self._only(video))
             else:
-                path = Path(video)
+                path = _input_path(video)
                 seq = self.source_for(path).read(path, sequence)
         self._check_values(seq)
         return self._calibrate(seq)
@@ -188,10 +226,20 @@ class Pipeline(_StageFields):
             raise err.at(seq.source)
 
     def _calibrate(self, seq: Sequence) -> Sequence:
-        if "calibration-source" in self._stages:
-            cams = self._stages["calibration-source"].read(self.calibration_path, seq)
-            seq = seq.model_copy(update={"cameras": cams})
-        return seq
+        """``seq`` with the calibration source's cameras, checked as any sequence's (frame count,
+        boxes and keypoints against the new image size)."""
+        stage = self._stages.get("calibration-source")
+        if stage is None:
+            return seq
+        with stage_calls(stage, f"reading {self.calibration_path} for sequence '{seq.name}'"):
+            cams = stage.read(self.calibration_path, seq)
+        if not isinstance(cams, Cameras):
+            raise PluginError(f"{stage_label(stage)} returned {type(cams).__name__}; expected fieldsdk Cameras")
+        fields = {k: getattr(seq, k) for k in type(seq).model_fields}
+        try:
+            return Sequence(**{**fields, "cameras": cams, "observations": seq.observations.model_copy()})
+        except InputError as exc:
+            raise exc.at(str(self.calibration_path)) from None
 
     @staticmethod
     def _only(opened: OpenedInput) -> str:
@@ -204,14 +252,18 @@ class Pipeline(_StageFields):
     def run(self, video: str | Path | Sequence | OpenedInput, sequence: str | None = None,
             progress: ProgressCallback | None = None) -> Result:
         """Run the whole pipeline on one sequence (a path with several needs ``sequence``)."""
+        _check_progress(progress)
         if isinstance(video, Sequence):
-            return self.process(video, progress=progress)
+            if sequence is not None and sequence != video.name:
+                raise InputError(f"sequence '{sequence}' asked of a loaded sequence named '{video.name}'",
+                                 field="sequence")
+            return self.process(self.load(video), progress=progress)     # calibrated like a file's
         opened = self.open(video)
         name = sequence if sequence is not None else self._only(opened)
         with self._reporting(progress):
             return self.process(self.load(opened, self.select(opened, [name])[0]))
 
-    def run_all(self, video: str | Path | OpenedInput, sequences: Iterable[str] | None = None,
+    def run_all(self, video: str | Path | OpenedInput | Sequence, sequences: Iterable[str] | None = None,
                 progress: ProgressCallback | None = None) -> Iterator[Result]:
         """Results for every sequence at ``video`` (or those named in ``sequences``), one at a time.
 
@@ -219,8 +271,18 @@ class Pipeline(_StageFields):
         processed and yielded before the next is read, so memory holds one sequence.
         ``progress(done, total)`` receives the slow stages' per-frame progress.
         """
+        _check_progress(progress)
         if isinstance(sequences, str):             # one name, not its characters
             sequences = [sequences]
+        elif sequences is not None and not isinstance(sequences, Iterable):
+            raise InputError(f"sequences: expected names (a list of str) or None, got {type(sequences).__name__}",
+                             field="sequences")
+        if isinstance(video, Sequence):            # a loaded sequence: its one result
+            if sequences is not None and list(sequences) != [video.name]:
+                raise InputError(f"sequences {list(sequences)} asked of a loaded sequence named '{video.name}'",
+                                 field="sequences")
+            yield self.run(video, progress=progress)
+            return
         opened = self.open(video)
         for name in self.select(opened, sequences):
             with self._reporting(progress):
@@ -252,10 +314,43 @@ class Pipeline(_StageFields):
         self._check_trained_initializer()
         self._check_values(seq)
         with self._reporting(progress):
-            init = self.initializer_stage.initialize(seq)
-            refined = self.refiner_stage.refine(seq, init)
-            smoothed = self.smoother_stage.smooth(seq, refined)
+            init = self.initialize(seq)
+            smoothed = self.smooth(seq, self.refine(seq, init))
         return assemble_result(seq, init, smoothed, self.describe())
+
+    # -- one stage at a time, each output checked (fieldsdk.stage_checks) -----------------
+    def initialize(self, seq: Sequence) -> RootEstimate:
+        """The initializer's estimate of ``seq``, checked; a root it calls valid but that is not
+        finite is no answer (``NON_FINITE``)."""
+        stage = self.initializer_stage
+        with stage_calls(stage, f"on sequence '{seq.name}'"):
+            est = stage.initialize(seq)
+        est = checked_estimate(stage, seq.observations.shape, est)
+        with np.errstate(invalid="ignore"):
+            lost = (est.code == 0) & ~np.isfinite(est.root_cam).all(-1)
+        if lost.any():
+            est = RootEstimate(root_cam=est.root_cam, extras=est.extras,
+                               code=np.where(lost, np.uint8(Invalid.NON_FINITE), est.code).astype(np.uint8))
+        return est
+
+    def refine(self, seq: Sequence, init: RootEstimate) -> RootEstimate:
+        """The refiner's estimate of ``seq`` from ``init``, checked."""
+        stage = self.refiner_stage
+        with stage_calls(stage, f"on sequence '{seq.name}'"):
+            est = stage.refine(seq, init)
+        return checked_estimate(stage, seq.observations.shape, est)
+
+    def smooth(self, seq: Sequence, refined: RootEstimate) -> RootEstimate:
+        """The smoother's estimate of ``seq`` from ``refined``, checked; a player-frame the refiner
+        gave no answer keeps its reason (a smoother may move roots, not revive rejected ones)."""
+        stage = self.smoother_stage
+        with stage_calls(stage, f"on sequence '{seq.name}'"):
+            est = stage.smooth(seq, refined)
+        est = checked_estimate(stage, seq.observations.shape, est)
+        code = combine(refined.code, est.code)
+        if np.array_equal(code, est.code):
+            return est
+        return RootEstimate(root_cam=est.root_cam, code=code, extras=est.extras)
 
     def _check_trained_initializer(self) -> None:
         trained = getattr(self.refiner_stage, "trained_initializer", None)
@@ -304,6 +399,41 @@ class Pipeline(_StageFields):
         return out
 
 
+def _field_error(exc: ValidationError) -> PluginError:
+    """A pydantic error of the Pipeline's own fields as one line (did-you-mean for a misspelt field)."""
+    e = exc.errors()[0]
+    field = setting_location(e["loc"]) or "(pipeline)"
+    fields = list(Pipeline.model_fields)
+    if e["type"] == "extra_forbidden":
+        close = difflib.get_close_matches(field, fields, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        return PluginError(f"unknown Pipeline field '{field}'{hint}; its fields are: {', '.join(fields)}")
+    kind = next((k for k in STAGE_KINDS if k.field == field), None)
+    if kind is not None and e.get("input") is None:
+        article = "an" if kind.kind[0] in "aeiou" else "a"
+        rest = "; 'none' is the one that does nothing" if kind.kind in ("refiner", "smoother") else ", got None"
+        return PluginError(f"Pipeline field '{field}': expected {article} {kind.kind} name (str){rest}")
+    return PluginError(f"Pipeline field '{field}': {setting_message(e)}{refused_value(e.get('input'))}")
+
+
+def _input_path(video: Any) -> Path:
+    """``video`` as a path; anything else the pipeline cannot run is one error saying what it takes."""
+    if isinstance(video, (str, os.PathLike)) and not isinstance(video, bytes):
+        return Path(video)
+    raise InputError(f"expected a path (str or pathlib.Path) to a clip, an opened input or a loaded Sequence, "
+                     f"got {'None' if video is None else _a(type(video).__name__)}", field="video")
+
+
+def _a(name: str) -> str:
+    return f"{'an' if name[0].lower() in 'aeiou' else 'a'} {name}"
+
+
+def _check_progress(progress: Any) -> None:
+    if progress is not None and not callable(progress):
+        raise InputError(f"progress: expected a callable progress(done, total) or None, got "
+                         f"{_a(type(progress).__name__)}", field="progress")
+
+
 #: a refined root farther than this (metres) from the initial one is no answer (``REFINER``): learned
 #: residuals are decimetres, the direct-regression variants' errors a few metres
 MAX_RESIDUAL_M = 10.0
@@ -326,7 +456,9 @@ def answer_codes(seq: Sequence, init: RootEstimate, refined: RootEstimate) -> np
         lo, hi = ROOT_HEIGHT_RANGE_M
         odd = finite & ~((height >= lo) & (height <= hi))
     refiner = np.where(~finite | far, int(Invalid.REFINER), 0).astype(np.uint8)
-    return combine(seq.observations.invalid, init.code, refined.code, refiner,
+    o = seq.observations
+    absent = np.where(o.present, np.uint8(0), np.uint8(Invalid.ABSENT))     # whatever a stage says
+    return combine(o.invalid if o.invalid is not None else absent, absent, init.code, refined.code, refiner,
                    np.where(odd, int(Invalid.IMPLAUSIBLE), 0).astype(np.uint8))
 
 

@@ -8,6 +8,7 @@ before anything runs. Stages hold no global state: one instance per configuratio
 from __future__ import annotations
 
 import difflib
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Iterator
@@ -45,15 +46,30 @@ def follow_trained_settings(initializer: str, given: dict[str, Any], trained_ini
     return {**recorded, **given}
 
 
+#: each thread's progress callbacks, by stage object (see :attr:`Stage.progress`)
+_progress = threading.local()
+
+
 class Stage:
     kind: ClassVar[str] = ""
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     Config: ClassVar[type[StageConfig]] = StageConfig
 
-    #: Set by the :class:`~fieldsdk.Pipeline` while it runs (``run_all(..., progress=...)``;
-    #: the CLI passes a progress bar): ``progress(done, total)`` in frames.
-    progress: ProgressCallback | None = None
+    @property
+    def progress(self) -> ProgressCallback | None:
+        """Set by the :class:`~fieldsdk.Pipeline` while it runs (``run_all(..., progress=...)``;
+        the CLI passes a progress bar): ``progress(done, total)`` in frames. Per thread: threads
+        sharing a pipeline each report to their own callback."""
+        return getattr(_progress, "by_stage", {}).get(id(self))
+
+    @progress.setter
+    def progress(self, value: ProgressCallback | None) -> None:
+        by_stage = _progress.__dict__.setdefault("by_stage", {})
+        if value is None:
+            by_stage.pop(id(self), None)
+        else:
+            by_stage[id(self)] = value
 
     def report_progress(self, done: int, total: int) -> None:
         """A slow stage calls this as it goes (e.g. per chunk of frames); a no-op by default."""

@@ -101,7 +101,7 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
     meta = pipeline.describe()
     # each stage reads its context of the previous stage's output
     for s, e, lo, sub, init, refined in _refined_chunks(pipeline, read, frames, chunk, sum(ctx), progress):
-        smoothed = smo_stage.smooth(sub, refined)
+        smoothed = pipeline.smooth(sub, refined)
         if report is not None:
             report(e, frames)
         yield s, cut(assemble_result(sub, init, smoothed, meta), s - lo, e - lo)
@@ -175,21 +175,21 @@ def _refined_chunks(pipeline: Pipeline, read: Reader, frames: int, chunk: int, m
     want_spans = getattr(ref_stage, "needs_track_spans", False)
     want_boxes = getattr(ref_stage, "needs_box_convention", False)
     if want_spans or want_boxes:
-        whole = _whole_clip_pass(init_stage, read, frames, bounds, stage_context(init_stage), progress,
+        whole = _whole_clip_pass(pipeline, read, frames, bounds, stage_context(init_stage), progress,
                                  spans=want_spans, boxes=want_boxes)
     pipeline._check_trained_initializer()
     for s, e in tqdm(bounds, desc="chunks", disable=not progress, leave=False):
         lo, hi = max(0, s - margin), min(frames, e + margin)
         sub = read(slice(lo, hi))
-        init = init_stage.initialize(sub)
+        init = pipeline.initialize(sub)
         if "track_spans" in whole:
             init.extras.update(track_spans=whole["track_spans"], frame_offset=lo)
         if "box_convention" in whole:
             init.extras.update(box_convention=whole["box_convention"])
-        yield s, e, lo, sub, init, ref_stage.refine(sub, init)
+        yield s, e, lo, sub, init, pipeline.refine(sub, init)
 
 
-def _whole_clip_pass(init_stage, read: Reader, frames: int, bounds, ci: int, progress: bool, *,
+def _whole_clip_pass(pipeline: Pipeline, read: Reader, frames: int, bounds, ci: int, progress: bool, *,
                      spans: bool = True, boxes: bool = False) -> dict[str, Any]:
     """What the refiner needs of the whole clip, in one pass over its chunks: each track's first
     and one-past-last valid frame (``track_spans``, a pass of the initializer) and the clip's box
@@ -205,7 +205,7 @@ def _whole_clip_pass(init_stage, read: Reader, frames: int, bounds, ci: int, pro
             hist.add(edge_gaps(sub.observations)[s - lo:e - lo])
         if not spans:
             continue
-        valid = init_stage.initialize(sub).valid[s - lo:e - lo]
+        valid = pipeline.initialize(sub).valid[s - lo:e - lo]
         local = track_spans(valid) + s
         has = valid.any(0)
         if sp is None:

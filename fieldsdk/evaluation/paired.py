@@ -81,11 +81,11 @@ def player_frame_errors(data: str | Path, refiners: Mapping[str, tuple[str, Mapp
         cluster = np.full(gt_root.shape[0] * gt_root.shape[1], name, dtype=object)
         for r in refiners:
             first = pipes[(r, next(iter(smoothers)))]
-            init = first.initializer_stage.initialize(seq)
-            refined = first.refiner_stage.refine(seq, init)
+            init = first.initialize(seq)
+            refined = first.refine(seq, init)
             for s in smoothers:
                 pipe = pipes[(r, s)]
-                res = assemble_result(seq, init, pipe.smoother_stage.smooth(seq, refined), pipe.describe())
+                res = assemble_result(seq, init, pipe.smooth(seq, refined), pipe.describe())
                 d = root_of(res.joints_world.astype(np.float64)) - gt_root
                 acc[(r, s)].append((np.linalg.norm(d, axis=-1).ravel(), (d * sight).sum(-1).ravel(),
                                     (d * across).sum(-1).ravel(), air, cluster))

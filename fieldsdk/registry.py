@@ -71,8 +71,16 @@ def _check_hook_names(plugin: Any, label: str) -> None:
     """Misspelt or unmarked hooks are errors, not silent no-ops."""
     own_module = getattr(plugin, "__name__", None) if inspect.ismodule(plugin) else None
     marker = f"{hookspecs.PROJECT}_impl"
+    squashed = {h.replace("_", ""): h for h in hookspecs.HOOK_KINDS}
     for attr in dir(plugin):
         if not attr.startswith("register_"):
+            fn = getattr(plugin, attr, None) if not attr.startswith("__") else None
+            if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
+                continue
+            close = difflib.get_close_matches(attr.lower().replace("_", ""), list(squashed), n=1, cutoff=0.85)
+            if close:       # Register_initializers, regsiter_initializers, registerinitializers
+                raise PluginError(f"plugin {label}: {attr} looks like the hook {squashed[close[0]]} misspelt, "
+                                  f"and would never be called; hooks are: {', '.join(hookspecs.HOOK_KINDS)}")
             continue
         fn = getattr(plugin, attr, None)
         if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
@@ -86,6 +94,11 @@ def _check_hook_names(plugin: Any, label: str) -> None:
         hint = f"did you mean {close[0]}? " if close else ""
         raise PluginError(f"plugin {label}: unknown hook {attr}; {hint}hooks are: "
                           f"{', '.join(hookspecs.HOOK_KINDS)}")
+
+
+def _one_line(exc: Exception) -> str:
+    """pluggy's multi-line validation message on one line."""
+    return " ".join(str(exc).split())
 
 
 class Registry:
@@ -105,15 +118,16 @@ class Registry:
         _check_hook_names(plugin, label)
         try:
             self.pm.register(plugin, name=name)
-        except ValueError as exc:  # already registered under this name / object
-            raise PluginError(f"plugin {label}: {exc}") from None
+        except ValueError:  # already registered under this name / object
+            raise PluginError(f"plugin {label}: a plugin of that name (or this very object) is already "
+                              "registered") from None
         except pluggy.PluginValidationError as exc:
-            raise PluginError(f"plugin {label}: {exc}") from None
+            raise PluginError(f"plugin {label}: {_one_line(exc)}") from None
         try:
             self.pm.check_pending()
         except pluggy.PluginValidationError as exc:
             self.pm.unregister(plugin)
-            raise PluginError(f"plugin {label}: {exc}") from None
+            raise PluginError(f"plugin {label}: {_one_line(exc)}") from None
         self._sources[plugin] = (package, version)
         self._stages = None
 
@@ -131,10 +145,15 @@ class Registry:
                 continue  # the same distribution found twice on sys.path
             try:
                 module = ep.load()
-            except Exception as exc:  # a broken third-party plugin must say who it is
+            except (Exception, SystemExit) as exc:  # a broken third-party plugin must say who it is
                 raise PluginError(f"could not load plugin '{ep.name}' from {dist} "
                                   f"({ep.value}): {type(exc).__name__}: {exc}") from exc
             self.add_plugin(module, name=f"{dist}:{ep.name}", package=dist, version=version)
+            if not self.pm.get_hookcallers(module):
+                self.pm.unregister(module)
+                raise PluginError(f"plugin '{ep.name}' from {dist} ({ep.value}) implements no fieldsdk hook "
+                                  f"({', '.join(hookspecs.HOOK_KINDS)}); point the entry point at the module "
+                                  "that holds them")
         if wanted:
             unknown = sorted(wanted - seen)
             if unknown:
@@ -161,12 +180,19 @@ class Registry:
                     stages[key] = PluginInfo(_kind, cls.name, cls, _pkg, _ver)
 
                 try:
-                    impl.function(register=register)
+                    returned = impl.function(register=register)
                 except PluginError:
                     raise
                 except Exception as exc:
                     raise PluginError(f"{hook_name} of {impl.plugin_name} ({package}) failed: "
                                       f"{type(exc).__name__}: {exc}") from exc
+                if returned is not None:
+                    if inspect.iscoroutine(returned):
+                        returned.close()
+                    raise PluginError(f"{hook_name} of {impl.plugin_name} ({package}) returned "
+                                      f"{type(returned).__name__}; a hook registers each stage class by calling "
+                                      "register(cls) (a plain function, not async or a generator) and returns "
+                                      "nothing")
         return stages
 
     @property

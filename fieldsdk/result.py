@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -100,8 +101,13 @@ class Result(BaseModel):
         return format_summary(self.summary())
 
     def save(self, path: str | Path, format: str | None = None) -> Path:
-        """Write to ``.npz`` (default) or ``.json``; see :mod:`fieldsdk.io.outputs`."""
-        return write_result(self, Path(path), format=format)
+        """Write to ``.npz`` (default) or ``.json``; see :mod:`fieldsdk.io.outputs`. An existing
+        directory, or a path ending in ``/``, gets ``{sequence}.npz`` (``.json``) inside it."""
+        text = os.fspath(path)
+        out = Path(text)
+        if text.endswith(("/", os.sep)) or out.is_dir():
+            out = out / f"{self.sequence}{'.json' if format == 'json' else '.npz'}"
+        return write_result(self, out, format=format)
 
     @classmethod
     def load(cls, path: str | Path) -> "Result":

@@ -161,3 +161,31 @@ def test_atomic_paths_refuses_duplicates(tmp_path):
     with pytest.raises(ValueError, match="duplicate"):
         with atomic.atomic_paths([tmp_path / "x", tmp_path / "x"]):
             pass
+
+
+def test_save_into_a_directory_names_the_file_after_the_sequence(tmp_path, results):
+    r = results[0]
+    (tmp_path / "out").mkdir()
+    assert r.save(tmp_path / "out") == tmp_path / "out" / "a.npz"
+    assert r.save(f"{tmp_path}/new/") == tmp_path / "new" / "a.npz"
+    assert r.save(tmp_path / "out", format="json") == tmp_path / "out" / "a.json"
+    assert read_result(tmp_path / "new" / "a.npz").sequence == "a"
+
+
+@pytest.mark.parametrize("name,fmt", [("b.npz", "json"), ("b.json", "npz")])
+def test_save_refuses_a_suffix_of_the_other_format(tmp_path, results, name, fmt):
+    with pytest.raises(outputs.InputError, match=f"a {fmt} result is not written to a .{name.split('.')[1]} file"):
+        results[0].save(tmp_path / name, format=fmt)
+    assert not (tmp_path / name).exists()
+
+
+def test_save_refuses_what_the_reader_would_refuse(tmp_path, results):
+    r = results[0]
+    bad = r.model_copy(update={"valid": np.ones_like(r.valid)})          # valid where ABSENT
+    with pytest.raises(outputs.InputError, match=r"bad\.npz.*not written.*valid but its reason code is 1") as e:
+        bad.save(tmp_path / "bad.npz")
+    assert "frame 2, player 1" in str(e.value)
+    short = r.model_copy(update={"root_cam": r.root_cam[:-1]})
+    with pytest.raises(outputs.InputError, match="field 'root_cam': not written.*expected shape"):
+        short.save(tmp_path / "short.npz")
+    assert not (tmp_path / "bad.npz").exists() and not (tmp_path / "short.npz").exists()

@@ -269,3 +269,76 @@ def test_fieldsdk_load_plugins_can_leave_a_broken_plugin_out(fake_dist, monkeypa
     monkeypatch.setenv("FIELDSDK_LOAD_PLUGINS", "broken-plugin")        # normalised name selects it
     with pytest.raises(PluginError, match="Broken_Plugin"):
         get_registry()
+
+
+@pytest.mark.parametrize("attr", ["Register_initializers", "regsiter_initializers", "registerinitializers"])
+def test_a_hook_misspelt_beyond_its_prefix_fails_loudly(reg, attr):
+    def fn(register):
+        register(MyInit)
+    with pytest.raises(PluginError, match=f"{attr} looks like the hook register_initializers misspelt"):
+        reg.add_plugin(make_plugin("typo", **{attr: fn}))
+
+
+def test_helpers_of_other_names_are_no_hooks(reg):
+    def get_initializers():
+        return []
+    reg.add_plugin(make_plugin("helpers", get_initializers=get_initializers,
+                               register_initializers=registering(MyInit)))
+    assert reg.get("initializer", "my-init").cls is MyInit
+
+
+@pytest.mark.parametrize("style", ["returns", "async", "generator"])
+def test_a_hook_that_returns_instead_of_registering_fails_loudly(reg, style):
+    if style == "returns":
+        @hookimpl
+        def register_initializers(register):
+            return [MyInit]
+    elif style == "async":
+        @hookimpl
+        async def register_initializers(register):
+            register(MyInit)
+    else:
+        @hookimpl
+        def register_initializers(register):
+            yield MyInit
+    reg.add_plugin(make_plugin(f"bad-{style}", register_initializers=register_initializers))
+    with pytest.raises(PluginError, match=r"register_initializers of .* returned .*calling register\(cls\)"):
+        reg.names("initializer")
+
+
+def test_two_plugins_of_one_name_is_one_line(reg):
+    reg.add_plugin(make_plugin("p1", register_initializers=registering(MyInit)), name="same")
+    with pytest.raises(PluginError) as e:
+        reg.add_plugin(make_plugin("p2", register_initializers=registering(MyInit)), name="same")
+    assert "already registered" in str(e.value) and "\n" not in str(e.value) and "<module" not in str(e.value)
+
+
+def _fake_dist(tmp_path, monkeypatch, module_text: str, target: str):
+    import importlib
+
+    (tmp_path / "odd_plugin_mod.py").write_text(module_text)
+    info = tmp_path / "Odd_Plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: Odd_Plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[fieldsdk]\nodd = {target}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("FIELDSDK_LOAD_PLUGINS", raising=False)
+    importlib.invalidate_caches()
+    reset_registry()
+
+
+@pytest.mark.parametrize("text,target,expected", [
+    ("raise SystemExit(3)\n", "odd_plugin_mod", r"could not load plugin 'odd' from Odd_Plugin .*SystemExit: 3"),
+    ("from fieldsdk import hookimpl\n\n@hookimpl\ndef register_initializers(register):\n    pass\n",
+     "odd_plugin_mod:register_initializers", "implements no fieldsdk hook .* point the entry point at the module"),
+])
+def test_entry_points_that_cannot_be_plugins_say_so(tmp_path, monkeypatch, text, target, expected):
+    import sys
+
+    _fake_dist(tmp_path, monkeypatch, text, target)
+    try:
+        with pytest.raises(PluginError, match=expected):
+            get_registry()
+    finally:
+        reset_registry()
+        sys.modules.pop("odd_plugin_mod", None)

@@ -127,9 +127,19 @@ def write_fifa_submission(results: Iterable["Result"], path: Path) -> Path:
 
 
 def write_result(result: "Result", path: Path, format: str | None = None) -> Path:
-    """Write one result; ``format`` defaults from the suffix (``.json`` -> json, else npz)."""
+    """Write one result; ``format`` defaults from the suffix (``.json`` -> json, else npz).
+
+    A ``.npz`` or ``.json`` name must match ``format``; the result's arrays are checked as the
+    reader checks them (:func:`check_result_arrays`) before anything is written, so a file this
+    writes can be read back."""
     path = Path(path)
     fmt = _format_of(path, format)
+    suffix = path.suffix.lower()
+    if format is not None and suffix in (".npz", ".json") and suffix != (".json" if fmt == "json" else ".npz"):
+        raise InputError(f"a {fmt} result is not written to a {suffix} file; name it "
+                         f"'{path.stem}{'.json' if fmt == 'json' else '.npz'}' or leave format out",
+                         file=str(path))
+    check_before_writing(result, path)
     if fmt == "fifa-submission":
         return write_fifa_submission([result], path)
     with atomic_path(path) as tmp:
@@ -137,11 +147,24 @@ def write_result(result: "Result", path: Path, format: str | None = None) -> Pat
     return path
 
 
+def check_before_writing(result: "Result", path: Path) -> None:
+    """The reader's checks on ``result``'s arrays, their error saying that ``path`` was not written."""
+    arrays = {k: getattr(result, k) for k in ("joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason")}
+    arrays["metadata"] = {"player_ids": result.player_ids}
+    try:
+        check_result_arrays(arrays)
+    except InputError as exc:
+        raise InputError(f"not written: the result's arrays are inconsistent: {exc.detail}", file=str(path),
+                         field=exc.field, frame=exc.frame, player=exc.player) from None
+
+
 def write_results(results: Sequence["Result"], paths: Sequence[Path], format: str) -> list[Path]:
     """Write ``results[i]`` to ``paths[i]``: either every file appears or none does."""
     fmt = _format_of(Path(paths[0]) if paths else Path("x.npz"), format)
     if fmt == "fifa-submission":
         raise InputError("fifa-submission writes one file for all clips: use write_fifa_submission")
+    for result, path in zip(results, paths):
+        check_before_writing(result, Path(path))
     with atomic_paths(paths) as tmps:
         for result, tmp in zip(results, tmps):
             _SAVERS[fmt](result, tmp)

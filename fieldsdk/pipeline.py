@@ -5,29 +5,27 @@ pose source -> (calibration source) -> initializer -> refiner -> smoother -> wor
 
 from __future__ import annotations
 
-import difflib
 import json
-import os
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 import numpy as np
-import torch
 from pydantic import ConfigDict, Field, PrivateAttr, ValidationError, create_model, model_validator
 
 from fieldsdk import __version__
-from fieldsdk.core import geometry as geo
 from fieldsdk.core.cameras import Cameras
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.values import strict_values
-from fieldsdk.core.errors import (
-    InitializerMismatchWarning, InputError, PluginError, refused_value, setting_location, setting_message,
-)
+from fieldsdk.core.errors import InitializerMismatchWarning, InputError, PluginError
 from fieldsdk.registry import get_registry
 from fieldsdk.result import Result
+from fieldsdk.pipeline_checks import check_progress, field_error, input_path
 from fieldsdk.stage_checks import checked_estimate, stage_calls, stage_label
+from fieldsdk.anchoring import (  # noqa: F401  (re-exported: the pipeline's last step)
+    MAX_RESIDUAL_M, ROOT_HEIGHT_RANGE_M, answer_codes, assemble_result, fallback_of,
+)
 from fieldsdk.stages import (
     STAGE_KINDS, Initializer, OpenedInput, PoseSource, ProgressCallback, Refiner, RootEstimate, Smoother, Stage,
     follow_trained_settings,
@@ -62,6 +60,10 @@ class Pipeline(_StageFields):
         result.joints_world      # (T, N, 25, 3) metres, NaN where invalid
         for result in pipe.run_all("fifa_dir/"):   # every sequence, the input opened once
             ...
+
+    A pipeline is built once: its stages are made from its fields when it is constructed, so
+    a field cannot be assigned afterwards (``pipe.model_copy(update={"refiner": "tcn"})`` makes
+    a new one). What each stage returns is checked (:mod:`fieldsdk.stage_checks`).
     """
 
     calibration_path: Path | None = Field(None, description="file or directory the calibration source reads")
@@ -76,7 +78,7 @@ class Pipeline(_StageFields):
         try:
             super().__init__(**data)
         except ValidationError as exc:           # one line naming the field, as the stage configs' errors
-            raise _field_error(exc) from None
+            raise field_error(exc, list(type(self).model_fields)) from None
 
     def __setattr__(self, name: str, value: Any) -> None:
         if name in type(self).model_fields:      # the stages are built from the fields once
@@ -182,7 +184,7 @@ class Pipeline(_StageFields):
         """``video`` bound to its pose source (resolved once): its sequence names and a reader."""
         if isinstance(video, OpenedInput):
             return video
-        path = _input_path(video)
+        path = input_path(video)
         with strict_values(self.strict):      # a source may read its data to list its names
             return self.source_for(path).open(path)
 
@@ -191,7 +193,7 @@ class Pipeline(_StageFields):
         complete (:meth:`~fieldsdk.stages.PoseSource.listed_names`)."""
         if checked or isinstance(video, OpenedInput):
             return list(self.open(video).names)
-        path = _input_path(video)
+        path = input_path(video)
         with strict_values(self.strict):
             return list(self.source_for(path).listed_names(path))
 
@@ -214,7 +216,7 @@ class Pipeline(_StageFields):
             elif isinstance(video, OpenedInput):
                 seq = video.read(sequence if sequence is not None else self._only(video))
             else:
-                path = _input_path(video)
+                path = input_path(video)
                 seq = self.source_for(path).read(path, sequence)
         self._check_values(seq)
         return self._calibrate(seq)
@@ -251,8 +253,10 @@ class Pipeline(_StageFields):
     # -- running -------------------------------------------------------------------------
     def run(self, video: str | Path | Sequence | OpenedInput, sequence: str | None = None,
             progress: ProgressCallback | None = None) -> Result:
-        """Run the whole pipeline on one sequence (a path with several needs ``sequence``)."""
-        _check_progress(progress)
+        """Run the whole pipeline on one sequence (a path with several needs ``sequence``). A loaded
+        :class:`~fieldsdk.core.data.Sequence` goes through :meth:`load` as a file's would (its values
+        checked, the calibration source applied); :meth:`process` takes one as it is."""
+        check_progress(progress)
         if isinstance(video, Sequence):
             if sequence is not None and sequence != video.name:
                 raise InputError(f"sequence '{sequence}' asked of a loaded sequence named '{video.name}'",
@@ -271,7 +275,7 @@ class Pipeline(_StageFields):
         processed and yielded before the next is read, so memory holds one sequence.
         ``progress(done, total)`` receives the slow stages' per-frame progress.
         """
-        _check_progress(progress)
+        check_progress(progress)
         if isinstance(sequences, str):             # one name, not its characters
             sequences = [sequences]
         elif sequences is not None and not isinstance(sequences, Iterable):
@@ -397,93 +401,3 @@ class Pipeline(_StageFields):
                 d = {"name": d.pop("name"), "package": info.package, "version": info.version, **d}
             out[k.field] = d
         return out
-
-
-def _field_error(exc: ValidationError) -> PluginError:
-    """A pydantic error of the Pipeline's own fields as one line (did-you-mean for a misspelt field)."""
-    e = exc.errors()[0]
-    field = setting_location(e["loc"]) or "(pipeline)"
-    fields = list(Pipeline.model_fields)
-    if e["type"] == "extra_forbidden":
-        close = difflib.get_close_matches(field, fields, n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        return PluginError(f"unknown Pipeline field '{field}'{hint}; its fields are: {', '.join(fields)}")
-    kind = next((k for k in STAGE_KINDS if k.field == field), None)
-    if kind is not None and e.get("input") is None:
-        article = "an" if kind.kind[0] in "aeiou" else "a"
-        rest = "; 'none' is the one that does nothing" if kind.kind in ("refiner", "smoother") else ", got None"
-        return PluginError(f"Pipeline field '{field}': expected {article} {kind.kind} name (str){rest}")
-    return PluginError(f"Pipeline field '{field}': {setting_message(e)}{refused_value(e.get('input'))}")
-
-
-def _input_path(video: Any) -> Path:
-    """``video`` as a path; anything else the pipeline cannot run is one error saying what it takes."""
-    if isinstance(video, (str, os.PathLike)) and not isinstance(video, bytes):
-        return Path(video)
-    raise InputError(f"expected a path (str or pathlib.Path) to a clip, an opened input or a loaded Sequence, "
-                     f"got {'None' if video is None else _a(type(video).__name__)}", field="video")
-
-
-def _a(name: str) -> str:
-    return f"{'an' if name[0].lower() in 'aeiou' else 'a'} {name}"
-
-
-def _check_progress(progress: Any) -> None:
-    if progress is not None and not callable(progress):
-        raise InputError(f"progress: expected a callable progress(done, total) or None, got "
-                         f"{_a(type(progress).__name__)}", field="progress")
-
-
-#: a refined root farther than this (metres) from the initial one is no answer (``REFINER``): learned
-#: residuals are decimetres, the direct-regression variants' errors a few metres
-MAX_RESIDUAL_M = 10.0
-#: the root's plausible pitch height (metres): from lying on the pitch (with upstream errors) to the
-#: highest header; outside it the player-frame is ``IMPLAUSIBLE``
-ROOT_HEIGHT_RANGE_M = (-1.0, 5.0)
-
-
-def answer_codes(seq: Sequence, init: RootEstimate, refined: RootEstimate) -> np.ndarray:
-    """``(T, N)`` uint8: why a player-frame has no answer, first reason first — the observation's,
-    the initializer's, the refiner's (``REFINER``: non-finite, or more than :data:`MAX_RESIDUAL_M`
-    from the initial root), then ``IMPLAUSIBLE`` (a root outside :data:`ROOT_HEIGHT_RANGE_M`)."""
-    c = seq.cameras
-    root = np.asarray(refined.root_cam, np.float64)
-    with np.errstate(invalid="ignore", over="ignore"):
-        finite = np.isfinite(root).all(-1)
-        step = np.linalg.norm(root - init.root_cam, axis=-1)
-        far = finite & (init.code == 0) & ~(step <= MAX_RESIDUAL_M)
-        height = np.einsum("ti,tni->tn", c.R[:, :, 2], root - c.t[:, None, :])      # pitch z of the root
-        lo, hi = ROOT_HEIGHT_RANGE_M
-        odd = finite & ~((height >= lo) & (height <= hi))
-    refiner = np.where(~finite | far, int(Invalid.REFINER), 0).astype(np.uint8)
-    o = seq.observations
-    absent = np.where(o.present, np.uint8(0), np.uint8(Invalid.ABSENT))     # whatever a stage says
-    return combine(o.invalid if o.invalid is not None else absent, absent, init.code, refined.code, refiner,
-                   np.where(odd, int(Invalid.IMPLAUSIBLE), 0).astype(np.uint8))
-
-
-def assemble_result(seq: Sequence, init: RootEstimate, refined: RootEstimate,
-                    metadata: dict[str, Any]) -> Result:
-    """Anchor the relative skeleton at the refined root and move it to the pitch frame."""
-    o, c = seq.observations, seq.cameras
-    code = answer_codes(seq, init, refined)
-    valid = code == 0
-    joints_cam = np.where(valid[..., None], refined.root_cam, 0.0)[:, :, None, :] + o.pose_3d   # (T, N, 25, 3)
-    T, N = valid.shape
-    jw = geo.camera_to_world(torch.from_numpy(joints_cam.reshape(T, N * 25, 3)),
-                             torch.from_numpy(c.R), torch.from_numpy(c.t)).numpy().reshape(T, N, 25, 3)
-    jw = np.where(valid[..., None, None], jw, np.nan)
-    nan3 = np.full((T, N, 3), np.nan)
-    return Result(
-        sequence=seq.name, fps=seq.fps, joints_world=jw.astype(np.float32),
-        root_cam=np.where(valid[..., None], refined.root_cam, nan3),
-        root_init_cam=np.where((init.code == 0)[..., None], init.root_cam, nan3),
-        valid=valid, invalid_reason=code, metadata=metadata, player_ids=seq.player_ids,
-        joints_world_gt=seq.joints_world_gt, init_fallback=fallback_of(init, valid))
-
-
-def fallback_of(init: RootEstimate, valid: np.ndarray) -> np.ndarray | None:
-    """``(T, N)`` bool: the valid player-frames the initializer answered with its fallback
-    (``extras['fallback']``, e.g. skeleton-fit's ray-ground roots), None without one."""
-    fb = init.extras.get("fallback")
-    return None if fb is None else np.asarray(fb, bool) & valid

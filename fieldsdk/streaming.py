@@ -42,7 +42,8 @@ from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.spill import Spill
 from fieldsdk.io.outputs import result_arrays, result_metadata
-from fieldsdk.pipeline import Pipeline, assemble_result
+from fieldsdk.anchoring import assemble_result
+from fieldsdk.pipeline import Pipeline
 from fieldsdk.refiners.box_convention import BoxConvention, GapHistogram, edge_gaps
 from fieldsdk.refiners.windows import track_spans
 from fieldsdk.result import Result

@@ -46,6 +46,13 @@ class TestCameraOnThePitch:
             _lowered(seq, height)
         assert err.value.field == "cameras.t" and err.value.frame == 0
 
+    def test_geo_referenced_coordinates_are_refused(self, seq):
+        C = seq.cameras.centers + np.array([500000.0, 5600000.0, 0.0])     # UTM-like, the pitch far from 0
+        with pytest.raises(InputError, match=r"camera centre is 5\.622e\+06 m from the world origin; expected "
+                                             "pitch coordinates .* subtract the pitch centre") as err:
+            _with_cameras(seq, t=-np.einsum("tij,tj->ti", seq.cameras.R, C))
+        assert err.value.field == "cameras.t" and err.value.frame == 0
+
     def test_the_loop_agrees_on_a_low_camera(self, seq):
         """0.2 m above the pitch: steep rays meet it within a metre (BEHIND_CAMERA), the others beyond."""
         s = _lowered(seq, 0.2)

@@ -25,6 +25,10 @@ MAX_DISTORTION = 10.0
 #: the lowest a camera centre may stand above the pitch (metres): below it every ray meets the pitch at
 #: the lens or behind it
 MIN_CAMERA_HEIGHT_M = 0.1
+#: the farthest a camera centre may stand from the world origin (metres): the world frame is the
+#: pitch's (origin at its centre or a corner); geo-referenced coordinates (UTM, ~1e6 m) would lose
+#: decimetres in the float32 results
+MAX_CAMERA_DISTANCE_M = 2000.0
 
 
 class Cameras(ArrayModel):
@@ -97,6 +101,14 @@ class Cameras(ArrayModel):
             raise InputError(
                 f"the camera centre is at z = {height[f]:.3g} m, on or below the pitch; expected a camera above "
                 f"it (at least {MIN_CAMERA_HEIGHT_M:g} m; world z up, the pitch at z = 0)", field="cameras.t", frame=f)
+        far = np.linalg.norm(self.centers, axis=-1)
+        bad = ~(far <= MAX_CAMERA_DISTANCE_M)
+        if bad.any():
+            f = int(np.argmax(bad))
+            raise InputError(
+                f"the camera centre is {far[f]:.4g} m from the world origin; expected pitch coordinates (origin at "
+                f"the pitch, the camera within {MAX_CAMERA_DISTANCE_M:g} m of it): subtract the pitch centre from "
+                "geo-referenced coordinates", field="cameras.t", frame=f)
         return self
 
     def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:

@@ -22,7 +22,8 @@ from tqdm.auto import tqdm
 from fieldsdk.core.joints import AIRBORNE_M, foot_clearance, root_of
 from fieldsdk.evaluation.intervals import Interval, cluster_bootstrap_mean, paired_difference
 from fieldsdk.io.fifa import read_sequence, sequence_names
-from fieldsdk.pipeline import Pipeline, assemble_result
+from fieldsdk.anchoring import assemble_result
+from fieldsdk.pipeline import Pipeline
 
 #: Lowest true foot joint above this (metres): the player-frame counts as airborne.
 

@@ -96,6 +96,10 @@ def _check_hook_names(plugin: Any, label: str) -> None:
                           f"{', '.join(hookspecs.HOOK_KINDS)}")
 
 
+#: what a stage's name may be
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
 def _one_line(exc: Exception) -> str:
     """pluggy's multi-line validation message on one line."""
     return " ".join(str(exc).split())
@@ -229,6 +233,10 @@ def _check_stage_class(cls: Any, kind: str, base: type, package: str) -> None:
                           f"fieldsdk.stages.{base.__name__}")
     if not cls.name or not isinstance(cls.name, str):
         raise PluginError(f"{package}: {kind} {cls.__qualname__} has no 'name'")
+    if not _NAME.fullmatch(cls.name):
+        raise PluginError(f"{package}: {kind} {cls.__qualname__} is named {cls.name!r}; a stage name is what "
+                          "users type (an option value, a file's metadata): letters, digits, '-', '_' and '.', "
+                          "starting with a letter or digit")
     config = getattr(cls, "Config", None)
     if not (isinstance(config, type) and issubclass(config, StageConfig)):
         raise PluginError(f"{package}: {kind} '{cls.name}' Config must subclass fieldsdk.StageConfig")

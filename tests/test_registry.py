@@ -342,3 +342,11 @@ def test_entry_points_that_cannot_be_plugins_say_so(tmp_path, monkeypatch, text,
     finally:
         reset_registry()
         sys.modules.pop("odd_plugin_mod", None)
+
+
+@pytest.mark.parametrize("bad", ["My Init/evil", "  ", "-x", "a b"])
+def test_a_stage_name_users_cannot_type_is_refused(reg, bad):
+    cls = type("Odd", (Initializer,), {"name": bad, "__doc__": "odd"})
+    reg.add_plugin(make_plugin("odd", register_initializers=registering(cls)))
+    with pytest.raises(PluginError, match="a stage name is what users type"):
+        reg.names("initializer")

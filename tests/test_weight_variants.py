@@ -36,3 +36,22 @@ def test_the_paper_recipe_ships_beside_the_generalised_default(arch):
     default = load_model(default_weights_path(arch), arch)
     paper = load_model(paper_weights_path(arch), arch)
     assert not default.spec.features.pitch and paper.spec.features.pitch
+
+
+def test_files_mistaken_for_weights_say_what_they_are(tmp_path):
+    import pickle
+
+    import torch
+
+    from fieldsdk.core.errors import WeightsError
+    from fieldsdk.refiners.weights import load_tensors
+
+    torch.save({"a": torch.zeros(2)}, tmp_path / "m.pt")
+    (tmp_path / "m.pkl").write_bytes(pickle.dumps({"a": 1}))
+    for name, said in (("m.pt", "a zip archive, as torch.save writes"), ("m.pkl", "a pickle")):
+        with pytest.raises(WeightsError, match=f"{said}: fieldsdk never unpickles"):
+            load_tensors(tmp_path / name)
+    with pytest.raises(WeightsError, match="is a directory; expected a .safetensors"):
+        load_tensors(tmp_path)
+    with pytest.raises(WeightsError, match="no weights file given"):
+        load_tensors("")

@@ -28,6 +28,7 @@ from pydantic import ValidationError
 
 from fieldsdk.core.errors import WeightsError, refused_value, setting_location, setting_message
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.io.result_checks import sniff_file
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from safetensors import SafetensorError
 from safetensors.torch import load_file, safe_open
@@ -58,9 +59,27 @@ def save_tensors(path: str | Path, tensors: dict[str, torch.Tensor], metadata: d
     return path
 
 
+def _what_it_is(path: Path, exc: Exception) -> str:
+    """Why a file is no safetensors file, said for the files people mistake for weights."""
+    kind = sniff_file(path)
+    try:
+        with open(path, "rb") as fh:
+            zipped = fh.read(4) == b"PK\x03\x04"
+    except OSError:
+        zipped = False
+    if kind == "a pickle" or zipped:
+        return (f"it is {'a zip archive, as torch.save writes' if zipped else 'a pickle'}: fieldsdk never "
+                "unpickles; convert the state dict once with safetensors.torch.save_file")
+    return f"{kind}: {exc}"
+
+
 def load_tensors(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Tensors and decoded metadata of a file written by :func:`save_tensors` (digest checked)."""
+    if str(path).strip() in ("", "."):
+        raise WeightsError("no weights file given (an empty path); expected a .safetensors file")
     path = Path(path)
+    if path.is_dir():
+        raise WeightsError(f"{path}: is a directory; expected a .safetensors weights file")
     if not path.is_file():
         raise WeightsError(f"{path}: no such weights file")
     try:
@@ -68,7 +87,7 @@ def load_tensors(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, A
             raw_meta = f.metadata() or {}
         tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
-        raise WeightsError(f"{path}: not a readable safetensors file ({exc})") from None
+        raise WeightsError(f"{path}: not a readable safetensors file ({_what_it_is(path, exc)})") from None
     try:
         meta = {k: (v if k == "tensors_sha256" else json.loads(v)) for k, v in raw_meta.items()}
     except json.JSONDecodeError as exc:

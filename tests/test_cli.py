@@ -159,6 +159,7 @@ def test_failure_in_the_middle_keeps_finished_sequences_and_resumes(runner, fifa
     np.save(path, bad)
     res = runner.invoke(cli, ["run", str(fifa_dir), "-o", str(tmp_path / "out")])
     one_line_error(res, str(path), "expected shape")
+    assert f"Kept 1 finished sequence file ({tmp_path / 'out' / 's1.npz'}); re-run with --resume" in res.stderr
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["s1.npz"]
     first = (tmp_path / "out" / "s1.npz").stat().st_mtime_ns
     np.save(path, good)

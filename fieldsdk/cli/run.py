@@ -261,7 +261,8 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         if note:                                 # once the inputs are found: an input error comes alone
             tqdm.write(note, file=sys.stderr)
         progress = _Progress([j.sequence for j in jobs], quiet)
-        lines, skipped = [], set()
+        lines, skipped, finished = [], set(), []
+        target_of = {j.sequence: j.target for j in jobs}
         try:
             for done in run_jobs(pipe, jobs, executor=executor, ray_address=ray_address, resume=resume,
                                  chunk=chunk_frames, progress=progress.stage_progress, keep_going=keep_going):
@@ -273,9 +274,16 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
                     lines.append(f"{done['sequence']}: already written (--resume)")
                 else:
                     lines.append(done["line"])
+                    finished.append(target_of.get(done["sequence"], done["sequence"]))
                 progress.close_frames()
                 progress.seqs.set_postfix_str(done["sequence"])
                 progress.seqs.update(1)
+        except BaseException:
+            progress.close()
+            if finished:                         # a run stopped by an error keeps what it finished
+                tqdm.write(f"Kept {len(finished)} finished sequence file{'s' if len(finished) > 1 else ''} "
+                           f"({_listed(finished)}); re-run with --resume to continue after them", file=sys.stderr)
+            raise
         finally:
             progress.close()
     failed_names = {f["sequence"] for f in failed}
@@ -289,6 +297,10 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
         raise InputError(f"{len(failed)} of {len(jobs) + unreadable} sequences failed ("
                          + ", ".join(f["sequence"] for f in failed)
                          + "); each is named above with its reason; fix them and re-run with --resume")
+
+
+def _listed(names: list[str], most: int = 3) -> str:
+    return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
 
 
 def _default(ctx: click.Context, param: str) -> bool:

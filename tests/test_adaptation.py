@@ -205,6 +205,7 @@ def test_the_guard_returns_the_source_weights_with_a_message_without_a_large_fal
     assert summary["adopted"] is False and "neither fell by the 99% / 99% the guard requires" in summary["guard"]
     assert any(m.startswith("adaptation NOT adopted") and "source weights are returned unchanged" in m for m in msgs)
     np.testing.assert_array_equal(_roots(out, seqs[0]), _roots(src, seqs[0]))
+    assert out.spec == src.spec               # the source's spec too (its box convention is not rewritten)
     # the same run without the guard keeps the adapted weights
     kept, s2 = adapt(src, seqs, AdaptConfig(**fast), progress=False, log=lambda m: None)
     assert s2["adopted"] is True and s2["guard"].startswith("guard off")

@@ -252,8 +252,9 @@ def adapt(model: RefinerModel, seqs: list[Sequence], cfg: AdaptConfig | None = N
         model.net.load_state_dict(best_state)
     chosen = next(r for r in history if r["step"] == best_step)
     adopted, reason = adoption_guard(history[0], chosen, cfg)
-    if not adopted:
+    if not adopted:                   # the source as it was: its weights and its spec (its box convention)
         model.net.load_state_dict(source.net.state_dict())
+        model = RefinerModel(source.spec, model.net, dict(source.metadata))
     model.net.eval()
     summary = {"best_step": best_step, "criterion": best, "criterion_source": history[0]["criterion"],
                "adopted": adopted, "guard": reason,

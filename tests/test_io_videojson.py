@@ -84,6 +84,20 @@ def test_schema_validates_written_documents(tmp_path, seq):
     bad["cameras"]["K"]["encoding"] = "hex"
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(bad, schema)
+    for key in ("format", "version"):              # the reader refuses a document without them: so does the schema
+        doc = vj.sequence_to_document(seq)
+        del doc[key]
+        with pytest.raises(jsonschema.ValidationError, match=f"'{key}' is a required property"):
+            jsonschema.validate(json.loads(json.dumps(doc)), schema)
+
+
+def test_a_document_without_image_size_is_warned_about(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    del doc["image_size"]
+    path = tmp_path / "noimg.video.json"
+    path.write_text(json.dumps(doc))
+    with pytest.warns(UserWarning, match=r"noimg\.video\.json: no image_size given: the frames are taken as 1920x1080"):
+        vj.read_video_json(path)
 
 
 # -- errors ----------------------------------------------------------------------------------

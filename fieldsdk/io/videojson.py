@@ -16,6 +16,7 @@ import binascii
 import gzip
 import json
 import re
+import warnings
 import zlib
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -105,6 +106,8 @@ class VideoDocument(BaseModel):
 def json_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a ``video.json`` document."""
     schema = VideoDocument.model_json_schema()
+    # the reader refuses a document without them (they say what the file is): required, not defaulted
+    schema["required"] = ["format", "version", *[r for r in schema.get("required", []) if r not in ("format", "version")]]
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID, **schema}
 
 
@@ -185,6 +188,11 @@ def parse_document(raw: Any, file: str | None = None) -> VideoDocument:
         got = "" if e["type"] == "missing" else f", got {_short(e.get('input'))}"
         raise InputError(f"{e['msg']}{got}{more}", file=file, field=_loc(e) or None) from None
     check_unique_ids(doc.player_ids, file)
+    if "image_size" not in raw:
+        warnings.warn(f"{file + ': ' if file else ''}no image_size given: the frames are taken as "
+                      f"{doc.image_size[0]}x{doc.image_size[1]} (the default); give [width, height] if they "
+                      "are another size (the box checks and the refiners' image-normalised features use it)",
+                      stacklevel=2)
     return doc
 
 

@@ -291,12 +291,12 @@ def _check_reachable(address: str | None, timeout_s: float = 5.0) -> None:
         return
     host, sep, port = address.rpartition(":")
     if not sep or not port.isdigit():
-        raise InputError(f"'{address}' is not HOST:PORT of a Ray head, ray://HOST:10001 or auto", field="ray-address")
+        raise InputError(f"--ray-address '{address}' is not HOST:PORT of a Ray head, ray://HOST:10001 or auto")
     try:
         socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), timeout=timeout_s).close()
     except OSError as exc:
-        raise InputError(f"no Ray head answers at {address} ({exc.strerror or exc}); start one with `ray start "
-                         "--head` or give its address", field="ray-address") from None
+        raise InputError(f"--ray-address: no Ray head answers at {address} ({exc.strerror or exc}); start one "
+                         "with `ray start --head` or give its address") from None
 
 
 def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: int,
@@ -311,9 +311,9 @@ def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: 
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
         except (ValueError, ConnectionError, RuntimeError, TimeoutError) as exc:
-            raise InputError(f"could not start or reach Ray at {address or 'a local instance'} ({exc}); expected "
-                             "HOST:PORT of a Ray head, ray://HOST:10001 (needs 'ray[client]') or auto",
-                             field="ray-address") from None
+            raise InputError(f"--ray-address: could not start or reach Ray at {address or 'a local instance'} "
+                             f"({exc}); expected HOST:PORT of a Ray head, ray://HOST:10001 (needs 'ray[client]') "
+                             "or auto") from None
     try:
         task = ray.remote(run_job)
         pending = [task.remote(spec, j, chunk, None, keep_going) for j in jobs]

@@ -143,7 +143,7 @@ def test_a_ray_head_that_does_not_answer_is_said_at_once(tmp_path, clips, addres
     jobs = plan_jobs(pipe, [clips / "c1.video.json"], tmp_path / "out")
     with pytest.raises(InputError, match=needle) as err:
         list(run_jobs(pipe, jobs, executor="ray", ray_address=address))
-    assert err.value.field == "ray-address" and not (tmp_path / "out").exists()
+    assert str(err.value).startswith("--ray-address") and not (tmp_path / "out").exists()
 
 
 def test_keep_going_yields_the_error_and_runs_the_rest(tmp_path, clips):

@@ -391,3 +391,26 @@ def test_refiners_describes_a_weights_file_and_its_recorded_initializer(runner, 
     bad.write_bytes(b"not weights")
     res = runner.invoke(cli, ["refiners", "--weights", str(bad)])
     assert res.exit_code == 1 and "bad.safetensors" in res.output and "Traceback" not in res.output
+
+
+def test_python_dash_m_fieldsdk_is_the_command_line():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "fieldsdk", "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "Usage: fieldsdk" in out.stdout
+
+
+def test_warnings_of_any_command_are_one_line(runner, monkeypatch):
+    from fieldsdk.registry import reset_registry
+
+    monkeypatch.setenv("FIELDSDK_LOAD_PLUGINS", "no-such-dist")
+    reset_registry()
+    try:
+        res = runner.invoke(cli, ["plugins"])
+    finally:
+        monkeypatch.delenv("FIELDSDK_LOAD_PLUGINS")
+        reset_registry()
+    assert res.exit_code == 0, res.output
+    assert "Warning: FIELDSDK_LOAD_PLUGINS names no-such-dist" in res.stderr
+    assert "UserWarning" not in res.stderr and "registry.py" not in res.stderr

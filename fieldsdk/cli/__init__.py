@@ -6,6 +6,7 @@ Each command lives in its own module and is added to :data:`cli` here.
 from __future__ import annotations
 
 import sys
+import warnings
 
 import click
 
@@ -23,6 +24,8 @@ class _Group(click.Group):
         stderr = sys.stderr
         tracker = LineTracker(stderr)
         sys.stderr = tracker
+        shown = warnings.showwarning
+        warnings.showwarning = self._warning_line(tracker)       # commands may show them their own way
         try:
             return super().invoke(ctx)
         except FieldsdkError as exc:
@@ -31,6 +34,15 @@ class _Group(click.Group):
             self._fail(ctx, tracker, os_error_message(exc))
         finally:
             sys.stderr = stderr
+            warnings.showwarning = shown
+
+    @staticmethod
+    def _warning_line(tracker: "LineTracker"):
+        """Warnings as ``Warning: text``, one line each (not Python's file, line and source)."""
+        def show(message, category, filename, lineno, file=None, line=None) -> None:
+            tracker.end_line()
+            click.echo(f"Warning: {message}", err=True)
+        return show
 
     @staticmethod
     def _fail(ctx: click.Context, tracker: "LineTracker", message: str) -> None:

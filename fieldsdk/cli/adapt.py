@@ -25,7 +25,7 @@ from fieldsdk.cli.common import parse_key_values, validation_error
                    "observation model to these clips and fine-tune on simulated clips of it, with their labels")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="override a setting of the method, e.g. --set steps=200 (label-free), --set minutes=5 (simulate)")
-@click.option("--quiet", is_flag=True, help="no progress bars")
+@click.option("--quiet", "-q", is_flag=True, help="no progress bars")
 def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer: str | None,
           sequences: tuple[str, ...], method: str, sets: tuple[str, ...], quiet: bool) -> None:
     """Adapt a refiner to the clips at DATA without ground truth (video.json or FIFA directory).

@@ -32,7 +32,7 @@ from fieldsdk.io.atomic import atomic_path
 @click.option("--install", type=click.Path(dir_okay=False, path_type=Path),
               help="also copy the selected model here (e.g. fieldsdk/refiners/shipped/tcn.safetensors); "
                    "checked to be writable before training starts")
-@click.option("--quiet", is_flag=True, help="no progress bars")
+@click.option("--quiet", "-q", is_flag=True, help="no progress bars")
 def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...], val_data: tuple[Path, ...],
           resume: bool, install: Path | None, quiet: bool) -> None:
     """Train a refiner on DATA (a root with train/ and val/ FIFA-layout directories with joints_3d_gt).
@@ -51,6 +51,8 @@ def train(data: tuple[Path, ...], config: str, out: Path, sets: tuple[str, ...],
     if install is not None:
         check_writable(install, "--install")     # before the training, not after it
     summary = run_training(cfg, list(data), out, resume=resume, progress=not quiet, log=click.echo)
+    if int(os.environ.get("RANK", "0")) != 0:     # under torchrun, rank 0 alone reports (and installs)
+        return
     click.echo(json.dumps(json_safe(summary), indent=1, allow_nan=False))
     if install is not None:
         try:

@@ -66,13 +66,13 @@ def stage_calls(stage: Any, what: str) -> Iterator[None]:
 def checked_estimate(stage: Any, shape: tuple[int, int], est: Any) -> RootEstimate:
     """``est`` as returned by ``stage`` for a ``shape = (T, N)`` sequence, checked: a
     :class:`~fieldsdk.stages.RootEstimate` with a float ``root_cam`` ``(T, N, 3)`` and an integer
-    (or bool) ``code`` ``(T, N)`` of known reasons; ``code`` comes back as ``uint8``."""
+    ``code`` ``(T, N)`` of known reasons; ``code`` comes back as ``uint8``."""
     label = stage_label(stage)
     if not isinstance(est, RootEstimate):
         raise PluginError(f"{label} returned {_kind_of(est)}; expected a fieldsdk.stages.RootEstimate")
     T, N = shape
     root, code = est.root_cam, est.code
-    for name, arr, want, kinds in (("root_cam", root, (T, N, 3), "f"), ("code", code, (T, N), "biu")):
+    for name, arr, want, kinds in (("root_cam", root, (T, N, 3), "f"), ("code", code, (T, N), "iu")):
         if not isinstance(arr, np.ndarray):
             raise PluginError(f"{label} returned a {name} that is {_kind_of(arr)}; expected a numpy array "
                               f"of shape {want}")
@@ -80,8 +80,9 @@ def checked_estimate(stage: Any, shape: tuple[int, int], est: Any) -> RootEstima
             raise PluginError(f"{label} returned {name} of shape {arr.shape}; expected {want} "
                               f"(T={T} frames, N={N} tracks{', xyz' if len(want) == 3 else ''})")
         if arr.dtype.kind not in kinds:
-            expected = "a float" if kinds == "f" else "an integer (or bool)"
-            raise PluginError(f"{label} returned {name} of dtype {arr.dtype}; expected {expected} array")
+            expected = "a float array" if kinds == "f" else "an integer array of fieldsdk.Invalid reasons"
+            hint = " (a bool mask is no reason: True would read as ABSENT)" if arr.dtype == bool else ""
+            raise PluginError(f"{label} returned {name} of dtype {arr.dtype}; expected {expected}{hint}")
     if code.dtype != np.uint8:
         wide = code.astype(np.int64)
         bad = (wide < 0) | (wide > 255)

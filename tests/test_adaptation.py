@@ -321,12 +321,14 @@ def test_adapts_on_the_boxes_inference_will_see_and_records_them(tmp_path):
     src = load_model(_tiny(tmp_path))
     assert src.spec.features.box_convention == "as-given"
     seqs = [noisy_toy(s, frames=50, players=2, name=f"c{s}") for s in (0, 1)]
-    cfg = AdaptConfig(**{**FAST, "steps": 4})
-    matched, _ = adapt(src, seqs, cfg, progress=False, log=lambda m: None)
-    given, _ = adapt(src, seqs, AdaptConfig(**{**FAST, "steps": 4, "box_convention": "as-given"}),
+    last = {**FAST, "steps": 4, "select": "last"}       # adopted: a source kept is kept as it was
+    cfg = AdaptConfig(**last)
+    matched, summary = adapt(src, seqs, cfg, progress=False, log=lambda m: None)
+    given, _ = adapt(src, seqs, AdaptConfig(**{**last, "box_convention": "as-given"}),
                      progress=False, log=lambda m: None)
-    auto, _ = adapt(src, seqs, AdaptConfig(**{**FAST, "steps": 4, "box_convention": "auto"}),
+    auto, _ = adapt(src, seqs, AdaptConfig(**{**last, "box_convention": "auto"}),
                     progress=False, log=lambda m: None)
+    assert summary["adopted"]
     assert matched.spec.features.box_convention == "match"
     assert given.spec.features.box_convention == auto.spec.features.box_convention == "as-given"
     init = Pipeline(refiner="none").initializer_stage

@@ -67,6 +67,7 @@ def _ray_ground(sequence):
     (lambda s: RootEstimate(np.zeros((T, N, 3)).tolist(), np.zeros((T, N), np.uint8)),
      "root_cam that is a list; expected a numpy array"),
     (lambda s: RootEstimate(np.zeros((T, N, 3)), np.full((T, N), 0.0)), "code of dtype float64"),
+    (lambda s: RootEstimate(np.zeros((T, N, 3)), np.zeros((T, N), bool)), "True would read as ABSENT"),
     (lambda s: RootEstimate(np.zeros((T, N, 3)), np.full((T, N), 99)), "returned code 99 at frame 0, player 0"),
     (lambda s: RootEstimate(np.zeros((T, N, 3)), np.full((T, N), -1)), "returned code -1 at frame 0"),
 ])
@@ -79,7 +80,7 @@ def test_a_malformed_estimate_is_one_error_naming_the_plugin(plugin, seq, make, 
     assert "\n" not in msg
 
 
-def test_wide_integer_and_bool_codes_are_read_as_reasons(plugin, seq):
+def test_wide_integer_codes_are_read_as_reasons(plugin, seq):
     def wide(s):
         est = _ray_ground(s)
         return RootEstimate(est.root_cam, est.code.astype(np.int64), est.extras)

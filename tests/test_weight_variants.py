@@ -55,3 +55,15 @@ def test_files_mistaken_for_weights_say_what_they_are(tmp_path):
         load_tensors(tmp_path)
     with pytest.raises(WeightsError, match="no weights file given"):
         load_tensors("")
+
+
+def test_what_can_be_checked_without_loading_is_checked_when_the_pipeline_is_built(tmp_path):
+    from fieldsdk import Pipeline
+    from fieldsdk.core.errors import PluginError, WeightsError
+
+    with pytest.raises(WeightsError, match="no such weights file"):
+        Pipeline(refiner="tcn", refiner_config={"weights": str(tmp_path / "missing.safetensors")})
+    with pytest.raises(PluginError, match="no shipped weights variant 'nope'"):
+        Pipeline(refiner="tcn", refiner_config={"variant": "nope"})
+    with pytest.raises(PluginError, match="windowing 'full' is not available for the transformer"):
+        Pipeline(refiner="transformer", refiner_config={"windowing": "full"})

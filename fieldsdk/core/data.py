@@ -101,6 +101,10 @@ class Observations(ArrayModel):
             whose observation holds a bad value (``BAD_BOX``, ``BAD_KEYPOINTS``,
             ``BAD_POSE_3D``); their box, keypoints and pose are NaN. Found on construction
             (codes passed in are kept); OK (0) elsewhere.
+
+    Float64 arrays are kept as given, not copied (a match's arrays are large): the checks and
+    codes are those of construction, so change an array afterwards by building new
+    observations from it, not in place.
     """
 
     boxes: np.ndarray

@@ -79,22 +79,31 @@ class LearnedRefiner(Refiner):
     def __init__(self, config: Any = None) -> None:
         super().__init__(config)
         self._model = None
+        self._path = self._weights_path()        # what can be checked without loading, checked now
+
+    def _weights_path(self):
+        from fieldsdk.core.errors import WeightsError
+        from fieldsdk.refiners.weights import default_weights_path, shipped_variants
+
+        if self.config.windowing == "full" and self.arch == "transformer":
+            raise PluginError("windowing 'full' is not available for the transformer (use 'stride')")
+        path = self.config.weights
+        if path is None:
+            path = default_weights_path(self.arch, self.config.variant)
+            if self.config.variant and not path.is_file():
+                known = ", ".join(shipped_variants(self.arch)) or "none"
+                raise PluginError(f"refiner '{self.name}' has no shipped weights variant "
+                                  f"'{self.config.variant}' (shipped variants: {known})")
+        elif not Path(path).exists():
+            raise WeightsError(f"{path}: no such weights file")
+        return path
 
     @property
     def model(self):
         if self._model is None:
-            from fieldsdk.refiners.weights import default_weights_path, load_model, shipped_variants
+            from fieldsdk.refiners.weights import load_model
 
-            path = self.config.weights
-            if path is None:
-                path = default_weights_path(self.arch, self.config.variant)
-                if self.config.variant and not path.is_file():
-                    known = ", ".join(shipped_variants(self.arch)) or "none"
-                    raise PluginError(f"refiner '{self.name}' has no shipped weights variant "
-                                      f"'{self.config.variant}' (shipped variants: {known})")
-            if self.config.windowing == "full" and self.arch == "transformer":
-                raise PluginError("windowing 'full' is not available for the transformer (use 'stride')")
-            model = load_model(path, arch=self.arch)
+            model = load_model(self._path, arch=self.arch)
             model.net.to(self.config.device)
             self._model = model
         return self._model

@@ -244,7 +244,8 @@ def train(cfg: TrainConfig, data_root: DataRoots, out: str | Path, *, resume: bo
           data: tuple | None = None) -> dict[str, Any]:
     """Train ``cfg`` on ``data_root`` (train/ and val/ splits; or several roots, pooled), writing to ``out``.
 
-    Returns a summary: best epoch, its validation metrics, throughput, paths. ``data``
+    Returns a summary: best epoch (``best_epoch`` counts from 0, the log from 1), its validation
+    metrics, throughput, paths. ``data``
     may pass pre-built ``prepare_data`` output (tests, sweeps).
     """
     out = Path(out)

@@ -126,7 +126,10 @@ class Pipeline(_StageFields):
     def _follow_trained_initializer(self) -> None:
         if self._followed:
             return
-        self._followed = True
+        self._swap_to_trained_initializer()
+        self._followed = True     # only once swapped: a thread arriving meanwhile swaps the same way itself
+
+    def _swap_to_trained_initializer(self) -> None:
         refiner = self._stages.get("refiner")
         trained = getattr(refiner, "trained_initializer", None)     # loads the weights
         name = self.initializer

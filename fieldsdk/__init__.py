@@ -20,7 +20,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "Cameras": "fieldsdk.core.data", "Observations": "fieldsdk.core.data", "Sequence": "fieldsdk.core.data",
     "FieldsdkError": "fieldsdk.core.errors", "InitializerMismatchWarning": "fieldsdk.core.errors",
-    "SlowModeWarning": "fieldsdk.core.errors",
+    "SlowModeWarning": "fieldsdk.core.errors", "ZeroKeypointsWarning": "fieldsdk.core.errors",
+    "BadValueWarning": "fieldsdk.core.errors",
     "InputError": "fieldsdk.core.errors", "PluginError": "fieldsdk.core.errors", "WeightsError": "fieldsdk.core.errors",
     "hookimpl": "fieldsdk.hookspecs",
     "Pipeline": "fieldsdk.pipeline",
@@ -34,7 +35,7 @@ _LAZY = {
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from fieldsdk.core.data import Cameras, Observations, Sequence
     from fieldsdk.core.errors import (FieldsdkError, InitializerMismatchWarning, InputError, PluginError,
-                                      SlowModeWarning, WeightsError)
+                                      SlowModeWarning, WeightsError, ZeroKeypointsWarning, BadValueWarning)
     from fieldsdk.core.validity import Invalid
     from fieldsdk.hookspecs import hookimpl
     from fieldsdk.pipeline import Pipeline
@@ -68,5 +69,5 @@ __all__ = [
     "PoseSource", "CalibrationSource", "Initializer", "Refiner", "Smoother", "SmootherStream", "RootEstimate",
     "StageConfig", "OpenedInput",
     "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "InitializerMismatchWarning",
-    "SlowModeWarning", "__version__",
+    "SlowModeWarning", "ZeroKeypointsWarning", "BadValueWarning", "__version__",
 ]

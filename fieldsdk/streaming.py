@@ -36,7 +36,7 @@ from pydantic import PrivateAttr
 from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.errors import BadValueWarning
+from fieldsdk.core.errors import BadValueWarning, ZeroKeypointsWarning
 from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
@@ -119,7 +119,8 @@ def _warn_once_per_reason(read: Reader) -> Reader:
             warnings.simplefilter("always")
             seq = read(frames)
         for w in caught:       # other warnings (a static camera, ...): once per text
-            code = getattr(w.message, "code", None) if isinstance(w.message, BadValueWarning) else None
+            code = getattr(w.message, "code", None) if isinstance(w.message, (BadValueWarning, ZeroKeypointsWarning)) \
+                else None
             key = ("reason", code) if code is not None else ("text", str(w.message))
             if key not in shown:
                 shown.add(key)

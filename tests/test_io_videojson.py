@@ -334,3 +334,19 @@ def test_compact_for_a_2000_frame_22_player_clip():
                       separators=(",", ":"))
     raw = 4 * T * N * (4 + 50 + 75) + 8 * T * (9 + 9 + 3 + 2)
     assert len(text) < 1.34 * raw + 10_000 and len(text) / 1e6 < 31.5
+
+
+def test_zero_keypoints_are_missing_and_warned_about_with_a_count(tmp_path, seq):
+    from fieldsdk.core.errors import ZeroKeypointsWarning
+
+    kp = seq.observations.keypoints_2d.copy()
+    kp[1, 0, 19] = 0.0
+    kp[2, 1, :3] = 0.0
+    obs = seq.observations.model_copy(update={"keypoints_2d": kp})
+    zeroed = vj.write_video_json(seq.model_copy(update={"observations": obs}), tmp_path / "z.video.json")
+    with pytest.warns(ZeroKeypointsWarning, match=r"frame 1, player 0.*joint 19 \(LBigToe\).*4 2D keypoints at "
+                                                  r"exactly \(0, 0\) read as missing"):
+        got = vj.read_video_json(zeroed)
+    assert np.isnan(got.observations.keypoints_2d[1, 0, 19]).all() and not got.observations.joint_valid[1, 0, 19]
+    assert np.isnan(got.observations.keypoints_2d[2, 1, :3]).all()
+    assert np.isfinite(got.observations.keypoints_2d[0]).all()

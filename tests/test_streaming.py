@@ -159,3 +159,32 @@ def test_skeleton_fit_fallbacks_are_counted_whole_and_streamed(seq, tmp_path, sm
     assert streamed.summary()["initializer_fallback"] == n
     assert read_result_npz(tmp_path / "a.npz")["metadata"]["summary"]["initializer_fallback"] == n
     assert "initializer_fallback" not in Pipeline(smoother=smoother).process(sparse).summary()
+
+
+def test_zero_keypoints_of_a_streamed_clip_are_missing_and_warned_once_by_the_clip_frame(seq, tmp_path):
+    """(0, 0) is an undetected joint (OpenPose's convention): read as NaN, one warning per clip naming
+    the first by its clip frame, the result equal to the same clip with NaN there."""
+    from click.testing import CliRunner
+
+    from fieldsdk.cli import cli
+
+    write_fifa_dir(tmp_path / "clip", [seq])
+    write_fifa_dir(tmp_path / "nan", [seq])
+    kp_path = tmp_path / "clip" / "skel_2d" / f"{seq.name}.npy"
+    kp = np.load(kp_path)
+    kp[123, 0, 11] = 0.0                           # RAnkle of player 0 undetected, and more later
+    kp[200:260, 1, 14] = 0.0
+    np.save(kp_path, kp)
+    kn = kp.copy()
+    kn[(kp[..., 0] == 0) & (kp[..., 1] == 0)] = np.nan
+    np.save(tmp_path / "nan" / "skel_2d" / f"{seq.name}.npy", kn)
+    run = ["run", "--chunk-frames", "40", "-r", "none"]
+    res = CliRunner().invoke(cli, run + [str(tmp_path / "clip"), "-o", str(tmp_path / "a.npz")])
+    assert res.exit_code == 0, res.output
+    warned = [ln for ln in res.stderr.splitlines() if "exactly (0, 0)" in ln]
+    assert len(warned) == 1 and "frame 123, player 0" in warned[0] and "joint 11 (RAnkle)" in warned[0], res.stderr
+    res = CliRunner().invoke(cli, run + [str(tmp_path / "nan"), "-o", str(tmp_path / "b.npz"), "-q"])
+    assert res.exit_code == 0, res.output
+    a, b = read_result_npz(tmp_path / "a.npz"), read_result_npz(tmp_path / "b.npz")
+    np.testing.assert_array_equal(a["joints_world"], b["joints_world"])
+    np.testing.assert_array_equal(a["invalid_reason"], b["invalid_reason"])

@@ -25,8 +25,8 @@ from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
 from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's cameras, re-exported)
-from fieldsdk.core.errors import BadValueWarning, InputError
-from fieldsdk.core.joints import MID_HIP, NUM_JOINTS, root_of
+from fieldsdk.core.errors import BadValueWarning, InputError, ZeroKeypointsWarning
+from fieldsdk.core.joints import BODY25_NAMES, MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
 from fieldsdk.core.values import (  # noqa: F401
     bad_value_message, implausible_poses, is_strict, keypoints_out_of_range, out_of_range, strict_values,
@@ -115,6 +115,8 @@ class Observations(ArrayModel):
 
     #: ``{code: InputError}`` the first bad value of each reason found on construction
     _first_bad: dict[int, InputError] = PrivateAttr(default_factory=dict)
+    #: ``(count, first place)`` of the 2D keypoints at exactly (0, 0), read as missing
+    _zero_keypoints: tuple[int, InputError] | None = PrivateAttr(None)
 
     @field_validator("boxes", "keypoints_2d", "pose_3d", mode="before")
     @classmethod
@@ -183,6 +185,7 @@ class Observations(ArrayModel):
                 "absent player)", field="observations.boxes", frame=f, player=p))
         self._mark_duplicate_tracks()
         self._blank_invalid()
+        self._read_zero_keypoints_as_missing()
         self.pose_3d = recentre_pose(self.pose_3d)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
         if self.joint_valid is None:
@@ -205,6 +208,20 @@ class Observations(ArrayModel):
                 jv = flags.astype(bool)
             self.joint_valid = jv & finite
         return self
+
+    def _read_zero_keypoints_as_missing(self) -> None:
+        """A 2D keypoint at exactly (0, 0) is an undetected joint (OpenPose-style detectors write
+        one so), not a joint at the image's corner: NaN here, counted and warned about once
+        (:meth:`warn_bad_values`). A detector's real keypoint never lands on (0.0, 0.0) exactly."""
+        kp = self.keypoints_2d
+        zero = (kp[..., 0] == 0) & (kp[..., 1] == 0)
+        if not zero.any():
+            return
+        f, p, j = first_bad(zero)
+        self.keypoints_2d = np.where(zero[..., None], np.nan, kp)
+        self._zero_keypoints = (int(zero.sum()), InputError(
+            f"joint {j} ({BODY25_NAMES[j]}) is at exactly (0, 0)", field="observations.keypoints_2d",
+            frame=f, player=p))
 
     def _mark_duplicate_tracks(self) -> None:
         """A track that repeats an earlier track's box and 2D keypoints in a frame (a tracker's duplicate)
@@ -272,13 +289,24 @@ class Observations(ArrayModel):
         for code, n, err in self.bad_values():
             warnings.warn(BadValueWarning(bad_value_message(code, n if counted else None, err, files), int(code)),
                           stacklevel=2)
+        if self._zero_keypoints is not None:
+            n, err = self._zero_keypoints
+            where = err.at(files.get("keypoints_2d") if isinstance(files, dict) else files)
+            count = f"{n} 2D keypoint{'s' if n != 1 else ''} at exactly (0, 0)" if counted else \
+                "2D keypoints at exactly (0, 0)"
+            warnings.warn(ZeroKeypointsWarning(
+                f"{where}; {count} read as missing: (0, 0) is how OpenPose-style detectors write an "
+                "undetected joint (NaN says missing)"), stacklevel=2)
 
     def shift_frames(self, offset: int) -> None:
         """Observations read as frames ``offset..`` of a clip: the places of their bad values
         (warnings, ``strict_error``) count frames from the clip's start."""
-        self._first_bad = {c: InputError(e.detail, file=e.file, field=e.field, player=e.player,
-                                         frame=None if e.frame is None else e.frame + offset)
-                           for c, e in self._first_bad.items()}
+        def shifted(e: InputError) -> InputError:
+            return InputError(e.detail, file=e.file, field=e.field, player=e.player,
+                              frame=None if e.frame is None else e.frame + offset)
+        self._first_bad = {c: shifted(e) for c, e in self._first_bad.items()}
+        if self._zero_keypoints is not None:
+            self._zero_keypoints = (self._zero_keypoints[0], shifted(self._zero_keypoints[1]))
 
     def strict_error(self) -> InputError | None:
         """The error :func:`strict_values` would have raised on construction, if any."""

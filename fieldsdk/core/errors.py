@@ -105,6 +105,13 @@ class BadValueWarning(UserWarning):
         self.code = code
 
 
+class ZeroKeypointsWarning(UserWarning):
+    """2D keypoints at exactly (0, 0) were read as missing (an undetected joint, as OpenPose-style
+    detectors write one). ``code`` names the reason, so a streamed clip warns once."""
+
+    code = "zero-keypoints"
+
+
 class InitializerMismatchWarning(UserWarning):
     """A residual refiner runs on another initializer than the one its weights were trained on.
 

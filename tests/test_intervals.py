@@ -59,3 +59,37 @@ def test_any_statistic():
     assert iv.estimate == pytest.approx(np.median(v))
     assert iv.low <= iv.estimate <= iv.high
     assert "[" in iv.format(1, "cm")
+
+
+class TestSmallSampleExpansion:
+    def test_t_quantile_matches_scipy(self):
+        stats = pytest.importorskip("scipy.stats")
+        from fieldsdk.evaluation.intervals import t_quantile
+
+        for df in (1, 2, 3, 5, 9, 23, 200):
+            for p in (0.9, 0.975, 0.995):
+                assert t_quantile(p, df) == pytest.approx(stats.t.ppf(p, df), rel=1e-6)
+
+    def test_the_tails_expand_for_few_clusters_and_converge_to_the_plain_ones(self):
+        from fieldsdk.evaluation.intervals import tail_probability
+
+        tails = [tail_probability(0.95, k) for k in (2, 3, 6, 10, 24, 1000)]
+        assert all(a < b for a, b in zip(tails, tails[1:]))
+        assert tails[2] == pytest.approx(0.00243, rel=0.01)          # 6 clusters: 0.24 % / 99.76 %
+        assert tails[-1] == pytest.approx(0.025, rel=0.01)
+        assert tail_probability(0.95, 1) == pytest.approx(0.025)
+
+    def test_six_clusters_cover_the_true_mean_about_as_often_as_the_level_says(self):
+        """Cluster means ~ N(10, 3^2), 20-400 player-frames each (sd 5): a plain percentile interval
+        covered 10 in about 85 % of 300 such data sets; the expanded one in about 95 %."""
+        from fieldsdk.evaluation.intervals import cluster_bootstrap_mean
+
+        rng = np.random.default_rng(123)
+        hits = 0
+        for r in range(200):
+            sizes = rng.integers(20, 400, 6)
+            means = rng.normal(10.0, 3.0, 6)
+            v = np.concatenate([rng.normal(m, 5.0, n) for m, n in zip(means, sizes)])
+            iv = cluster_bootstrap_mean(v, np.repeat(np.arange(6), sizes), n_boot=500, seed=r)
+            hits += iv.low <= 10.0 <= iv.high
+        assert 0.90 <= hits / 200 <= 0.99, hits

@@ -11,10 +11,19 @@ clusters on its own (:func:`independent_difference`, :func:`independent_ratio`).
 
 Shapes: ``values`` ``(M,)`` per player-frame (NaN = not evaluated, dropped), ``clusters``
 ``(M,)`` any hashable labels of the same length.
+
+With few clusters a plain percentile interval covers less than its level (about 85 % for a
+nominal 95 % with 6 clusters, 73 % with 3: measured on simulated cluster means, stop 29), so
+the percentiles are *expanded* for the number of clusters ``K`` (Hesterberg's expanded
+percentile interval): the tails taken are ``Phi(-sqrt(K / (K - 1)) t_{K-1})`` instead of
+``(1 - level) / 2``, which gives the interval a Student-t width at small ``K`` and leaves it
+unchanged as ``K`` grows (:func:`tail_probability`).
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -23,6 +32,49 @@ import numpy as np
 #: default number of bootstrap replicates and confidence level
 N_BOOT = 2000
 LEVEL = 0.95
+
+
+@functools.lru_cache(maxsize=256)
+def tail_probability(level: float, clusters: int) -> float:
+    """The lower tail whose bootstrap percentile is an interval's low end, expanded for ``clusters``.
+
+    ``(1 - level) / 2`` for a plain percentile interval; here ``Phi(-sqrt(K / (K - 1)) t)`` with
+    ``t`` the Student-t quantile of ``K - 1`` degrees of freedom at ``1 - (1 - level) / 2``
+    (Hesterberg's expanded percentile interval, for small samples). ``K < 2``: the plain tail.
+    """
+    a = (1 - level) / 2
+    if clusters < 2:
+        return a
+    z = math.sqrt(clusters / (clusters - 1)) * t_quantile(1 - a, clusters - 1)
+    return 0.5 * math.erfc(z / math.sqrt(2))
+
+
+def t_quantile(p: float, df: int) -> float:
+    """Student-t quantile (``0.5 < p < 1``) by bisection of its CDF (the density integrated numerically)."""
+    if df == 1:
+        return math.tan(math.pi * (p - 0.5))
+    if df == 2:
+        return (2 * p - 1) / math.sqrt(2 * p * (1 - p))
+    c = math.exp(math.lgamma((df + 1) / 2) - math.lgamma(df / 2)) / math.sqrt(df * math.pi)
+
+    def cdf(t: float) -> float:
+        x = np.linspace(0.0, t, 4001)
+        y = c * (1 + x * x / df) ** (-(df + 1) / 2)
+        return 0.5 + float(np.sum((y[1:] + y[:-1]) * np.diff(x)) / 2)
+
+    lo, hi = 0.0, 1.0
+    while cdf(hi) < p:
+        hi *= 2
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if cdf(mid) < p else (lo, mid)
+    return (lo + hi) / 2
+
+
+def _quantiles(reps: np.ndarray, level: float, clusters: int) -> tuple[float, float]:
+    a = tail_probability(level, clusters)
+    lo, hi = np.nanquantile(reps, [a, 1 - a])
+    return float(lo), float(hi)
 
 
 @dataclass(frozen=True)
@@ -72,14 +124,14 @@ def cluster_bootstrap_mean(values, clusters, *, n_boot: int = N_BOOT, level: flo
     m = _mean_replicates(values, clusters, n_boot, seed)
     if m is None:
         return Interval(float("nan"), float("nan"), float("nan"), level)
-    est, reps = m
-    a = (1 - level) / 2
-    lo, hi = np.nanquantile(reps, [a, 1 - a])
-    return Interval(float(est), float(lo), float(hi), level)
+    est, reps, k = m
+    lo, hi = _quantiles(reps, level, k)
+    return Interval(float(est), lo, hi, level)
 
 
-def _mean_replicates(values, clusters, n_boot: int, seed: int) -> tuple[float, np.ndarray] | None:
-    """The mean of the finite ``values`` and its ``(n_boot,)`` cluster-bootstrap replicates; None if none is finite."""
+def _mean_replicates(values, clusters, n_boot: int, seed: int) -> tuple[float, np.ndarray, int] | None:
+    """The mean of the finite ``values``, its ``(n_boot,)`` cluster-bootstrap replicates and the number
+    of clusters; None if none is finite."""
     values = np.asarray(values, dtype=float).ravel()
     clusters = np.asarray(clusters).ravel()
     if values.shape != clusters.shape:
@@ -89,7 +141,7 @@ def _mean_replicates(values, clusters, n_boot: int, seed: int) -> tuple[float, n
         return None
     w = _replicate_weights(len(s), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return s.sum() / n.sum(), (w @ s) / (w @ n)
+        return s.sum() / n.sum(), (w @ s) / (w @ n), len(s)
 
 
 def paired_difference(a, b, clusters, *, n_boot: int = N_BOOT, level: float = LEVEL,
@@ -122,9 +174,8 @@ def cluster_bootstrap(stat: Callable[[np.ndarray], float], values, clusters, *, 
     for r in range(n_boot):
         pick = rng.integers(0, len(groups), size=len(groups))
         reps[r] = stat(np.concatenate([groups[i] for i in pick]))
-    a = (1 - level) / 2
-    lo, hi = np.quantile(reps, [a, 1 - a])
-    return Interval(float(stat(values)), float(lo), float(hi), level)
+    lo, hi = _quantiles(reps, level, len(groups))
+    return Interval(float(stat(values)), lo, hi, level)
 
 
 def _ratio_sums(num, den, clusters) -> tuple[np.ndarray, np.ndarray]:
@@ -156,9 +207,8 @@ def cluster_bootstrap_ratio(num, den, clusters, *, n_boot: int = N_BOOT, level: 
     w = _replicate_weights(len(s), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
         reps = (w @ s) / (w @ n)
-    a = (1 - level) / 2
-    lo, hi = np.nanquantile(reps, [a, 1 - a])
-    return Interval(float(s.sum() / n.sum()), float(lo), float(hi), level)
+    lo, hi = _quantiles(reps, level, int((n > 0).sum()))
+    return Interval(float(s.sum() / n.sum()), lo, hi, level)
 
 
 def paired_ratio_difference(num_a, den_a, num_b, den_b, clusters, *, n_boot: int = N_BOOT,
@@ -177,9 +227,8 @@ def paired_ratio_difference(num_a, den_a, num_b, den_b, clusters, *, n_boot: int
     w = _replicate_weights(len(sa), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
         reps = (w @ sb) / (w @ cb) - (w @ sa) / (w @ ca)
-    a = (1 - level) / 2
-    lo, hi = np.nanquantile(reps, [a, 1 - a])
-    return Interval(float(sb.sum() / cb.sum() - sa.sum() / ca.sum()), float(lo), float(hi), level)
+    lo, hi = _quantiles(reps, level, int((ca > 0).sum()))
+    return Interval(float(sb.sum() / cb.sum() - sa.sum() / ca.sum()), lo, hi, level)
 
 
 def _sums_over(values: np.ndarray, clusters: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,12 +239,11 @@ def _sums_over(values: np.ndarray, clusters: np.ndarray, labels: np.ndarray) -> 
     return np.bincount(idx, weights=values[ok], minlength=k), np.bincount(idx, minlength=k).astype(float)
 
 
-def _interval(est: float, reps: np.ndarray, level: float) -> Interval:
-    a = (1 - level) / 2
+def _interval(est: float, reps: np.ndarray, level: float, clusters: int) -> Interval:
     if not np.isfinite(est) or not np.isfinite(reps).any():
         return Interval(float(est), float("nan"), float("nan"), level)
-    lo, hi = np.nanquantile(reps, [a, 1 - a])
-    return Interval(float(est), float(lo), float(hi), level)
+    lo, hi = _quantiles(reps, level, clusters)
+    return Interval(float(est), lo, hi, level)
 
 
 def ratio_of_means(a, b, clusters, *, n_boot: int = N_BOOT, level: float = LEVEL, seed: int = 0) -> Interval:
@@ -217,7 +265,7 @@ def ratio_of_means(a, b, clusters, *, n_boot: int = N_BOOT, level: float = LEVEL
     w = _replicate_weights(len(labels), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
         reps = ((w @ sb) / (w @ nb)) / ((w @ sa) / (w @ na))
-    return _interval((sb.sum() / nb.sum()) / (sa.sum() / na.sum()), reps, level)
+    return _interval((sb.sum() / nb.sum()) / (sa.sum() / na.sum()), reps, level, int(((na > 0) & (nb > 0)).sum()))
 
 
 def _independent_means(a, clusters_a, b, clusters_b, n_boot: int, seed: int):
@@ -233,8 +281,8 @@ def independent_difference(a, clusters_a, b, clusters_b, *, n_boot: int = N_BOOT
     m = _independent_means(a, clusters_a, b, clusters_b, n_boot, seed)
     if m is None:
         return Interval(float("nan"), float("nan"), float("nan"), level)
-    (ea, ra), (eb, rb) = m
-    return _interval(eb - ea, rb - ra, level)
+    (ea, ra, ka), (eb, rb, kb) = m
+    return _interval(eb - ea, rb - ra, level, min(ka, kb))
 
 
 def independent_ratio(a, clusters_a, b, clusters_b, *, n_boot: int = N_BOOT, level: float = LEVEL,
@@ -243,6 +291,6 @@ def independent_ratio(a, clusters_a, b, clusters_b, *, n_boot: int = N_BOOT, lev
     m = _independent_means(a, clusters_a, b, clusters_b, n_boot, seed)
     if m is None or m[0][0] == 0:
         return Interval(float("nan"), float("nan"), float("nan"), level)
-    (ea, ra), (eb, rb) = m
+    (ea, ra, ka), (eb, rb, kb) = m
     with np.errstate(invalid="ignore", divide="ignore"):
-        return _interval(eb / ea, rb / ra, level)
+        return _interval(eb / ea, rb / ra, level, min(ka, kb))

@@ -371,3 +371,26 @@ def test_chunks_read_the_cameras_once_and_see_a_rewritten_file(tmp_path, monkeyp
     cam = tmp_path / "cameras" / "m.npz"
     os.utime(cam, ns=(cam.stat().st_atime_ns, cam.stat().st_mtime_ns + 10**9))   # a new mtime, whatever the clock
     np.testing.assert_allclose(fifa_io.read_sequence(tmp_path, "m", frames=slice(0, 5)).cameras.t, moved.cameras.t[:5])
+
+
+def test_the_frame_rate_travels_beside_the_layout(tmp_path):
+    """The FIFA layout has no frame rate: fps.json beside it keeps each sequence's; without it (the
+    release) 50; a source setting wins; a damaged record is one error naming it."""
+    import json
+
+    from fieldsdk import Pipeline
+    from fieldsdk.io.fifa import sequence_fps, write_fifa_dir
+    from fieldsdk.synth.toy import toy_sequence
+
+    a = toy_sequence(frames=12, players=2, seed=0, name="a").model_copy(update={"fps": 25.0})
+    b = toy_sequence(frames=12, players=2, seed=1, name="b")
+    write_fifa_dir(tmp_path / "d", [a])
+    write_fifa_dir(tmp_path / "d", [b])                    # a second write keeps the first's rate
+    assert json.loads((tmp_path / "d" / "fps.json").read_text()) == {"a": 25.0, "b": 50.0}
+    assert Pipeline().run(tmp_path / "d", "a").fps == 25.0 and Pipeline().run(tmp_path / "d", "b").fps == 50.0
+    assert Pipeline(pose_source_config={"fps": 30}).run(tmp_path / "d", "a").fps == 30.0
+    (tmp_path / "d" / "fps.json").unlink()
+    assert sequence_fps(tmp_path / "d", "a") == 50.0
+    (tmp_path / "d" / "fps.json").write_text('{"a": "fast"}')
+    with pytest.raises(InputError, match=r"fps\.json: sequence 'a' has frame rate 'fast'"):
+        Pipeline().run(tmp_path / "d", "a")

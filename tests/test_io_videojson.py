@@ -91,12 +91,14 @@ def test_schema_validates_written_documents(tmp_path, seq):
             jsonschema.validate(json.loads(json.dumps(doc)), schema)
 
 
-def test_a_document_without_image_size_is_warned_about(tmp_path, seq):
+@pytest.mark.parametrize("key,said", [("image_size", "no image_size given: the frames are taken as 1920x1080"),
+                                      ("fps", "no fps given: the clip is taken as 50 frames per second")])
+def test_a_document_without_image_size_or_fps_is_warned_about(tmp_path, seq, key, said):
     doc = vj.sequence_to_document(seq)
-    del doc["image_size"]
-    path = tmp_path / "noimg.video.json"
+    del doc[key]
+    path = tmp_path / "nokey.video.json"
     path.write_text(json.dumps(doc))
-    with pytest.warns(UserWarning, match=r"noimg\.video\.json: no image_size given: the frames are taken as 1920x1080"):
+    with pytest.warns(UserWarning, match=rf"nokey\.video\.json: {said}"):
         vj.read_video_json(path)
 
 

@@ -17,17 +17,22 @@ The camera files are read by :func:`fieldsdk.calibration.fifa.read_cameras` (fir
 from __future__ import annotations
 
 import functools
+import json
 from pathlib import Path
 
 import numpy as np
 
 from fieldsdk.calibration.fifa import LOAD_ERRORS, read_cameras
-from fieldsdk.core.data import Cameras, Observations, Sequence
+from fieldsdk.core.data import MAX_FPS, Cameras, Observations, Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.outputs import numpy_load_message
 
 REQUIRED = ("cameras", "boxes", "skel_2d", "skel_3d")
+#: the frame rate of the FIFA release, which the layout does not record
+FIFA_FPS = 50.0
+#: fieldsdk's record of each sequence's frame rate beside the layout (``{"sequence": fps}``)
+FPS_FILE = "fps.json"
 
 #: What each per-sequence file holds, for error messages.
 CONTENTS = {
@@ -171,11 +176,38 @@ def _cached_cameras(path: str, mtime_ns: int, size: int, frames: int) -> Cameras
     return read_cameras(Path(path), frames=frames)
 
 
-def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None = None) -> Sequence:
+def sequence_fps(root: Path, name: str) -> float:
+    """The frame rate of sequence ``name``: the directory's ``fps.json`` (written by
+    :func:`write_fifa_dir`) where it names it, else the FIFA release's 50."""
+    path = Path(root) / FPS_FILE
+    if not path.is_file():
+        return FIFA_FPS
+    st = path.stat()
+    table = _fps_table(str(path), st.st_mtime_ns, st.st_size)
+    return table.get(name, FIFA_FPS)
+
+
+@functools.lru_cache(maxsize=8)
+def _fps_table(path: str, mtime_ns: int, size: int) -> dict[str, float]:
+    try:
+        raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"not a readable JSON object of frame rates ({exc})", file=path) from None
+    if not isinstance(raw, dict):
+        raise InputError(f"expected a JSON object {{sequence: fps}}, got {type(raw).__name__}", file=path)
+    for name, fps in raw.items():
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 1 <= fps <= MAX_FPS:
+            raise InputError(f"sequence '{name}' has frame rate {fps!r}; expected a number of frames per "
+                             f"second in [1, {MAX_FPS:g}]", file=path)
+    return {str(k): float(v) for k, v in raw.items()}
+
+
+def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice | None = None) -> Sequence:
     """Load sequence ``name`` from a FIFA-layout directory ``root``.
 
     ``frames`` (a slice) reads only those frames: the arrays are memory-mapped, so a chunk
-    of a 90-minute match costs the chunk's memory, not the match's.
+    of a 90-minute match costs the chunk's memory, not the match's. ``fps`` None: the
+    directory's record (:func:`sequence_fps`; 50, the release's rate, without one).
     """
     root = Path(root)
     names = sequence_names(root, check_files=False)
@@ -213,8 +245,9 @@ def read_sequence(root: Path, name: str, fps: float = 50.0, frames: slice | None
         gt = np.array(gt[frames] if frames is not None else gt)
     pp_path = root / "pitch_points.txt"
     pitch_points = read_pitch_points(pp_path)
+    rate = sequence_fps(root, name) if fps is None else fps
     try:
-        seq = Sequence(name=name, fps=fps, cameras=cameras, observations=obs, joints_world_gt=gt,
+        seq = Sequence(name=name, fps=rate, cameras=cameras, observations=obs, joints_world_gt=gt,
                        pitch_points=pitch_points, source=str(root))
     except InputError as exc:
         file = {"joints_world_gt": gt_path, "pitch_points": pp_path,
@@ -230,7 +263,8 @@ def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.nd
                    static_camera: bool = False) -> Path:
     """Write ``sequences`` in the FIFA layout under ``root`` (each file written atomically).
 
-    The layout has no joint-validity array: invalid joints are NaN in ``skel_2d``.
+    The layout has no joint-validity array: invalid joints are NaN in ``skel_2d``; nor a frame
+    rate: each sequence's goes into ``fps.json`` beside it (:func:`sequence_fps`).
     ``static_camera`` writes ``R``, ``t`` of the first frame only (like the public release).
     """
     root = Path(root)
@@ -251,6 +285,12 @@ def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.nd
         if seq.joints_world_gt is not None:
             _save_npy(root / "joints_3d_gt" / f"{seq.name}.npy", seq.joints_world_gt)
     names = [s.name for s in sequences]
+    fps_path = root / FPS_FILE                 # the layout has no frame rate: fieldsdk keeps it beside it
+    rates = dict(_fps_table(str(fps_path), fps_path.stat().st_mtime_ns, fps_path.stat().st_size)) \
+        if fps_path.is_file() else {}
+    rates.update({s.name: float(s.fps) for s in sequences})
+    with atomic_path(fps_path) as tmp:
+        Path(tmp).write_text(json.dumps(rates, indent=1) + "\n")
     listing = root / "sequences.txt"
     existing = sequence_names(root, check_files=False) if listing.is_file() else []
     with atomic_path(listing) as tmp:
@@ -269,4 +309,4 @@ def _save_npy(path: Path, arr: np.ndarray) -> None:
             np.save(fh, arr)
 
 
-__all__ = ["is_fifa_dir", "sequence_names", "read_sequence", "read_pitch_points", "write_fifa_dir"]
+__all__ = ["is_fifa_dir", "sequence_names", "sequence_fps", "read_sequence", "read_pitch_points", "write_fifa_dir"]

@@ -188,6 +188,10 @@ def parse_document(raw: Any, file: str | None = None) -> VideoDocument:
         got = "" if e["type"] == "missing" else f", got {_short(e.get('input'))}"
         raise InputError(f"{e['msg']}{got}{more}", file=file, field=_loc(e) or None) from None
     check_unique_ids(doc.player_ids, file)
+    if "fps" not in raw:
+        warnings.warn(f"{file + ': ' if file else ''}no fps given: the clip is taken as {doc.fps:g} frames per "
+                      "second (the default); give its rate if it is another (the smoother's motion model and "
+                      "every speed use it)", stacklevel=2)
     if "image_size" not in raw:
         warnings.warn(f"{file + ': ' if file else ''}no image_size given: the frames are taken as "
                       f"{doc.image_size[0]}x{doc.image_size[1]} (the default); give [width, height] if they "

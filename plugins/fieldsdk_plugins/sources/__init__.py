@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pydantic import Field
+
 from fieldsdk import OpenedInput, PoseSource, Sequence, StageConfig, hookimpl
 from fieldsdk.core.errors import InputError
 from fieldsdk.io import fifa, videojson
@@ -45,7 +47,8 @@ class VideoJsonSource(PoseSource):
 
 
 class FifaConfig(StageConfig):
-    fps: float = 50.0
+    fps: float | None = Field(None, gt=0, description=(
+        "frames per second; default: the directory's fps.json (fieldsdk writes it), else 50 (the FIFA release)"))
 
 
 class FifaSource(PoseSource):

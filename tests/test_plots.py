@@ -183,6 +183,10 @@ def test_attach_ground_truth_checks_the_pair(result, seq):
     assert back.joints_world_gt is seq.joints_world_gt
     with pytest.raises(InputError, match="do not belong together"):
         attach_ground_truth(bare, toy_sequence(frames=5, players=4))
+    ids = list(seq.player_ids or [f"p{i}" for i in range(seq.num_players)])
+    swapped = bare.model_copy(update={"player_ids": [ids[1], ids[0], *ids[2:]]})
+    with pytest.raises(InputError, match=f"track 0 is player '{ids[1]}' in the result, '{ids[0]}' in sequence"):
+        attach_ground_truth(swapped, seq.model_copy(update={"player_ids": ids}))
 
 
 @pytest.fixture(scope="module")

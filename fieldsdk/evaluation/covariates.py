@@ -9,12 +9,13 @@ from __future__ import annotations
 import numpy as np
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.joints import foot_clearance, root_of
+from fieldsdk.core.joints import AIRBORNE_M, foot_clearance, root_of
 from fieldsdk.evaluation.metrics import to_camera
 from fieldsdk.evaluation.temporal import velocity
 
-#: motion regimes: airborne when the lowest foot joint is higher than this (m) ...
-AIRBORNE_CLEARANCE_M = 0.10
+#: motion regimes: airborne when the lowest foot joint is higher than this (m; the airborne of the
+#: cross-family study and of issue 11's target, :data:`fieldsdk.core.joints.AIRBORNE_M`) ...
+AIRBORNE_CLEARANCE_M = AIRBORNE_M
 #: ... else by horizontal root speed (m/s): standing below the first, walking below the second
 SPEED_EDGES_MPS = (0.5, 2.0)
 REGIMES = ("standing", "walking", "running", "airborne")

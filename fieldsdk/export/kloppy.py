@@ -1,8 +1,9 @@
 """A kloppy :class:`~kloppy.domain.TrackingDataset` of the players' pitch positions.
 
 Each frame holds, for every valid player-frame, the player's pitch position: the ground
-point under the root (hip midpoint) ``(x, y)`` in metres, with the root height and the
-track index in ``PlayerData.other_data``. The dataset's coordinate system is fieldsdk's
+point under the root (hip midpoint) ``(x, y)`` in metres, with the root height (``z``, metres
+in every coordinate system: kloppy's transforms leave ``other_data`` alone) and the track
+index in ``PlayerData.other_data``. The dataset's coordinate system is fieldsdk's
 own pitch frame written as a kloppy :class:`~kloppy.domain.CustomCoordinateSystem`:
 origin at the centre, x along the length, y ``BOTTOM_TO_TOP`` (away from the main
 camera), metres, 105 x 68 m by default, so positions are stored exactly as fieldsdk has

@@ -220,6 +220,13 @@ def attach_ground_truth(result: "Result", sequence, result_file: str | Path | No
                          f"{result.valid.shape[1]} tracks, sequence '{sequence.name}'{in_} {T} x {N}: they do "
                          "not belong together (pass the clip the result was made from)",
                          file=None if result_file is None else str(result_file), field="sequence")
+    if result.player_ids and sequence.player_ids and list(result.player_ids) != list(sequence.player_ids):
+        n = next(i for i, (a, b) in enumerate(zip(result.player_ids, sequence.player_ids)) if a != b)
+        clip = clip if clip is not None else getattr(sequence, "source", None)
+        raise InputError(f"track {n} is player '{result.player_ids[n]}' in the result, '{sequence.player_ids[n]}' in "
+                         f"sequence '{sequence.name}'{f' of {clip}' if clip is not None else ''}: the tracks are not "
+                         "the same players (pass the clip the result was made from)",
+                         file=None if result_file is None else str(result_file), field="player_ids")
     return result.model_copy(update={"joints_world_gt": sequence.joints_world_gt,
                                      "player_ids": result.player_ids or sequence.player_ids})
 

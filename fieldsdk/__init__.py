@@ -21,6 +21,7 @@ _LAZY = {
     "Cameras": "fieldsdk.core.data", "Observations": "fieldsdk.core.data", "Sequence": "fieldsdk.core.data",
     "FieldsdkError": "fieldsdk.core.errors", "InitializerMismatchWarning": "fieldsdk.core.errors",
     "SlowModeWarning": "fieldsdk.core.errors", "ZeroKeypointsWarning": "fieldsdk.core.errors",
+    "UpsideDownPoseWarning": "fieldsdk.core.errors",
     "BadValueWarning": "fieldsdk.core.errors",
     "InputError": "fieldsdk.core.errors", "PluginError": "fieldsdk.core.errors", "WeightsError": "fieldsdk.core.errors",
     "hookimpl": "fieldsdk.hookspecs",
@@ -35,7 +36,8 @@ _LAZY = {
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from fieldsdk.core.data import Cameras, Observations, Sequence
     from fieldsdk.core.errors import (FieldsdkError, InitializerMismatchWarning, InputError, PluginError,
-                                      SlowModeWarning, WeightsError, ZeroKeypointsWarning, BadValueWarning)
+                                      SlowModeWarning, WeightsError, ZeroKeypointsWarning, BadValueWarning,
+                                      UpsideDownPoseWarning)
     from fieldsdk.core.validity import Invalid
     from fieldsdk.hookspecs import hookimpl
     from fieldsdk.pipeline import Pipeline
@@ -69,5 +71,5 @@ __all__ = [
     "PoseSource", "CalibrationSource", "Initializer", "Refiner", "Smoother", "SmootherStream", "RootEstimate",
     "StageConfig", "OpenedInput",
     "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "InitializerMismatchWarning",
-    "SlowModeWarning", "ZeroKeypointsWarning", "BadValueWarning", "__version__",
+    "SlowModeWarning", "ZeroKeypointsWarning", "BadValueWarning", "UpsideDownPoseWarning", "__version__",
 ]

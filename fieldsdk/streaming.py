@@ -36,7 +36,7 @@ from pydantic import PrivateAttr
 from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.errors import BadValueWarning, ZeroKeypointsWarning
+from fieldsdk.core.errors import BadValueWarning, UpsideDownPoseWarning, ZeroKeypointsWarning
 from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
@@ -108,6 +108,10 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
         yield s, cut(assemble_result(sub, init, smoothed, meta), s - lo, e - lo)
 
 
+#: warnings about the observations that name their reason (``code``): one per reason per clip
+_BY_REASON = (BadValueWarning, ZeroKeypointsWarning, UpsideDownPoseWarning)
+
+
 def _warn_once_per_reason(read: Reader) -> Reader:
     """``read`` whose :class:`~fieldsdk.core.errors.BadValueWarning` s reach the caller once per reason
     over the whole clip (the chunks overlap and are read more than once; each warns about its own
@@ -119,8 +123,7 @@ def _warn_once_per_reason(read: Reader) -> Reader:
             warnings.simplefilter("always")
             seq = read(frames)
         for w in caught:       # other warnings (a static camera, ...): once per text
-            code = getattr(w.message, "code", None) if isinstance(w.message, (BadValueWarning, ZeroKeypointsWarning)) \
-                else None
+            code = getattr(w.message, "code", None) if isinstance(w.message, _BY_REASON) else None
             key = ("reason", code) if code is not None else ("text", str(w.message))
             if key not in shown:
                 shown.add(key)

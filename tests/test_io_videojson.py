@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import gzip
 import json
+import warnings
 import re
 from pathlib import Path
 
@@ -352,3 +353,25 @@ def test_zero_keypoints_are_missing_and_warned_about_with_a_count(tmp_path, seq)
     assert np.isnan(got.observations.keypoints_2d[1, 0, 19]).all() and not got.observations.joint_valid[1, 0, 19]
     assert np.isnan(got.observations.keypoints_2d[2, 1, :3]).all()
     assert np.isfinite(got.observations.keypoints_2d[0]).all()
+
+
+def test_poses_of_a_y_up_lifter_are_warned_about_and_metres_are_hinted(tmp_path):
+    from fieldsdk.core.errors import BadValueWarning, UpsideDownPoseWarning
+    from fieldsdk.synth import SynthConfig, generate_sequence
+
+    seq = generate_sequence(SynthConfig(frames=60), seed=0, name="u")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UpsideDownPoseWarning)          # upright poses: no warning
+        vj.read_video_json(vj.write_video_json(seq, tmp_path / "up.video.json"))
+    o = seq.observations
+    flipped = o.pose_3d.copy()
+    flipped[..., 1] *= -1
+    path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": flipped})}),
+                               tmp_path / "flip.video.json")
+    with pytest.warns(UpsideDownPoseWarning, match=r"flip\.video\.json: field 'observations\.pose_3d': the head is "
+                                                   r"below the feet in 100 % of .* is the lifter's y axis up"):
+        vj.read_video_json(path)
+    path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": o.pose_3d * 1000})}),
+                               tmp_path / "mm.video.json")
+    with pytest.warns(BadValueWarning, match="millimetres\\? fieldsdk reads metres"):
+        vj.read_video_json(path)

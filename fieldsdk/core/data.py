@@ -25,7 +25,7 @@ from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
 from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's cameras, re-exported)
-from fieldsdk.core.errors import BadValueWarning, InputError, ZeroKeypointsWarning
+from fieldsdk.core.errors import BadValueWarning, InputError, UpsideDownPoseWarning, ZeroKeypointsWarning
 from fieldsdk.core.joints import BODY25_NAMES, MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
 from fieldsdk.core.values import (  # noqa: F401
@@ -75,6 +75,20 @@ def pose_root(pose: np.ndarray) -> np.ndarray:
     return np.where(ok, hips, pose[..., MID_HIP, :])
 
 
+def upside_down_share(pose: np.ndarray, least: int = 10) -> tuple[float, int] | None:
+    """``(share, n)`` when most of the ``n`` relative poses ``(T, N, 25, 3)`` with a nose and an ankle
+    have the nose below both ankles in camera y (y down: a y-up lifter's poses), else None; None
+    with fewer than ``least`` such poses."""
+    with np.errstate(invalid="ignore"):
+        nose, feet = pose[..., 0, 1], np.fmax(pose[..., 11, 1], pose[..., 14, 1])
+        seen = np.isfinite(nose) & np.isfinite(feet)
+        n = int(seen.sum())
+        if n < least:
+            return None
+        share = float((nose[seen] > feet[seen]).mean())
+    return (share, n) if share > 0.5 else None
+
+
 def recentre_pose(pose: np.ndarray) -> np.ndarray:
     """``pose`` ``(*, 25, 3)`` translated so its root (:func:`pose_root`) is the origin.
 
@@ -117,6 +131,8 @@ class Observations(ArrayModel):
     _first_bad: dict[int, InputError] = PrivateAttr(default_factory=dict)
     #: ``(count, first place)`` of the 2D keypoints at exactly (0, 0), read as missing
     _zero_keypoints: tuple[int, InputError] | None = PrivateAttr(None)
+    #: ``(share, player-frames)`` of relative poses with the head below the feet, where most are
+    _upside_down: tuple[float, int] | None = PrivateAttr(None)
 
     @field_validator("boxes", "keypoints_2d", "pose_3d", mode="before")
     @classmethod
@@ -187,6 +203,7 @@ class Observations(ArrayModel):
         self._blank_invalid()
         self._read_zero_keypoints_as_missing()
         self.pose_3d = recentre_pose(self.pose_3d)
+        self._upside_down = upside_down_share(self.pose_3d)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
         if self.joint_valid is None:
             self.joint_valid = finite
@@ -289,6 +306,14 @@ class Observations(ArrayModel):
         for code, n, err in self.bad_values():
             warnings.warn(BadValueWarning(bad_value_message(code, n if counted else None, err, files), int(code)),
                           stacklevel=2)
+        if self._upside_down is not None:
+            share, n = self._upside_down
+            where = files.get("pose_3d") if isinstance(files, dict) else files
+            warnings.warn(UpsideDownPoseWarning(
+                f"{where + ': ' if where else ''}field 'observations.pose_3d': the head is below the feet in "
+                f"{100 * share:.0f} % of {n:,} relative poses; fieldsdk reads camera axes with y pointing down "
+                "(x right, z forward): is the lifter's y axis up? (the roots hung from their feet then come "
+                "out about a metre under the pitch)"), stacklevel=2)
         if self._zero_keypoints is not None:
             n, err = self._zero_keypoints
             where = err.at(files.get("keypoints_2d") if isinstance(files, dict) else files)

@@ -112,6 +112,13 @@ class ZeroKeypointsWarning(UserWarning):
     code = "zero-keypoints"
 
 
+class UpsideDownPoseWarning(UserWarning):
+    """Most relative 3D poses of a clip have the head below the feet: a lifter whose y axis points
+    up (fieldsdk reads camera axes, y down). ``code`` names the reason, so a streamed clip warns once."""
+
+    code = "upside-down-poses"
+
+
 class InitializerMismatchWarning(UserWarning):
     """A residual refiner runs on another initializer than the one its weights were trained on.
 

@@ -96,7 +96,10 @@ def implausible_poses(pose: np.ndarray) -> tuple[np.ndarray, InputError | None]:
     if not bad.any():
         return bad, None
     f, p = (int(i) for i in np.argwhere(bad)[0])
-    what = (f"a joint {float(reach[f, p]):.3g} m from the root (expected within {POSE_MAX_OFFSET_M:g} m)"
+    r = float(reach[f, p])
+    unit = " — centimetres? fieldsdk reads metres" if 30 <= r < 300 else \
+        " — millimetres? fieldsdk reads metres" if 300 <= r < 3000 else ""
+    what = (f"a joint {r:.3g} m from the root (expected within {POSE_MAX_OFFSET_M:g} m{unit})"
             if far[f, p] else f"every joint within {POSE_MIN_EXTENT_M * 100:g} cm of the others")
     return bad, InputError(f"relative 3D pose is no person's: {what}", field="observations.pose_3d",
                            frame=f, player=p)

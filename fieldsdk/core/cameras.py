@@ -31,6 +31,13 @@ MIN_CAMERA_HEIGHT_M = 0.1
 MAX_CAMERA_DISTANCE_M = 2000.0
 
 
+def _refuse_frames(bad: np.ndarray, field: str, message) -> None:
+    """An InputError naming ``field`` and the first frame where ``bad`` ``(T,)`` holds, ``message(frame)``."""
+    if bad.any():
+        f = int(np.argmax(bad))
+        raise InputError(message(f), field=field, frame=f)
+
+
 class Cameras(ArrayModel):
     """Per-frame calibrated cameras of one sequence.
 
@@ -73,13 +80,10 @@ class Cameras(ArrayModel):
         fx, fy = self.K[:, 0, 0], self.K[:, 1, 1]
         bottom = np.abs(self.K[:, 2] - np.array([0.0, 0.0, 1.0])).max(axis=1)
         skew = np.abs(self.K[:, 0, 1]) + np.abs(self.K[:, 1, 0])
-        bad = (fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (skew > 1e-9)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(
-                f"K is not an invertible zero-skew pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, "
-                f"skew={self.K[f, 0, 1]:g}, last row {self.K[f, 2].tolist()}); expected fx, fy > 0, "
-                "zero skew and last row [0, 0, 1]", field="cameras.K", frame=f)
+        _refuse_frames((fx <= 0) | (fy <= 0) | (bottom > 1e-9) | (skew > 1e-9), "cameras.K", lambda f: (
+            f"K is not an invertible zero-skew pinhole matrix (fx={fx[f]:g}, fy={fy[f]:g}, "
+            f"skew={self.K[f, 0, 1]:g}, last row {self.K[f, 2].tolist()}); expected fx, fy > 0, "
+            "zero skew and last row [0, 0, 1]"))
         w, h = self.image_size
         if w <= 0 or h <= 0:
             raise InputError(f"expected positive image size, got {self.image_size}",
@@ -88,27 +92,18 @@ class Cameras(ArrayModel):
         RtR = np.einsum("tji,tjk->tik", self.R, self.R)
         ortho = np.abs(RtR - np.eye(3)).max(axis=(1, 2))
         det = np.linalg.det(self.R)
-        bad = (ortho > ORTHO_TOL) | (det <= 0)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(
-                f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
-                "expected an orthonormal matrix with det +1", field="cameras.R", frame=f)
+        _refuse_frames((ortho > ORTHO_TOL) | (det <= 0), "cameras.R", lambda f: (
+            f"R is not a rotation (max |R^T R - I| = {ortho[f]:.3g}, det = {det[f]:.4g}); "
+            "expected an orthonormal matrix with det +1"))
         height = self.centers[:, 2]
-        bad = ~(height >= MIN_CAMERA_HEIGHT_M)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(
-                f"the camera centre is at z = {height[f]:.3g} m, on or below the pitch; expected a camera above "
-                f"it (at least {MIN_CAMERA_HEIGHT_M:g} m; world z up, the pitch at z = 0)", field="cameras.t", frame=f)
+        _refuse_frames(~(height >= MIN_CAMERA_HEIGHT_M), "cameras.t", lambda f: (
+            f"the camera centre is at z = {height[f]:.3g} m, on or below the pitch; expected a camera above "
+            f"it (at least {MIN_CAMERA_HEIGHT_M:g} m; world z up, the pitch at z = 0)"))
         far = np.linalg.norm(self.centers, axis=-1)
-        bad = ~(far <= MAX_CAMERA_DISTANCE_M)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(
-                f"the camera centre is {far[f]:.4g} m from the world origin; expected pitch coordinates (origin at "
-                f"the pitch, the camera within {MAX_CAMERA_DISTANCE_M:g} m of it): subtract the pitch centre from "
-                "geo-referenced coordinates", field="cameras.t", frame=f)
+        _refuse_frames(~(far <= MAX_CAMERA_DISTANCE_M), "cameras.t", lambda f: (
+            f"the camera centre is {far[f]:.4g} m from the world origin; expected pitch coordinates (origin at "
+            f"the pitch, the camera within {MAX_CAMERA_DISTANCE_M:g} m of it): subtract the pitch centre from "
+            "geo-referenced coordinates"))
         return self
 
     def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:
@@ -116,27 +111,19 @@ class Cameras(ArrayModel):
         more than an image size outside the image, or a distortion that magnifies the image's radii more
         than ``MAX_DISTORTION`` times (the image would hold a sliver of the scene)."""
         lo, hi = FOCAL_RANGE
-        bad = ~((fx >= lo * w) & (fx <= hi * w) & (fy >= lo * w) & (fy <= hi * w))
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(f"focal lengths fx={fx[f]:g}, fy={fy[f]:g} px are no lens's for a {w} px wide image; "
-                             f"expected {lo * w:g} to {hi * w:g} px", field="cameras.K", frame=f)
+        _refuse_frames(~((fx >= lo * w) & (fx <= hi * w) & (fy >= lo * w) & (fy <= hi * w)), "cameras.K", lambda f: (
+            f"focal lengths fx={fx[f]:g}, fy={fy[f]:g} px are no lens's for a {w} px wide image; "
+            f"expected {lo * w:g} to {hi * w:g} px"))
         cx, cy = self.K[:, 0, 2], self.K[:, 1, 2]
-        bad = ~((cx >= -w) & (cx <= 2 * w) & (cy >= -h) & (cy <= 2 * h))
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(f"principal point ({cx[f]:g}, {cy[f]:g}) px lies more than an image size outside "
-                             f"the {w} x {h} image", field="cameras.K", frame=f)
+        _refuse_frames(~((cx >= -w) & (cx <= 2 * w) & (cy >= -h) & (cy <= 2 * h)), "cameras.K", lambda f: (
+            f"principal point ({cx[f]:g}, {cy[f]:g}) px lies more than an image size outside the {w} x {h} image"))
         r_max = np.hypot(np.maximum(cx, w - cx) / fx, np.maximum(cy, h - cy) / fy)         # (T,) image corner
         r2 = (r_max[:, None] * np.linspace(0.0, 1.0, 33)) ** 2                            # (T, 33)
         gain = 1.0 + r2 * (self.dist[:, :1] + self.dist[:, 1:] * r2)
         worst = gain.max(axis=1)
-        bad = ~(worst <= MAX_DISTORTION)
-        if bad.any():
-            f = int(np.argmax(bad))
-            raise InputError(f"distortion (k1, k2) = ({self.dist[f, 0]:g}, {self.dist[f, 1]:g}) magnifies radii in "
-                             f"the image up to {worst[f]:.3g} times; expected at most {MAX_DISTORTION:g} (a lens's)",
-                             field="cameras.dist", frame=f)
+        _refuse_frames(~(worst <= MAX_DISTORTION), "cameras.dist", lambda f: (
+            f"distortion (k1, k2) = ({self.dist[f, 0]:g}, {self.dist[f, 1]:g}) magnifies radii in "
+            f"the image up to {worst[f]:.3g} times; expected at most {MAX_DISTORTION:g} (a lens's)"))
 
     @property
     def num_frames(self) -> int:

@@ -36,7 +36,7 @@ from pydantic import PrivateAttr
 from tqdm.auto import tqdm
 
 from fieldsdk.core.data import Sequence
-from fieldsdk.core.errors import BadValueWarning, UpsideDownPoseWarning, ZeroKeypointsWarning
+from fieldsdk.core.errors import BadValueWarning, ObservationsWarning
 from fieldsdk.core.joints import root_of
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
@@ -109,7 +109,7 @@ def stream_results(pipeline: Pipeline, read: Reader, frames: int, chunk: int = D
 
 
 #: warnings about the observations that name their reason (``code``): one per reason per clip
-_BY_REASON = (BadValueWarning, ZeroKeypointsWarning, UpsideDownPoseWarning)
+_BY_REASON = (BadValueWarning, ObservationsWarning)
 
 
 def _warn_once_per_reason(read: Reader) -> Reader:

@@ -375,3 +375,25 @@ def test_poses_of_a_y_up_lifter_are_warned_about_and_metres_are_hinted(tmp_path)
                                tmp_path / "mm.video.json")
     with pytest.warns(BadValueWarning, match="millimetres\\? fieldsdk reads metres"):
         vj.read_video_json(path)
+
+
+def test_keypoints_and_boxes_in_different_pixels_are_warned_about(tmp_path):
+    from fieldsdk.core.errors import BadValueWarning, KeypointsOutsideBoxWarning, ObservationsWarning
+    from fieldsdk.synth import SynthConfig, generate_sequence
+
+    seq = generate_sequence(SynthConfig(frames=60), seed=0, name="u")
+    o = seq.observations
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ObservationsWarning)            # one image's pixels: no warning
+        vj.read_video_json(vj.write_video_json(seq, tmp_path / "ok.video.json"))
+
+    def doc(name, **update):
+        return vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update=update)}),
+                                   tmp_path / f"{name}.video.json")
+    with pytest.warns(KeypointsOutsideBoxWarning, match=r"the 2D keypoints lie outside the player's box; .*"
+                                                        r"normalised to \[0, 1\]"):
+        vj.read_video_json(doc("norm", keypoints_2d=o.keypoints_2d / np.array([1920.0, 1080.0])))
+    b = o.boxes
+    xywh = np.concatenate([b[..., :2], b[..., 2:] - b[..., :2]], -1)
+    with pytest.warns(BadValueWarning, match=r"given as x, y, width, height\? fieldsdk reads x1, y1, x2, y2"):
+        vj.read_video_json(doc("xywh", boxes=xywh))

@@ -25,7 +25,9 @@ from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
 from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's cameras, re-exported)
-from fieldsdk.core.errors import BadValueWarning, InputError, UpsideDownPoseWarning, ZeroKeypointsWarning
+from fieldsdk.core.errors import (
+    BadValueWarning, InputError, KeypointsOutsideBoxWarning, UpsideDownPoseWarning, ZeroKeypointsWarning,
+)
 from fieldsdk.core.joints import BODY25_NAMES, MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
 from fieldsdk.core.values import (  # noqa: F401
@@ -73,6 +75,24 @@ def pose_root(pose: np.ndarray) -> np.ndarray:
     hips = root_of(pose)
     ok = np.isfinite(hips).all(-1, keepdims=True)
     return np.where(ok, hips, pose[..., MID_HIP, :])
+
+
+def outside_box_share(keypoints_2d: np.ndarray, boxes: np.ndarray, least: int = 10) -> tuple[float, int] | None:
+    """``(share, n)`` when in most of the ``n`` player-frames with a box and 5 or more keypoints, fewer
+    than half the keypoints lie inside the box grown by half its size each side, else None (None
+    with fewer than ``least`` such player-frames)."""
+    with np.errstate(invalid="ignore"):
+        x1, y1, x2, y2 = (boxes[..., i, None] for i in range(4))
+        w, h = x2 - x1, y2 - y1
+        u, v = keypoints_2d[..., 0], keypoints_2d[..., 1]
+        seen = np.isfinite(u) & np.isfinite(v)
+        inside = seen & (u >= x1 - w / 2) & (u <= x2 + w / 2) & (v >= y1 - h / 2) & (v <= y2 + h / 2)
+        counted = (seen.sum(-1) >= 5) & np.isfinite(boxes).all(-1)
+        n = int(counted.sum())
+        if n < least:
+            return None
+        share = float((inside.sum(-1)[counted] < 0.5 * seen.sum(-1)[counted]).mean())
+    return (share, n) if share > 0.5 else None
 
 
 def upside_down_share(pose: np.ndarray, least: int = 10) -> tuple[float, int] | None:
@@ -133,6 +153,8 @@ class Observations(ArrayModel):
     _zero_keypoints: tuple[int, InputError] | None = PrivateAttr(None)
     #: ``(share, player-frames)`` of relative poses with the head below the feet, where most are
     _upside_down: tuple[float, int] | None = PrivateAttr(None)
+    #: ``(share, player-frames)`` whose 2D keypoints lie mostly outside their box, where most do
+    _outside_box: tuple[float, int] | None = PrivateAttr(None)
 
     @field_validator("boxes", "keypoints_2d", "pose_3d", mode="before")
     @classmethod
@@ -189,8 +211,10 @@ class Observations(ArrayModel):
             neg = (b[..., 2] < b[..., 0]) | (b[..., 3] < b[..., 1])
         if neg.any():
             f, p = first_bad(neg)
+            most = neg.sum() > 0.5 * np.isfinite(b).all(-1).sum()
+            hint = " (most boxes are so: given as x, y, width, height? fieldsdk reads x1, y1, x2, y2)" if most else ""
             self.mark_bad(neg, Invalid.BAD_BOX, InputError(
-                f"box {b[f, p].tolist()} has negative size; expected x2 >= x1, y2 >= y1",
+                f"box {b[f, p].tolist()} has negative size; expected x2 >= x1, y2 >= y1{hint}",
                 field="observations.boxes", frame=f, player=p))
         with np.errstate(invalid="ignore"):
             flat = ~neg & ((b[..., 2] == b[..., 0]) | (b[..., 3] == b[..., 1]))
@@ -204,6 +228,7 @@ class Observations(ArrayModel):
         self._read_zero_keypoints_as_missing()
         self.pose_3d = recentre_pose(self.pose_3d)
         self._upside_down = upside_down_share(self.pose_3d)
+        self._outside_box = outside_box_share(self.keypoints_2d, self.boxes)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
         if self.joint_valid is None:
             self.joint_valid = finite
@@ -314,6 +339,14 @@ class Observations(ArrayModel):
                 f"{100 * share:.0f} % of {n:,} relative poses; fieldsdk reads camera axes with y pointing down "
                 "(x right, z forward): is the lifter's y axis up? (the roots hung from their feet then come "
                 "out about a metre under the pitch)"), stacklevel=2)
+        if self._outside_box is not None:
+            share, n = self._outside_box
+            where = files.get("keypoints_2d") if isinstance(files, dict) else files
+            warnings.warn(KeypointsOutsideBoxWarning(
+                f"{where + ': ' if where else ''}field 'observations.keypoints_2d': in {100 * share:.0f} % of "
+                f"{n:,} player-frames the 2D keypoints lie outside the player's box; expected both in pixels of "
+                "the same image (keypoints normalised to [0, 1]? another resolution? boxes as x, y, w, h?)"),
+                stacklevel=2)
         if self._zero_keypoints is not None:
             n, err = self._zero_keypoints
             where = err.at(files.get("keypoints_2d") if isinstance(files, dict) else files)

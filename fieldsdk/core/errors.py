@@ -105,18 +105,32 @@ class BadValueWarning(UserWarning):
         self.code = code
 
 
-class ZeroKeypointsWarning(UserWarning):
+class ObservationsWarning(UserWarning):
+    """Something about a clip's observations as a whole that the user should know (the subclasses
+    say what). ``code`` names the reason, so a streamed clip warns once per reason."""
+
+    code = "observations"
+
+
+class ZeroKeypointsWarning(ObservationsWarning):
     """2D keypoints at exactly (0, 0) were read as missing (an undetected joint, as OpenPose-style
-    detectors write one). ``code`` names the reason, so a streamed clip warns once."""
+    detectors write one)."""
 
     code = "zero-keypoints"
 
 
-class UpsideDownPoseWarning(UserWarning):
+class UpsideDownPoseWarning(ObservationsWarning):
     """Most relative 3D poses of a clip have the head below the feet: a lifter whose y axis points
-    up (fieldsdk reads camera axes, y down). ``code`` names the reason, so a streamed clip warns once."""
+    up (fieldsdk reads camera axes, y down)."""
 
     code = "upside-down-poses"
+
+
+class KeypointsOutsideBoxWarning(ObservationsWarning):
+    """In most player-frames of a clip the 2D keypoints lie outside the player's box: the two are
+    not in the same pixels (normalised keypoints, another resolution, boxes as x, y, w, h, ...)."""
+
+    code = "keypoints-outside-box"
 
 
 class InitializerMismatchWarning(UserWarning):

@@ -394,3 +394,27 @@ def test_the_frame_rate_travels_beside_the_layout(tmp_path):
     (tmp_path / "d" / "fps.json").write_text('{"a": "fast"}')
     with pytest.raises(InputError, match=r"fps\.json: sequence 'a' has frame rate 'fast'"):
         Pipeline().run(tmp_path / "d", "a")
+
+
+def test_another_image_size_is_given_as_a_source_option_and_an_off_centre_lens_says_so(tmp_path):
+    """The FIFA layout records no image size: 1920 x 1080 unless told; a principal point far from that
+    image's centre (a 1280 x 720 clip) is warned about, naming the option that gives the size."""
+    import warnings
+
+    from fieldsdk import Pipeline
+    from fieldsdk.io.fifa import write_fifa_dir
+    from fieldsdk.synth.toy import toy_sequence
+
+    seq = toy_sequence(frames=10, players=2, seed=0)
+    c = seq.cameras
+    K = c.K.copy()
+    K[:, 0, 2], K[:, 1, 2] = 640.0, 360.0              # a 1280 x 720 camera
+    small = seq.model_copy(update={"cameras": c.model_copy(update={"K": K, "image_size": (1280, 720)})})
+    write_fifa_dir(tmp_path / "d", [small])
+    with pytest.warns(UserWarning, match=r"principal point \(640, 360\) px is far from the centre of a 1920x1080 "
+                                         r"image.*--pose-source-opt 'image_size=\[W, H\]'"):
+        assert Pipeline().load(tmp_path / "d", "toy").cameras.image_size == (1920, 1080)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = Pipeline(pose_source_config={"image_size": [1280, 720]}).load(tmp_path / "d", "toy")
+    assert got.cameras.image_size == (1280, 720)

@@ -94,11 +94,32 @@ def read_cameras(path: Path, frames: int | None = None, image_size=(1920, 1080))
                       stacklevel=2)
         R, t = np.repeat(R, T, axis=0), np.repeat(t, T, axis=0)
     try:
-        return Cameras(K=K, R=R, t=t, dist=k[:, :2], image_size=tuple(image_size))
+        cams = Cameras(K=K, R=R, t=t, dist=k[:, :2], image_size=tuple(image_size))
     except InputError as exc:
         field = (exc.field or "").removeprefix("cameras.")
         raise InputError(exc.detail, file=str(path), field={"dist": "k"}.get(field, field) or None,
                          frame=exc.frame, player=exc.player) from None
+    _warn_off_centre(path, cams)
+    return cams
+
+
+#: where a broadcast camera's principal point lies, in image widths and heights (0.5: the centre;
+#: the 16 real FIFA camera files: 0.49-0.52 wide, 0.44-0.50 high; a 1280 x 720 clip taken as
+#: 1920 x 1080 reads 0.33)
+CENTRE_RANGE = (0.4, 0.6)
+
+
+def _warn_off_centre(path: Path, cams: Cameras) -> None:
+    """A principal point far from the centre of the image size taken says the size is another:
+    the FIFA layout records none (1920 x 1080 unless told)."""
+    w, h = cams.image_size
+    cx, cy = float(np.median(cams.K[:, 0, 2])), float(np.median(cams.K[:, 1, 2]))
+    lo, hi = CENTRE_RANGE
+    if not (lo * w <= cx <= hi * w and lo * h <= cy <= hi * h):
+        warnings.warn(f"{path}: the principal point ({cx:.0f}, {cy:.0f}) px is far from the centre of a "
+                      f"{w}x{h} image, the size taken (the FIFA layout records none); if the frames are "
+                      f"about {2 * cx:.0f}x{2 * cy:.0f}, give it: --pose-source-opt 'image_size=[W, H]' "
+                      "(the box checks and the refiners' image-normalised features use it)", stacklevel=2)
 
 
 __all__ = ["read_cameras", "StaticCameraWarning", "LOAD_ERRORS"]

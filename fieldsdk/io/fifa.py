@@ -29,8 +29,9 @@ from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.outputs import numpy_load_message
 
 REQUIRED = ("cameras", "boxes", "skel_2d", "skel_3d")
-#: the frame rate of the FIFA release, which the layout does not record
+#: the frame rate and image size of the FIFA release, which the layout does not record
 FIFA_FPS = 50.0
+FIFA_IMAGE_SIZE = (1920, 1080)
 #: fieldsdk's record of each sequence's frame rate beside the layout (``{"sequence": fps}``)
 FPS_FILE = "fps.json"
 
@@ -159,21 +160,21 @@ def sequence_frames(root: Path, name: str) -> int:
     return int(b.shape[0])
 
 
-def _match_cameras(path: Path, frames: int) -> Cameras:
+def _match_cameras(path: Path, frames: int, image_size: tuple[int, int]) -> Cameras:
     """The cameras of a whole sequence, parsed and checked once for all the chunks read from it.
 
     A streamed 90-minute match reads hundreds of chunks; each would otherwise load and check
     every frame's camera again (and hold those arrays twice over while it did).
     """
     if not path.is_file():
-        return read_cameras(path, frames=frames)          # its error names the file
+        return read_cameras(path, frames=frames, image_size=image_size)          # its error names the file
     st = path.stat()
-    return _cached_cameras(str(path.resolve()), st.st_mtime_ns, st.st_size, frames)
+    return _cached_cameras(str(path.resolve()), st.st_mtime_ns, st.st_size, frames, tuple(image_size))
 
 
 @functools.lru_cache(maxsize=2)
-def _cached_cameras(path: str, mtime_ns: int, size: int, frames: int) -> Cameras:
-    return read_cameras(Path(path), frames=frames)
+def _cached_cameras(path: str, mtime_ns: int, size: int, frames: int, image_size: tuple[int, int]) -> Cameras:
+    return read_cameras(Path(path), frames=frames, image_size=image_size)
 
 
 def sequence_fps(root: Path, name: str) -> float:
@@ -202,13 +203,16 @@ def _fps_table(path: str, mtime_ns: int, size: int) -> dict[str, float]:
     return {str(k): float(v) for k, v in raw.items()}
 
 
-def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice | None = None) -> Sequence:
+def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice | None = None,
+                  image_size: tuple[int, int] | None = None) -> Sequence:
     """Load sequence ``name`` from a FIFA-layout directory ``root``.
 
     ``frames`` (a slice) reads only those frames: the arrays are memory-mapped, so a chunk
     of a 90-minute match costs the chunk's memory, not the match's. ``fps`` None: the
-    directory's record (:func:`sequence_fps`; 50, the release's rate, without one).
+    directory's record (:func:`sequence_fps`; 50, the release's rate, without one). ``image_size``
+    ``(width, height)``: the layout records none; None is the release's 1920 x 1080.
     """
+    size = tuple(image_size) if image_size is not None else FIFA_IMAGE_SIZE
     root = Path(root)
     names = sequence_names(root, check_files=False)
     if name not in names:
@@ -222,9 +226,9 @@ def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice
     if b.ndim != 3 or b.shape[-1] != 4 or b.shape[0] == 0:
         raise InputError(f"expected shape (T, N, 4) with T >= 1, got {tuple(b.shape)}", file=str(files["boxes"]))
     if frames is None:
-        cameras = read_cameras(cam_path, frames=b.shape[0])
+        cameras = read_cameras(cam_path, frames=b.shape[0], image_size=size)
     else:
-        cameras = _match_cameras(cam_path, b.shape[0]).slice(frames)
+        cameras = _match_cameras(cam_path, b.shape[0], size).slice(frames)
         arrays = {d: a[frames] if a.ndim and a.shape[0] == b.shape[0] else a for d, a in arrays.items()}
     # errors and warnings count frames from the clip's start, also when only a chunk is read
     span = (0, b.shape[0], 1) if frames is None else frames.indices(b.shape[0])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 from pydantic import Field
 
@@ -49,6 +50,8 @@ class VideoJsonSource(PoseSource):
 class FifaConfig(StageConfig):
     fps: float | None = Field(None, gt=0, description=(
         "frames per second; default: the directory's fps.json (fieldsdk writes it), else 50 (the FIFA release)"))
+    image_size: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]] | None = Field(None, description=(
+        "(width, height) of the frames; default 1920 x 1080 (the FIFA release; the layout records none)"))
 
 
 class FifaSource(PoseSource):
@@ -73,14 +76,15 @@ class FifaSource(PoseSource):
                 raise InputError(f"holds {len(names)} sequences; name one ({', '.join(names)})",
                                  file=str(path))
             sequence = names[0]
-        return fifa.read_sequence(path, sequence, fps=self.config.fps)
+        return fifa.read_sequence(path, sequence, fps=self.config.fps, image_size=self.config.image_size)
 
     # -- streaming (fieldsdk.streaming): the arrays are memory-mapped, a chunk reads its frames only
     def num_frames(self, path: Path, sequence: str) -> int:
         return fifa.sequence_frames(path, sequence)
 
     def read_frames(self, path: Path, sequence: str, frames: slice) -> Sequence:
-        return fifa.read_sequence(path, sequence, fps=self.config.fps, frames=frames)
+        return fifa.read_sequence(path, sequence, fps=self.config.fps, frames=frames,
+                                  image_size=self.config.image_size)
 
 
 @hookimpl

@@ -189,3 +189,13 @@ def test_save_refuses_what_the_reader_would_refuse(tmp_path, results):
     with pytest.raises(outputs.InputError, match="field 'root_cam': not written.*expected shape"):
         short.save(tmp_path / "short.npz")
     assert not (tmp_path / "bad.npz").exists() and not (tmp_path / "short.npz").exists()
+
+
+def test_metadata_a_stage_describes_with_paths_sets_and_arrays_is_written(tmp_path, results):
+    from pathlib import Path
+
+    r = results[0]
+    odd = r.model_copy(update={"metadata": {**r.metadata, "extra": {"path": Path("/x/w.safetensors"),
+                                                                    "tags": {"b", "a"}, "arr": np.arange(3)}}})
+    meta = outputs.read_result_npz(odd.save(tmp_path / "odd.npz"))["metadata"]
+    assert meta["extra"] == {"path": "/x/w.safetensors", "tags": ["a", "b"], "arr": [0, 1, 2]}

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
@@ -51,15 +51,22 @@ def result_arrays(result: "Result") -> dict[str, np.ndarray]:
 
 
 def json_safe(obj: Any) -> Any:
-    """JSON-safe copy: non-finite floats become None (JSON has no NaN)."""
+    """JSON-safe copy: non-finite floats become None (JSON has no NaN); paths become strings, sets
+    sorted lists, numpy scalars and arrays numbers and lists (what a stage's ``describe()`` may hold)."""
     if isinstance(obj, float):
         return obj if np.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [json_safe(v) for v in obj]
+    if isinstance(obj, (set, frozenset)):
+        return [json_safe(v) for v in sorted(obj, key=str)]
     if isinstance(obj, np.generic):
         return json_safe(obj.item())
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, PurePath):
+        return str(obj)
     return obj
 
 

@@ -21,7 +21,7 @@ _LAZY = {
     "Cameras": "fieldsdk.core.data", "Observations": "fieldsdk.core.data", "Sequence": "fieldsdk.core.data",
     "FieldsdkError": "fieldsdk.core.errors", "InitializerMismatchWarning": "fieldsdk.core.errors",
     "SlowModeWarning": "fieldsdk.core.errors", "ZeroKeypointsWarning": "fieldsdk.core.errors",
-    "UpsideDownPoseWarning": "fieldsdk.core.errors", "KeypointsOutsideBoxWarning": "fieldsdk.core.errors",
+    "PoseAxesWarning": "fieldsdk.core.errors", "KeypointsOutsideBoxWarning": "fieldsdk.core.errors",
     "ObservationsWarning": "fieldsdk.core.errors",
     "BadValueWarning": "fieldsdk.core.errors",
     "InputError": "fieldsdk.core.errors", "PluginError": "fieldsdk.core.errors", "WeightsError": "fieldsdk.core.errors",
@@ -38,7 +38,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from fieldsdk.core.data import Cameras, Observations, Sequence
     from fieldsdk.core.errors import (FieldsdkError, InitializerMismatchWarning, InputError, PluginError,
                                       SlowModeWarning, WeightsError, ZeroKeypointsWarning, BadValueWarning,
-                                      UpsideDownPoseWarning, KeypointsOutsideBoxWarning, ObservationsWarning)
+                                      PoseAxesWarning, KeypointsOutsideBoxWarning, ObservationsWarning)
     from fieldsdk.core.validity import Invalid
     from fieldsdk.hookspecs import hookimpl
     from fieldsdk.pipeline import Pipeline
@@ -72,6 +72,6 @@ __all__ = [
     "PoseSource", "CalibrationSource", "Initializer", "Refiner", "Smoother", "SmootherStream", "RootEstimate",
     "StageConfig", "OpenedInput",
     "Invalid", "FieldsdkError", "InputError", "PluginError", "WeightsError", "InitializerMismatchWarning",
-    "SlowModeWarning", "ZeroKeypointsWarning", "BadValueWarning", "UpsideDownPoseWarning",
+    "SlowModeWarning", "ZeroKeypointsWarning", "BadValueWarning", "PoseAxesWarning",
     "KeypointsOutsideBoxWarning", "ObservationsWarning", "__version__",
 ]

@@ -356,20 +356,25 @@ def test_zero_keypoints_are_missing_and_warned_about_with_a_count(tmp_path, seq)
 
 
 def test_poses_of_a_y_up_lifter_are_warned_about_and_metres_are_hinted(tmp_path):
-    from fieldsdk.core.errors import BadValueWarning, UpsideDownPoseWarning
+    from fieldsdk.core.errors import BadValueWarning, PoseAxesWarning
     from fieldsdk.synth import SynthConfig, generate_sequence
 
     seq = generate_sequence(SynthConfig(frames=60), seed=0, name="u")
     with warnings.catch_warnings():
-        warnings.simplefilter("error", UpsideDownPoseWarning)          # upright poses: no warning
+        warnings.simplefilter("error", PoseAxesWarning)          # upright poses: no warning
         vj.read_video_json(vj.write_video_json(seq, tmp_path / "up.video.json"))
     o = seq.observations
     flipped = o.pose_3d.copy()
     flipped[..., 1] *= -1
     path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": flipped})}),
                                tmp_path / "flip.video.json")
-    with pytest.warns(UpsideDownPoseWarning, match=r"flip\.video\.json: field 'observations\.pose_3d': the head is "
-                                                   r"below the feet in 100 % of .* is the lifter's y axis up"):
+    with pytest.warns(PoseAxesWarning, match=r"flip\.video\.json: field 'observations\.pose_3d': in 100 % of .* "
+                                             r"the head is below the feet: is the lifter's y axis up"):
+        vj.read_video_json(path)
+    world = o.pose_3d[..., [0, 2, 1]] * np.array([1.0, 1.0, -1.0])       # z up: camera y became -z
+    path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": world})}),
+                               tmp_path / "world.video.json")
+    with pytest.warns(PoseAxesWarning, match=r"up direction runs along \+z: are the poses in world axes"):
         vj.read_video_json(path)
     path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": o.pose_3d * 1000})}),
                                tmp_path / "mm.video.json")

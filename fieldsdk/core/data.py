@@ -26,7 +26,7 @@ from pydantic import Field, PrivateAttr, field_validator, model_validator
 from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
 from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's cameras, re-exported)
 from fieldsdk.core.errors import (
-    BadValueWarning, InputError, KeypointsOutsideBoxWarning, UpsideDownPoseWarning, ZeroKeypointsWarning,
+    BadValueWarning, InputError, KeypointsOutsideBoxWarning, PoseAxesWarning, ZeroKeypointsWarning,
 )
 from fieldsdk.core.joints import BODY25_NAMES, MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
@@ -95,18 +95,30 @@ def outside_box_share(keypoints_2d: np.ndarray, boxes: np.ndarray, least: int = 
     return (share, n) if share > 0.5 else None
 
 
-def upside_down_share(pose: np.ndarray, least: int = 10) -> tuple[float, int] | None:
-    """``(share, n)`` when most of the ``n`` relative poses ``(T, N, 25, 3)`` with a nose and an ankle
-    have the nose below both ankles in camera y (y down: a y-up lifter's poses), else None; None
-    with fewer than ``least`` such poses."""
+def pose_up_axis(pose: np.ndarray, least: int = 10) -> tuple[str, float, int] | None:
+    """``(axis, share, n)`` when the body's up direction (feet to nose) of most of the ``n`` relative
+    poses ``(T, N, 25, 3)`` with a nose and an ankle runs along another camera axis than ``-y`` (up
+    in camera axes, y down): ``+y`` (a y-up lifter), ``+z`` / ``-z`` (world axes, z up), ``+x`` /
+    ``-x``; ``share`` of poses along it. None when most run along ``-y``, or with fewer than
+    ``least`` such poses."""
     with np.errstate(invalid="ignore"):
-        nose, feet = pose[..., 0, 1], np.fmax(pose[..., 11, 1], pose[..., 14, 1])
-        seen = np.isfinite(nose) & np.isfinite(feet)
+        feet = 0.5 * (pose[..., 11, :] + pose[..., 14, :])
+        feet = np.where(np.isfinite(feet), feet, np.fmax(pose[..., 11, :], pose[..., 14, :]))
+        up = pose[..., 0, :] - feet                                         # (T, N, 3)
+        seen = np.isfinite(up).all(-1) & (np.abs(up).max(-1) > 0)
         n = int(seen.sum())
         if n < least:
             return None
-        share = float((nose[seen] > feet[seen]).mean())
-    return (share, n) if share > 0.5 else None
+        u = up[seen]
+        axis = np.abs(u).argmax(-1)
+        sign = np.sign(u[np.arange(len(u)), axis])
+        labels = np.array(["x", "y", "z"])[axis]
+        names = np.where(sign > 0, np.char.add("+", labels), np.char.add("-", labels))
+    kinds, counts = np.unique(names, return_counts=True)
+    top = int(counts.argmax())
+    if kinds[top] == "-y" or counts[top] <= 0.5 * n:
+        return None
+    return str(kinds[top]), float(counts[top] / n), n
 
 
 def recentre_pose(pose: np.ndarray) -> np.ndarray:
@@ -151,8 +163,8 @@ class Observations(ArrayModel):
     _first_bad: dict[int, InputError] = PrivateAttr(default_factory=dict)
     #: ``(count, first place)`` of the 2D keypoints at exactly (0, 0), read as missing
     _zero_keypoints: tuple[int, InputError] | None = PrivateAttr(None)
-    #: ``(share, player-frames)`` of relative poses with the head below the feet, where most are
-    _upside_down: tuple[float, int] | None = PrivateAttr(None)
+    #: ``(axis, share, player-frames)``: most relative poses' up direction runs along another axis than -y
+    _pose_axes: tuple[str, float, int] | None = PrivateAttr(None)
     #: ``(share, player-frames)`` whose 2D keypoints lie mostly outside their box, where most do
     _outside_box: tuple[float, int] | None = PrivateAttr(None)
 
@@ -227,7 +239,7 @@ class Observations(ArrayModel):
         self._blank_invalid()
         self._read_zero_keypoints_as_missing()
         self.pose_3d = recentre_pose(self.pose_3d)
-        self._upside_down = upside_down_share(self.pose_3d)
+        self._pose_axes = pose_up_axis(self.pose_3d)
         self._outside_box = outside_box_share(self.keypoints_2d, self.boxes)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
         if self.joint_valid is None:
@@ -331,14 +343,17 @@ class Observations(ArrayModel):
         for code, n, err in self.bad_values():
             warnings.warn(BadValueWarning(bad_value_message(code, n if counted else None, err, files), int(code)),
                           stacklevel=2)
-        if self._upside_down is not None:
-            share, n = self._upside_down
+        if self._pose_axes is not None:
+            axis, share, n = self._pose_axes
             where = files.get("pose_3d") if isinstance(files, dict) else files
-            warnings.warn(UpsideDownPoseWarning(
-                f"{where + ': ' if where else ''}field 'observations.pose_3d': the head is below the feet in "
-                f"{100 * share:.0f} % of {n:,} relative poses; fieldsdk reads camera axes with y pointing down "
-                "(x right, z forward): is the lifter's y axis up? (the roots hung from their feet then come "
-                "out about a metre under the pitch)"), stacklevel=2)
+            why = ("the head is below the feet: is the lifter's y axis up?" if axis == "+y" else
+                   f"the body's up direction runs along {axis}: are the poses in world axes (z up) or "
+                   "rotated?")
+            warnings.warn(PoseAxesWarning(
+                f"{where + ': ' if where else ''}field 'observations.pose_3d': in {100 * share:.0f} % of {n:,} "
+                f"relative poses {why} fieldsdk reads camera axes (x right, y down, z forward), in which a "
+                "standing player's head is at -y from the feet (the roots hung from the feet are then wrong by "
+                "about a metre)"), stacklevel=2)
         if self._outside_box is not None:
             share, n = self._outside_box
             where = files.get("keypoints_2d") if isinstance(files, dict) else files

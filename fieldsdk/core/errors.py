@@ -119,11 +119,11 @@ class ZeroKeypointsWarning(ObservationsWarning):
     code = "zero-keypoints"
 
 
-class UpsideDownPoseWarning(ObservationsWarning):
-    """Most relative 3D poses of a clip have the head below the feet: a lifter whose y axis points
-    up (fieldsdk reads camera axes, y down)."""
+class PoseAxesWarning(ObservationsWarning):
+    """Most relative 3D poses of a clip stand along another axis than camera ``-y``: the head below
+    the feet (a y-up lifter) or along ``z`` (world axes, z up); fieldsdk reads camera axes, y down."""
 
-    code = "upside-down-poses"
+    code = "pose-axes"
 
 
 class KeypointsOutsideBoxWarning(ObservationsWarning):

@@ -87,6 +87,14 @@ class Pipeline(_StageFields):
                               f"or Pipeline(**{{**pipe.model_dump(), '{name}': ...}})")
         super().__setattr__(name, value)
 
+    def __eq__(self, other: object) -> bool:
+        """Two pipelines are equal when their fields are (their stage objects are made from them)."""
+        if not isinstance(other, Pipeline):
+            return NotImplemented
+        return self.model_dump() == other.model_dump()
+
+    __hash__ = None  # type: ignore[assignment]    (mutable configs inside: not hashable)
+
     def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> "Pipeline":
         """A copy; with ``update``, a new pipeline built from this one's given fields and ``update``
         (its stages made anew, so the copy runs what its fields say)."""

@@ -346,3 +346,10 @@ def test_a_pipeline_is_not_changed_after_it_is_built_and_a_copy_runs_what_it_say
         Pipeline().model_copy(update={"refiner": "tcm"})
     same = Pipeline(refiner="tcn").model_copy()
     assert same.refiner == "tcn" and same.run(seq).metadata["refiner"]["name"] == "tcn"
+
+
+def test_pipelines_are_equal_when_their_fields_are():
+    assert Pipeline() == Pipeline()
+    assert Pipeline(refiner="tcn") == Pipeline(refiner="tcn")
+    assert Pipeline(refiner="tcn") != Pipeline(refiner="none")
+    assert Pipeline(smoother_config={"passes": 1}) != Pipeline()

@@ -256,3 +256,25 @@ def test_a_clip_without_players_runs_to_an_empty_result(tmp_path, toy):
         res = CliRunner().invoke(cli, ["run", str(path), *args, "--out", str(tmp_path / "o.npz")])
         assert res.exit_code == 0, res.output
         assert "0 player-frames present" in res.output and "nan" not in res.output
+
+
+def test_evaluate_reads_data_with_the_pose_source_options(tmp_path):
+    """A FIFA-layout clip without fps.json read at the rate given (--pose-source-opt fps=25): the
+    smoother's model is the clip's, so the rts row differs from the default 50 fps reading."""
+    runner = CliRunner()
+    s = toy_sequence(frames=60, players=2, seed=6, name="a")
+    o = s.observations
+    kp = o.keypoints_2d + np.random.default_rng(6).normal(0, 2.0, o.keypoints_2d.shape)
+    s = s.model_copy(update={"observations": o.model_copy(update={"keypoints_2d": kp})})
+    data = tmp_path / "fifa"
+    write_fifa_dir(data, [s])
+    (data / "fps.json").unlink()
+    base = ["evaluate", str(data), "-r", "none", "--format", "json", "--n-boot", "20", "-q"]
+    at50 = runner.invoke(cli, base)
+    at25 = runner.invoke(cli, base + ["--pose-source-opt", "fps=25"])
+    assert at50.exit_code == 0 and at25.exit_code == 0, at50.output + at25.output
+    bad = runner.invoke(cli, base + ["--pose-source-opt", "fsp=25"])
+    assert bad.exit_code == 1 and "config field 'fsp' (did you mean 'fps'?)" in bad.output
+    r50 = json.loads(at50.output)["methods"][0]["metrics"]["root"]["estimate"]
+    r25 = json.loads(at25.output)["methods"][0]["metrics"]["root"]["estimate"]
+    assert r50 != r25

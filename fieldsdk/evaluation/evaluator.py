@@ -94,9 +94,11 @@ def collect(pairs: Iterable[tuple[Result, Sequence]], label: str, description: d
 
 
 # -- inputs ----------------------------------------------------------------------------------
-def load_sequences(data: str | Path, names: list[str] | None = None) -> list[Sequence]:
-    """Every sequence (or ``names``) of a FIFA-layout directory or video.json, with ground truth."""
-    pipe = Pipeline()
+def load_sequences(data: str | Path, names: list[str] | None = None, pose_source: str = "auto",
+                   pose_source_config: dict | None = None) -> list[Sequence]:
+    """Every sequence (or ``names``) of a FIFA-layout directory or video.json, with ground truth
+    (read by ``pose_source`` with ``pose_source_config``, e.g. ``{"fps": 25}``)."""
+    pipe = Pipeline(pose_source=pose_source, pose_source_config=pose_source_config or {})
     opened = pipe.open(Path(data))
     seqs = [pipe.load(opened, n) for n in pipe.select(opened, names)]
     for s in seqs:
@@ -272,7 +274,8 @@ TEMPORAL_REFINERS = ("tcn", "transformer")
 def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), rows: Iterable = (),
                  initializer: str | None = None, initializer_config: dict | None = None,
                  refiner_config: dict | None = None, sequences: list[str] | None = None,
-                 n_boot: int = N_BOOT, progress: bool = False) -> EvaluationReport:
+                 n_boot: int = N_BOOT, progress: bool = False, pose_source: str = "auto",
+                 pose_source_config: dict | None = None) -> EvaluationReport:
     """Evaluate result files and/or pipeline rows on ``data`` and compare them to the first.
 
     ``rows`` are :class:`fieldsdk.evaluation.study.ModelRow` (label, refiner plugin, optional
@@ -288,7 +291,7 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
             raise InputError("the same prediction is given twice (--pred); give each result file or "
                              "directory once", file=str(p))
         seen[key] = p
-    seqs = load_sequences(data, sequences)
+    seqs = load_sequences(data, sequences, pose_source, pose_source_config)
     methods: list[MethodErrors] = []
     roles: dict[str, Any] = {"reference": None, "temporal": []}
     for p in predictions:

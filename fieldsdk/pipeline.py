@@ -224,6 +224,8 @@ class Pipeline(_StageFields):
         with strict_values(self.strict):
             if isinstance(video, Sequence):
                 seq = video
+                if not seq.observations.warned:      # built in memory: told here, as a reader tells
+                    seq.observations.warn_bad_values(seq.source)
             elif isinstance(video, OpenedInput):
                 seq = video.read(sequence if sequence is not None else self._only(video))
             else:

@@ -353,3 +353,21 @@ def test_pipelines_are_equal_when_their_fields_are():
     assert Pipeline(refiner="tcn") == Pipeline(refiner="tcn")
     assert Pipeline(refiner="tcn") != Pipeline(refiner="none")
     assert Pipeline(smoother_config={"passes": 1}) != Pipeline()
+
+
+def test_a_sequence_built_in_memory_is_warned_about_once_when_run(seq):
+    from fieldsdk.core.data import Observations
+    from fieldsdk.core.errors import BadValueWarning, ZeroKeypointsWarning
+
+    o = seq.observations
+    kp, boxes = o.keypoints_2d.copy(), o.boxes.copy()
+    kp[2, 0, 19] = 0.0
+    boxes[3, 1] = [900.0, 400.0, 880.0, 470.0]              # negative size
+    s = seq.model_copy(update={"observations": Observations(boxes=boxes, keypoints_2d=kp, pose_3d=o.pose_3d)})
+    with pytest.warns(ZeroKeypointsWarning), pytest.warns(BadValueWarning, match="negative size"):
+        Pipeline(refiner="none").run(s)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                       # told once: a second run is quiet
+        Pipeline(refiner="none").run(s)

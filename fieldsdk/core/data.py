@@ -163,6 +163,8 @@ class Observations(ArrayModel):
     _first_bad: dict[int, InputError] = PrivateAttr(default_factory=dict)
     #: ``(count, first place)`` of the 2D keypoints at exactly (0, 0), read as missing
     _zero_keypoints: tuple[int, InputError] | None = PrivateAttr(None)
+    #: the warnings of :meth:`warn_bad_values` were given (by a reader, or a pipeline run)
+    _warned: bool = PrivateAttr(False)
     #: ``(axis, share, player-frames)``: most relative poses' up direction runs along another axis than -y
     _pose_axes: tuple[str, float, int] | None = PrivateAttr(None)
     #: ``(share, player-frames)`` whose 2D keypoints lie mostly outside their box, where most do
@@ -340,6 +342,7 @@ class Observations(ArrayModel):
         """One :class:`~fieldsdk.core.errors.BadValueWarning` per reason: how many player-frames,
         and where the first is. ``files`` maps a field (``boxes``, ...) to the file it came from,
         or is one file for all; ``counted=False`` leaves the count out (a chunk of a clip)."""
+        self._warned = True
         for code, n, err in self.bad_values():
             warnings.warn(BadValueWarning(bad_value_message(code, n if counted else None, err, files), int(code)),
                           stacklevel=2)
@@ -370,6 +373,11 @@ class Observations(ArrayModel):
             warnings.warn(ZeroKeypointsWarning(
                 f"{where}; {count} read as missing: (0, 0) is how OpenPose-style detectors write an "
                 "undetected joint (NaN says missing)"), stacklevel=2)
+
+    @property
+    def warned(self) -> bool:
+        """Whether :meth:`warn_bad_values` has told the user about these observations yet."""
+        return self._warned
 
     def shift_frames(self, offset: int) -> None:
         """Observations read as frames ``offset..`` of a clip: the places of their bad values

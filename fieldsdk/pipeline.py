@@ -81,6 +81,9 @@ class Pipeline(_StageFields):
             raise field_error(exc, list(type(self).model_fields)) from None
 
     def __setattr__(self, name: str, value: Any) -> None:
+        if name == "strict":                     # read at run time, builds no stage
+            super().__setattr__(name, bool(value) if isinstance(value, bool) else _strict_value(value))
+            return
         if name in type(self).model_fields:      # the stages are built from the fields once
             raise PluginError(f"a Pipeline is not changed after it is built (its stages are made from its "
                               f"fields then): make a new one, e.g. pipe.model_copy(update={{'{name}': ...}}) "
@@ -414,3 +417,7 @@ class Pipeline(_StageFields):
                 d = {"name": d.pop("name"), "package": info.package, "version": info.version, **d}
             out[k.field] = d
         return out
+
+
+def _strict_value(value: Any) -> bool:
+    raise PluginError(f"Pipeline field 'strict': expected True or False, got {value!r}")

@@ -77,9 +77,10 @@ def _check_hook_names(plugin: Any, label: str) -> None:
             fn = getattr(plugin, attr, None) if not attr.startswith("__") else None
             if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
                 continue
-            close = difflib.get_close_matches(attr.lower().replace("_", ""), list(squashed), n=1, cutoff=0.85)
+            bare = attr.lower().replace("_", "")
+            close = next((h for k, h in squashed.items() if _one_slip(bare, k)), None)
             if close:       # Register_initializers, regsiter_initializers, registerinitializers
-                raise PluginError(f"plugin {label}: {attr} looks like the hook {squashed[close[0]]} misspelt, "
+                raise PluginError(f"plugin {label}: {attr} looks like the hook {close} misspelt, "
                                   f"and would never be called; hooks are: {', '.join(hookspecs.HOOK_KINDS)}")
             continue
         fn = getattr(plugin, attr, None)
@@ -98,6 +99,16 @@ def _check_hook_names(plugin: Any, label: str) -> None:
 
 #: what a stage's name may be
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def _one_slip(a: str, b: str) -> bool:
+    """``a`` is ``b`` or ``b`` with one letter changed or two neighbours swapped (a typo of the same
+    length; ``registered_refiners`` or ``unregister_smoothers`` are other words, not slips)."""
+    if len(a) != len(b):
+        return False
+    diff = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    return len(diff) <= 1 or (len(diff) == 2 and diff[1] == diff[0] + 1
+                               and a[diff[0]] == b[diff[1]] and a[diff[1]] == b[diff[0]])
 
 
 def _one_line(exc: Exception) -> str:

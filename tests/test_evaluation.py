@@ -259,7 +259,7 @@ def test_a_clip_without_players_runs_to_an_empty_result(tmp_path, toy):
 
 
 def test_evaluate_reads_data_with_the_pose_source_options(tmp_path):
-    """A FIFA-layout clip without fps.json read at the rate given (--pose-source-opt fps=25): the
+    """A FIFA-layout clip without a recorded frame rate read at the rate given (--pose-source-opt fps=25): the
     smoother's model is the clip's, so the rts row differs from the default 50 fps reading."""
     runner = CliRunner()
     s = toy_sequence(frames=60, players=2, seed=6, name="a")
@@ -268,7 +268,10 @@ def test_evaluate_reads_data_with_the_pose_source_options(tmp_path):
     s = s.model_copy(update={"observations": o.model_copy(update={"keypoints_2d": kp})})
     data = tmp_path / "fifa"
     write_fifa_dir(data, [s])
-    (data / "fps.json").unlink()
+    cam = data / "cameras" / "a.npz"
+    with np.load(cam) as z:
+        kept = {k: z[k] for k in z.files if k != "fps"}
+    np.savez(cam, **kept)
     base = ["evaluate", str(data), "-r", "none", "--format", "json", "--n-boot", "20", "-q"]
     at50 = runner.invoke(cli, base)
     at25 = runner.invoke(cli, base + ["--pose-source-opt", "fps=25"])

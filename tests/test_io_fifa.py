@@ -373,11 +373,17 @@ def test_chunks_read_the_cameras_once_and_see_a_rewritten_file(tmp_path, monkeyp
     np.testing.assert_allclose(fifa_io.read_sequence(tmp_path, "m", frames=slice(0, 5)).cameras.t, moved.cameras.t[:5])
 
 
-def test_the_frame_rate_travels_beside_the_layout(tmp_path):
-    """The FIFA layout has no frame rate: fps.json beside it keeps each sequence's; without it (the
-    release) 50; a source setting wins; a damaged record is one error naming it."""
-    import json
+def _without(path, *keys):
+    """The camera file as the FIFA release writes it: without fieldsdk's extra keys."""
+    with np.load(path) as z:
+        kept = {k: z[k] for k in z.files if k not in keys}
+    np.savez(path, **kept)
 
+
+def test_the_frame_rate_and_image_size_travel_in_the_camera_file(tmp_path):
+    """The FIFA layout records neither: fieldsdk keeps them in cameras/{seq}.npz beside K, k, R, t (one
+    file per sequence: writers of other sequences never touch it); without them (the release) 50 fps
+    and 1920 x 1080; a source setting wins; a damaged record is one error naming the file."""
     from fieldsdk import Pipeline
     from fieldsdk.io.fifa import sequence_fps, write_fifa_dir
     from fieldsdk.synth.toy import toy_sequence
@@ -385,20 +391,22 @@ def test_the_frame_rate_travels_beside_the_layout(tmp_path):
     a = toy_sequence(frames=12, players=2, seed=0, name="a").model_copy(update={"fps": 25.0})
     b = toy_sequence(frames=12, players=2, seed=1, name="b")
     write_fifa_dir(tmp_path / "d", [a])
-    write_fifa_dir(tmp_path / "d", [b])                    # a second write keeps the first's rate
-    assert json.loads((tmp_path / "d" / "fps.json").read_text()) == {"a": 25.0, "b": 50.0}
+    write_fifa_dir(tmp_path / "d", [b])
     assert Pipeline().run(tmp_path / "d", "a").fps == 25.0 and Pipeline().run(tmp_path / "d", "b").fps == 50.0
     assert Pipeline(pose_source_config={"fps": 30}).run(tmp_path / "d", "a").fps == 30.0
-    (tmp_path / "d" / "fps.json").unlink()
+    cam = tmp_path / "d" / "cameras" / "a.npz"
+    _without(cam, "fps")
     assert sequence_fps(tmp_path / "d", "a") == 50.0
-    (tmp_path / "d" / "fps.json").write_text('{"a": "fast"}')
-    with pytest.raises(InputError, match=r"fps\.json: sequence 'a' has frame rate 'fast'"):
+    with np.load(cam) as z:
+        kept = {k: z[k] for k in z.files}
+    np.savez(cam, **kept, fps=np.array([25.0, 25.0]))
+    with pytest.raises(InputError, match=r"a\.npz, field 'fps': expected a frame rate"):
         Pipeline().run(tmp_path / "d", "a")
 
 
 def test_another_image_size_is_given_as_a_source_option_and_an_off_centre_lens_says_so(tmp_path):
-    """The FIFA layout records no image size: 1920 x 1080 unless told; a principal point far from that
-    image's centre (a 1280 x 720 clip) is warned about, naming the option that gives the size."""
+    """A camera file without an image size (another tool's): 1920 x 1080 unless told; a principal point far
+    from that image's centre (a 1280 x 720 clip) is warned about, naming the option that gives the size."""
     import warnings
 
     from fieldsdk import Pipeline
@@ -411,6 +419,10 @@ def test_another_image_size_is_given_as_a_source_option_and_an_off_centre_lens_s
     K[:, 0, 2], K[:, 1, 2] = 640.0, 360.0              # a 1280 x 720 camera
     small = seq.model_copy(update={"cameras": c.model_copy(update={"K": K, "image_size": (1280, 720)})})
     write_fifa_dir(tmp_path / "d", [small])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                     # fieldsdk's own file records the size
+        assert Pipeline().load(tmp_path / "d", "toy").cameras.image_size == (1280, 720)
+    _without(tmp_path / "d" / "cameras" / "toy.npz", "image_size")       # as another tool writes it
     with pytest.warns(UserWarning, match=r"principal point \(640, 360\) px is far from the centre of a 1920x1080 "
                                          r"image.*--pose-source-opt 'image_size=\[W, H\]'"):
         assert Pipeline().load(tmp_path / "d", "toy").cameras.image_size == (1920, 1080)

@@ -280,9 +280,10 @@ def test_a_hook_misspelt_beyond_its_prefix_fails_loudly(reg, attr):
 
 
 def test_helpers_of_other_names_are_no_hooks(reg):
-    def get_initializers():
+    def helper():
         return []
-    reg.add_plugin(make_plugin("helpers", get_initializers=get_initializers,
+    reg.add_plugin(make_plugin("helpers", get_initializers=helper, registered_refiners=helper,
+                               registry_refiners=helper, unregister_smoothers=helper,
                                register_initializers=registering(MyInit)))
     assert reg.get("initializer", "my-init").cls is MyInit
 

@@ -338,6 +338,10 @@ def test_a_pipeline_is_not_changed_after_it_is_built_and_a_copy_runs_what_it_say
     with pytest.raises(PluginError, match="a Pipeline is not changed after it is built"):
         p.refiner = "tcn"
     assert p.refiner == "none"
+    p.strict = True                                   # read at run time: it may change
+    assert p.strict is True
+    with pytest.raises(PluginError, match="'strict': expected True or False"):
+        p.strict = "maybe"
     q = Pipeline(refiner="none").model_copy(update={"refiner": "tcn", "smoother": "none"})
     r = q.run(seq)
     assert (q.refiner, q.smoother) == ("tcn", "none")

@@ -39,13 +39,19 @@ def _as_frames(arr: np.ndarray, field: str, path: Path, tail: tuple[int, ...], f
     return arr
 
 
-def read_cameras(path: Path, frames: int | None = None, image_size=(1920, 1080)) -> Cameras:
+#: the image size of the FIFA release, which its camera files do not record
+FIFA_IMAGE_SIZE = (1920, 1080)
+
+
+def read_cameras(path: Path, frames: int | None = None, image_size=None) -> Cameras:
     """Read a FIFA camera ``.npz``.
 
     ``K`` ``(T, 3, 3)``, ``k`` ``(T, 5)`` (or ``(T, 2)``), ``R`` ``(T, 3, 3)`` and ``t`` ``(T, 3)``;
     single-frame ``K``/``k`` apply to every frame; first-frame-only ``R`` ``(1, 3, 3)`` / ``t``
     ``(1, 3)`` are broadcast as a static camera with a :class:`StaticCameraWarning`.
-    ``frames`` is the expected T (from the boxes); by default ``K``'s.
+    ``frames`` is the expected T (from the boxes); by default ``K``'s. ``image_size`` None: the
+    file's ``image_size`` where it records one (fieldsdk writes it), else the release's 1920 x 1080,
+    with a warning when the principal point says otherwise.
     """
     path = Path(path)
     if not path.is_file():
@@ -66,6 +72,9 @@ def read_cameras(path: Path, frames: int | None = None, image_size=(1920, 1080))
         if data[key].dtype.kind not in "biuf":
             raise InputError(f"expected numbers, got dtype {data[key].dtype}", file=str(path), field=key)
     K, k, R, t = (np.asarray(data[x], dtype=np.float64) for x in ("K", "k", "R", "t"))
+    guessed = image_size is None and "image_size" not in data
+    if image_size is None:
+        image_size = _recorded_size(data["image_size"], path) if not guessed else FIFA_IMAGE_SIZE
     K = _as_frames(K, "K", path, (3, 3), None)
     T = frames if frames is not None else K.shape[0]
     if K.shape[0] == 1:
@@ -99,8 +108,16 @@ def read_cameras(path: Path, frames: int | None = None, image_size=(1920, 1080))
         field = (exc.field or "").removeprefix("cameras.")
         raise InputError(exc.detail, file=str(path), field={"dist": "k"}.get(field, field) or None,
                          frame=exc.frame, player=exc.player) from None
-    _warn_off_centre(path, cams)
+    if guessed:
+        _warn_off_centre(path, cams)
     return cams
+
+
+def _recorded_size(size: np.ndarray, path: Path) -> tuple[int, int]:
+    if size.shape != (2,) or size.dtype.kind not in "iu" or (size <= 0).any():
+        raise InputError(f"expected [width, height] in pixels, got {size.tolist()!r}", file=str(path),
+                         field="image_size")
+    return int(size[0]), int(size[1])
 
 
 #: where a broadcast camera's principal point lies, in image widths and heights (0.5: the centre;

@@ -273,8 +273,11 @@ class Observations(ArrayModel):
         zero = (kp[..., 0] == 0) & (kp[..., 1] == 0)
         if not zero.any():
             return
-        f, p, j = first_bad(zero)
         self.keypoints_2d = np.where(zero[..., None], np.nan, kp)
+        zero &= np.isfinite(self.boxes).all(-1)[..., None]      # counted where the player is in view
+        if not zero.any():
+            return
+        f, p, j = first_bad(zero)
         self._zero_keypoints = (int(zero.sum()), InputError(
             f"joint {j} ({BODY25_NAMES[j]}) is at exactly (0, 0)", field="observations.keypoints_2d",
             frame=f, player=p))

@@ -17,7 +17,6 @@ The camera files are read by :func:`fieldsdk.calibration.fifa.read_cameras` (fir
 from __future__ import annotations
 
 import functools
-import json
 from pathlib import Path
 
 import numpy as np
@@ -29,11 +28,9 @@ from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.outputs import numpy_load_message
 
 REQUIRED = ("cameras", "boxes", "skel_2d", "skel_3d")
-#: the frame rate and image size of the FIFA release, which the layout does not record
+#: the frame rate of the FIFA release, which the layout does not record
 FIFA_FPS = 50.0
-FIFA_IMAGE_SIZE = (1920, 1080)
-#: fieldsdk's record of each sequence's frame rate beside the layout (``{"sequence": fps}``)
-FPS_FILE = "fps.json"
+
 
 #: What each per-sequence file holds, for error messages.
 CONTENTS = {
@@ -160,7 +157,7 @@ def sequence_frames(root: Path, name: str) -> int:
     return int(b.shape[0])
 
 
-def _match_cameras(path: Path, frames: int, image_size: tuple[int, int]) -> Cameras:
+def _match_cameras(path: Path, frames: int, image_size: tuple[int, int] | None) -> Cameras:
     """The cameras of a whole sequence, parsed and checked once for all the chunks read from it.
 
     A streamed 90-minute match reads hundreds of chunks; each would otherwise load and check
@@ -169,38 +166,40 @@ def _match_cameras(path: Path, frames: int, image_size: tuple[int, int]) -> Came
     if not path.is_file():
         return read_cameras(path, frames=frames, image_size=image_size)          # its error names the file
     st = path.stat()
-    return _cached_cameras(str(path.resolve()), st.st_mtime_ns, st.st_size, frames, tuple(image_size))
+    return _cached_cameras(str(path.resolve()), st.st_mtime_ns, st.st_size, frames,
+                           None if image_size is None else tuple(image_size))
 
 
 @functools.lru_cache(maxsize=2)
-def _cached_cameras(path: str, mtime_ns: int, size: int, frames: int, image_size: tuple[int, int]) -> Cameras:
+def _cached_cameras(path: str, mtime_ns: int, size: int, frames: int,
+                    image_size: tuple[int, int] | None) -> Cameras:
     return read_cameras(Path(path), frames=frames, image_size=image_size)
 
 
 def sequence_fps(root: Path, name: str) -> float:
-    """The frame rate of sequence ``name``: the directory's ``fps.json`` (written by
-    :func:`write_fifa_dir`) where it names it, else the FIFA release's 50."""
-    path = Path(root) / FPS_FILE
-    if not path.is_file():
-        return FIFA_FPS
-    st = path.stat()
-    table = _fps_table(str(path), st.st_mtime_ns, st.st_size)
-    return table.get(name, FIFA_FPS)
+    """The frame rate of sequence ``name``: the ``fps`` its camera file records (:func:`write_fifa_dir`
+    writes one), else the FIFA release's 50."""
+    fps = clip_record(Path(root) / "cameras" / f"{name}.npz")
+    return FIFA_FPS if fps is None else fps
 
 
-@functools.lru_cache(maxsize=8)
-def _fps_table(path: str, mtime_ns: int, size: int) -> dict[str, float]:
+def clip_record(cam_path: Path) -> float | None:
+    """The ``fps`` a camera file records beside ``K, k, R, t`` (fieldsdk writes it, and the image
+    size, which :func:`~fieldsdk.calibration.fifa.read_cameras` reads; the FIFA release has
+    neither); None where absent. A damaged value is an InputError."""
+    if not Path(cam_path).is_file():
+        return None
     try:
-        raw = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"not a readable JSON object of frame rates ({exc})", file=path) from None
-    if not isinstance(raw, dict):
-        raise InputError(f"expected a JSON object {{sequence: fps}}, got {type(raw).__name__}", file=path)
-    for name, fps in raw.items():
-        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 1 <= fps <= MAX_FPS:
-            raise InputError(f"sequence '{name}' has frame rate {fps!r}; expected a number of frames per "
-                             f"second in [1, {MAX_FPS:g}]", file=path)
-    return {str(k): float(v) for k, v in raw.items()}
+        with np.load(cam_path, allow_pickle=False) as z:
+            fps = z["fps"] if "fps" in z.files else None
+    except LOAD_ERRORS:
+        return None                        # read_cameras names the damage
+    if fps is None:
+        return None
+    if fps.shape != () or fps.dtype.kind not in "iuf" or not 1 <= float(fps) <= MAX_FPS:
+        raise InputError(f"expected a frame rate in [1, {MAX_FPS:g}], got {fps.tolist()!r}",
+                         file=str(cam_path), field="fps")
+    return float(fps)
 
 
 def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice | None = None,
@@ -209,10 +208,10 @@ def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice
 
     ``frames`` (a slice) reads only those frames: the arrays are memory-mapped, so a chunk
     of a 90-minute match costs the chunk's memory, not the match's. ``fps`` None: the
-    directory's record (:func:`sequence_fps`; 50, the release's rate, without one). ``image_size``
-    ``(width, height)``: the layout records none; None is the release's 1920 x 1080.
+    camera file's record (:func:`clip_record`; 50, the release's rate, without one). ``image_size``
+    ``(width, height)``: None is the camera file's record, else the release's 1920 x 1080
+    (:func:`~fieldsdk.calibration.fifa.read_cameras`).
     """
-    size = tuple(image_size) if image_size is not None else FIFA_IMAGE_SIZE
     root = Path(root)
     names = sequence_names(root, check_files=False)
     if name not in names:
@@ -221,6 +220,8 @@ def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice
     check_sequence_files(root, name)
     files = {d: root / d / f"{name}.npy" for d in ("boxes", "skel_2d", "skel_3d")}
     cam_path = root / "cameras" / f"{name}.npz"
+    recorded_fps = clip_record(cam_path)
+    size = tuple(image_size) if image_size is not None else None
     arrays = {d: _load_array(p) for d, p in files.items()}
     b = arrays["boxes"]
     if b.ndim != 3 or b.shape[-1] != 4 or b.shape[0] == 0:
@@ -249,7 +250,7 @@ def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice
         gt = np.array(gt[frames] if frames is not None else gt)
     pp_path = root / "pitch_points.txt"
     pitch_points = read_pitch_points(pp_path)
-    rate = sequence_fps(root, name) if fps is None else fps
+    rate = fps if fps is not None else recorded_fps if recorded_fps is not None else FIFA_FPS
     try:
         seq = Sequence(name=name, fps=rate, cameras=cameras, observations=obs, joints_world_gt=gt,
                        pitch_points=pitch_points, source=str(root))
@@ -268,7 +269,8 @@ def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.nd
     """Write ``sequences`` in the FIFA layout under ``root`` (each file written atomically).
 
     The layout has no joint-validity array: invalid joints are NaN in ``skel_2d``; nor a frame
-    rate: each sequence's goes into ``fps.json`` beside it (:func:`sequence_fps`).
+    rate or an image size: each sequence's go into its camera file, beside ``K, k, R, t``
+    (:func:`clip_record`).
     ``static_camera`` writes ``R``, ``t`` of the first frame only (like the public release).
     """
     root = Path(root)
@@ -280,7 +282,8 @@ def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.nd
         k = np.concatenate((c.dist, np.zeros((c.num_frames, 3))), axis=1)
         with atomic_path(root / "cameras" / f"{seq.name}.npz") as tmp:
             with open(tmp, "wb") as fh:
-                np.savez(fh, K=c.K, k=k, R=R, t=t)
+                # the layout records no frame rate or image size: fieldsdk keeps them in the camera file
+                np.savez(fh, K=c.K, k=k, R=R, t=t, fps=np.float64(seq.fps), image_size=np.array(c.image_size))
         # joint validity travels as NaN in skel_2d; skel_3d is kept whole, so that a joint
         # invalid in 2D (a hip, say) never takes the pose's root with it
         skel2d = np.where(o.joint_valid[..., None], o.keypoints_2d, np.nan)
@@ -289,12 +292,6 @@ def write_fifa_dir(root: Path, sequences: list[Sequence], *, pitch_points: np.nd
         if seq.joints_world_gt is not None:
             _save_npy(root / "joints_3d_gt" / f"{seq.name}.npy", seq.joints_world_gt)
     names = [s.name for s in sequences]
-    fps_path = root / FPS_FILE                 # the layout has no frame rate: fieldsdk keeps it beside it
-    rates = dict(_fps_table(str(fps_path), fps_path.stat().st_mtime_ns, fps_path.stat().st_size)) \
-        if fps_path.is_file() else {}
-    rates.update({s.name: float(s.fps) for s in sequences})
-    with atomic_path(fps_path) as tmp:
-        Path(tmp).write_text(json.dumps(rates, indent=1) + "\n")
     listing = root / "sequences.txt"
     existing = sequence_names(root, check_files=False) if listing.is_file() else []
     with atomic_path(listing) as tmp:
@@ -313,4 +310,4 @@ def _save_npy(path: Path, arr: np.ndarray) -> None:
             np.save(fh, arr)
 
 
-__all__ = ["is_fifa_dir", "sequence_names", "sequence_fps", "read_sequence", "read_pitch_points", "write_fifa_dir"]
+__all__ = ["is_fifa_dir", "sequence_names", "sequence_fps", "clip_record", "read_sequence", "read_pitch_points", "write_fifa_dir"]

@@ -38,6 +38,7 @@ from tqdm.auto import tqdm
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import BadValueWarning, ObservationsWarning
 from fieldsdk.core.joints import root_of
+from fieldsdk.core.validity import combine
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.spill import Spill
@@ -47,6 +48,7 @@ from fieldsdk.pipeline import Pipeline
 from fieldsdk.refiners.box_convention import BoxConvention, GapHistogram, edge_gaps
 from fieldsdk.refiners.windows import track_spans
 from fieldsdk.result import Result
+from fieldsdk.stage_checks import checked_estimate
 from fieldsdk.stages import RootEstimate, SmootherStream
 
 #: frames per chunk: 66k player-frames with 22 tracks (a few hundred MB of features and activations)
@@ -141,23 +143,30 @@ def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: 
     """Chunks through the initializer and refiner, each refined chunk observed by the streaming
     smoother and the initial estimate spilled to disk; then the smoother's blocks assembled."""
     meta = pipeline.describe()
-    init_root = init_code = init_fallback = None
+    init_root = init_code = init_fallback = refined_code = None
     try:
         for s, e, lo, sub, init, refined in _refined_chunks(pipeline, read, frames, chunk, margin, progress):
             if init_root is None:
                 N = init.code.shape[1]
                 init_root, init_code = Spill((frames, N, 3), np.float64), Spill((frames, N), np.uint8)
+                refined_code = Spill((frames, N), np.uint8)
                 if "fallback" in init.extras:
                     init_fallback = Spill((frames, N), np.uint8)
             init_root.write(s, init.root_cam[s - lo:e - lo])
             init_code.write(s, init.code[s - lo:e - lo])
+            refined_code.write(s, refined.code[s - lo:e - lo])
             if init_fallback is not None:
                 init_fallback.write(s, init.extras["fallback"][s - lo:e - lo].astype(np.uint8))
             smoother.observe(s, sub.cameras.slice(slice(s - lo, e - lo)), _estimate(refined, s - lo, e - lo))
             if report is not None:
                 report(e // 2, frames)
+        stage = pipeline.smoother_stage
         for a, seq, smoothed in smoother.results(read, chunk):
             b = a + seq.num_frames
+            # checked as Pipeline.smooth checks a whole clip's: known codes, and no revived player-frame
+            smoothed = checked_estimate(stage, seq.observations.shape, smoothed)
+            smoothed = RootEstimate(root_cam=smoothed.root_cam, extras=smoothed.extras,
+                                    code=combine(refined_code.read(a, b), smoothed.code))
             init = RootEstimate(root_cam=init_root.read(a, b), code=init_code.read(a, b),
                                 extras={} if init_fallback is None else {"fallback": init_fallback.read(a, b) != 0})
             if report is not None:
@@ -165,7 +174,7 @@ def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: 
             yield a, assemble_result(seq, init, smoothed, meta)
     finally:
         smoother.close()
-        for f in (init_root, init_code, init_fallback):
+        for f in (init_root, init_code, init_fallback, refined_code):
             if f is not None:
                 f.close()
 

@@ -188,3 +188,42 @@ def test_zero_keypoints_of_a_streamed_clip_are_missing_and_warned_once_by_the_cl
     a, b = read_result_npz(tmp_path / "a.npz"), read_result_npz(tmp_path / "b.npz")
     np.testing.assert_array_equal(a["joints_world"], b["joints_world"])
     np.testing.assert_array_equal(a["invalid_reason"], b["invalid_reason"])
+
+
+class _Careless:
+    """A streaming smoother's stream whose results call every player-frame valid (or give a bad code)."""
+
+    def __init__(self, inner, code):
+        self.inner, self.code = inner, code
+
+    def observe(self, *a):
+        return self.inner.observe(*a)
+
+    def results(self, read, chunk):
+        from fieldsdk.stages import RootEstimate
+
+        for a, s, est in self.inner.results(read, chunk):
+            yield a, s, RootEstimate(est.root_cam, np.full_like(est.code, self.code), est.extras)
+
+    def close(self):
+        return self.inner.close()
+
+
+@pytest.mark.parametrize("code", [0, 99])
+def test_a_streamed_smoothers_output_is_checked_like_a_whole_clips(seq, monkeypatch, code):
+    """Through the streaming smoother path too: known codes only, and the refiner's rejections kept."""
+    from fieldsdk.core.errors import PluginError
+
+    pipe = Pipeline(refiner="none")
+    stage = pipe.smoother_stage
+    real = stage.stream
+    monkeypatch.setattr(stage, "stream", lambda *a: _Careless(real(*a), code))
+    if code == 99:
+        with pytest.raises(PluginError, match="smoother 'rts' returned code 99"):
+            run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70)
+        return
+    streamed = run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70)
+    monkeypatch.setattr(stage, "stream", real)
+    honest = run_streaming(pipe, reader_of(seq), seq.num_frames, chunk=70)
+    assert (honest.invalid_reason != 0).any()
+    np.testing.assert_array_equal(streamed.invalid_reason, honest.invalid_reason)

@@ -369,12 +369,13 @@ def test_poses_of_a_y_up_lifter_are_warned_about_and_metres_are_hinted(tmp_path)
     path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": flipped})}),
                                tmp_path / "flip.video.json")
     with pytest.warns(PoseAxesWarning, match=r"flip\.video\.json: field 'observations\.pose_3d': in 100 % of .* "
-                                             r"the head is below the feet: is the lifter's y axis up"):
+                                             r"the head is below the feet \(seen through the cameras\): is the "
+                                             r"lifter's y axis up"):
         vj.read_video_json(path)
     world = o.pose_3d[..., [0, 2, 1]] * np.array([1.0, 1.0, -1.0])       # z up: camera y became -z
     path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": world})}),
                                tmp_path / "world.video.json")
-    with pytest.warns(PoseAxesWarning, match=r"up direction runs along \+z: are the poses in world axes"):
+    with pytest.warns(PoseAxesWarning, match=r"the body lies along the pitch .* are the poses in world axes"):
         vj.read_video_json(path)
     path = vj.write_video_json(seq.model_copy(update={"observations": o.model_copy(update={"pose_3d": o.pose_3d * 1000})}),
                                tmp_path / "mm.video.json")
@@ -402,3 +403,22 @@ def test_keypoints_and_boxes_in_different_pixels_are_warned_about(tmp_path):
     xywh = np.concatenate([b[..., :2], b[..., 2:] - b[..., :2]], -1)
     with pytest.warns(BadValueWarning, match=r"given as x, y, width, height\? fieldsdk reads x1, y1, x2, y2"):
         vj.read_video_json(doc("xywh", boxes=xywh))
+
+
+@pytest.mark.parametrize("tilt_deg", [0, 49, 66, 76])
+def test_a_steep_camera_is_no_reason_to_warn_about_the_pose_axes(tilt_deg):
+    """Standing players seen by a camera tilted far down lie along camera z: they still stand up
+    in the world through that camera, so nothing is said (the check goes through R)."""
+    from fieldsdk.core.cameras import Cameras
+    from fieldsdk.core.data import Observations, Sequence
+    from fieldsdk.synth import SynthConfig, generate_sequence
+
+    seq = generate_sequence(SynthConfig(frames=30), seed=2, name="s")
+    a = np.radians(tilt_deg)
+    Rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])   # extra tilt, camera axes
+    c, o = seq.cameras, seq.observations
+    cams = Cameras(K=c.K, R=np.einsum("ij,tjk->tik", Rx, c.R), t=np.einsum("ij,tj->ti", Rx, c.t), dist=c.dist,
+                   image_size=c.image_size)
+    obs = Observations(boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=np.einsum("ij,tnkj->tnki", Rx, o.pose_3d))
+    steep = Sequence(name="s", fps=seq.fps, cameras=cams, observations=obs)
+    assert steep.observations._pose_axes is None

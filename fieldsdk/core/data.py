@@ -95,30 +95,29 @@ def outside_box_share(keypoints_2d: np.ndarray, boxes: np.ndarray, least: int = 
     return (share, n) if share > 0.5 else None
 
 
-def pose_up_axis(pose: np.ndarray, least: int = 10) -> tuple[str, float, int] | None:
-    """``(axis, share, n)`` when the body's up direction (feet to nose) of most of the ``n`` relative
-    poses ``(T, N, 25, 3)`` with a nose and an ankle runs along another camera axis than ``-y`` (up
-    in camera axes, y down): ``+y`` (a y-up lifter), ``+z`` / ``-z`` (world axes, z up), ``+x`` /
-    ``-x``; ``share`` of poses along it. None when most run along ``-y``, or with fewer than
-    ``least`` such poses."""
+def pose_up_axis(pose: np.ndarray, R: np.ndarray, least: int = 10) -> tuple[str, float, int] | None:
+    """``(kind, share, n)`` when most of the ``n`` relative poses ``(T, N, 25, 3)`` with a nose and an
+    ankle do not stand up in the world seen through their frame's camera ``R`` ``(T, 3, 3)``: the
+    body's up direction (feet to nose, camera axes) taken to the world (``R^T``) points down
+    (``kind`` "down": a y-up lifter) or lies within 30 degrees of the pitch plane ("sideways":
+    world axes, or rotated); None when most stand up, or with fewer than ``least`` such poses."""
     with np.errstate(invalid="ignore"):
         feet = 0.5 * (pose[..., 11, :] + pose[..., 14, :])
         feet = np.where(np.isfinite(feet), feet, np.fmax(pose[..., 11, :], pose[..., 14, :]))
-        up = pose[..., 0, :] - feet                                         # (T, N, 3)
-        seen = np.isfinite(up).all(-1) & (np.abs(up).max(-1) > 0)
+        up = pose[..., 0, :] - feet                                         # (T, N, 3) camera axes
+        up_z = np.einsum("tj,tnj->tn", R[:, :, 2], up)                      # world z of R^T up
+        norm = np.linalg.norm(up, axis=-1)
+        seen = np.isfinite(up_z) & (norm > 0)
         n = int(seen.sum())
         if n < least:
             return None
-        u = up[seen]
-        axis = np.abs(u).argmax(-1)
-        sign = np.sign(u[np.arange(len(u)), axis])
-        labels = np.array(["x", "y", "z"])[axis]
-        names = np.where(sign > 0, np.char.add("+", labels), np.char.add("-", labels))
-    kinds, counts = np.unique(names, return_counts=True)
-    top = int(counts.argmax())
-    if kinds[top] == "-y" or counts[top] <= 0.5 * n:
-        return None
-    return str(kinds[top]), float(counts[top] / n), n
+        elev = up_z[seen] / norm[seen]                                      # sine of the elevation
+    down, side = float((elev < -0.5).mean()), float((np.abs(elev) <= 0.5).mean())
+    if down > 0.5:
+        return "down", down, n
+    if side > 0.5:
+        return "sideways", side, n
+    return None
 
 
 def recentre_pose(pose: np.ndarray) -> np.ndarray:
@@ -165,7 +164,7 @@ class Observations(ArrayModel):
     _zero_keypoints: tuple[int, InputError] | None = PrivateAttr(None)
     #: the warnings of :meth:`warn_bad_values` were given (by a reader, or a pipeline run)
     _warned: bool = PrivateAttr(False)
-    #: ``(axis, share, player-frames)``: most relative poses' up direction runs along another axis than -y
+    #: ``(kind, share, player-frames)``: most relative poses do not stand up through the cameras (set by Sequence)
     _pose_axes: tuple[str, float, int] | None = PrivateAttr(None)
     #: ``(share, player-frames)`` whose 2D keypoints lie mostly outside their box, where most do
     _outside_box: tuple[float, int] | None = PrivateAttr(None)
@@ -241,7 +240,6 @@ class Observations(ArrayModel):
         self._blank_invalid()
         self._read_zero_keypoints_as_missing()
         self.pose_3d = recentre_pose(self.pose_3d)
-        self._pose_axes = pose_up_axis(self.pose_3d)
         self._outside_box = outside_box_share(self.keypoints_2d, self.boxes)
         finite = np.isfinite(self.keypoints_2d).all(-1) & np.isfinite(self.pose_3d).all(-1)
         if self.joint_valid is None:
@@ -350,22 +348,22 @@ class Observations(ArrayModel):
             warnings.warn(BadValueWarning(bad_value_message(code, n if counted else None, err, files), int(code)),
                           stacklevel=2)
         if self._pose_axes is not None:
-            axis, share, n = self._pose_axes
+            kind, share, n = self._pose_axes
             where = files.get("pose_3d") if isinstance(files, dict) else files
-            why = ("the head is below the feet: is the lifter's y axis up?" if axis == "+y" else
-                   f"the body's up direction runs along {axis}: are the poses in world axes (z up) or "
-                   "rotated?")
+            why = ("the head is below the feet (seen through the cameras): is the lifter's y axis up?"
+                   if kind == "down" else "the body lies along the pitch (seen through the cameras): are the "
+                   "poses in world axes (z up) or rotated?")
+            most = f"in {100 * share:.0f} % of {n:,} relative poses" if counted else "in most relative poses"
             warnings.warn(PoseAxesWarning(
-                f"{where + ': ' if where else ''}field 'observations.pose_3d': in {100 * share:.0f} % of {n:,} "
-                f"relative poses {why} fieldsdk reads camera axes (x right, y down, z forward), in which a "
-                "standing player's head is at -y from the feet (the roots hung from the feet are then wrong by "
-                "about a metre)"), stacklevel=2)
+                f"{where + ': ' if where else ''}field 'observations.pose_3d': {most} {why} fieldsdk reads camera axes (x right, y down, z forward); the roots hung "
+                "from the feet are then wrong by about a metre"), stacklevel=2)
         if self._outside_box is not None:
             share, n = self._outside_box
             where = files.get("keypoints_2d") if isinstance(files, dict) else files
+            most = f"in {100 * share:.0f} % of {n:,} player-frames" if counted else "in most player-frames"
             warnings.warn(KeypointsOutsideBoxWarning(
-                f"{where + ': ' if where else ''}field 'observations.keypoints_2d': in {100 * share:.0f} % of "
-                f"{n:,} player-frames the 2D keypoints lie outside the player's box; expected both in pixels of "
+                f"{where + ': ' if where else ''}field 'observations.keypoints_2d': {most} the 2D keypoints lie "
+                "outside the player's box; expected both in pixels of "
                 "the same image (keypoints normalised to [0, 1]? another resolution? boxes as x, y, w, h?)"),
                 stacklevel=2)
         if self._zero_keypoints is not None:
@@ -470,6 +468,7 @@ class Sequence(ArrayModel):
             raise InputError(f"{len(self.player_ids)} ids for {N} player tracks", field="player_ids")
         check_unique_ids(self.player_ids)
         self._check_box_range()
+        self.observations._pose_axes = pose_up_axis(self.observations.pose_3d, self.cameras.R)
         return self
 
     def _check_box_range(self) -> None:

@@ -138,7 +138,10 @@ def test_identical_methods_evaluate_to_an_interval_around_zero(toy):
     for iv in rep.differences[0]["metrics"].values():
         assert iv.low <= 0 <= iv.high
     root = rep.summaries[0]["metrics"]["root"]
-    assert root.estimate == pytest.approx(15.0) and root.low == pytest.approx(10.0) and root.high == pytest.approx(20.0)
+    # two sequences (10 and 20 cm): the plain percentile interval was their range [10, 20]; expanded for
+    # two clusters (t with one degree of freedom) it is much wider, symmetric about the estimate
+    assert root.estimate == pytest.approx(15.0) and root.low < 10.0 and root.high > 20.0
+    assert root.estimate - root.low == pytest.approx(root.high - root.estimate)
     text = tables.format_table(rep)
     assert "b − a" in text and "root error (cm)" in text and "2 sequences" in text
     assert "kind,method,metric" in tables.format_csv(rep)

@@ -1,3 +1,4 @@
+import math
 import numpy as np
 import pytest
 
@@ -79,6 +80,27 @@ class TestSmallSampleExpansion:
         assert tails[-1] == pytest.approx(0.025, rel=0.01)
         assert tail_probability(0.95, 1) == pytest.approx(0.025)
 
+    def test_the_expansion_is_the_expanded_percentile_width_for_a_normal_statistic(self):
+        from fieldsdk.evaluation.intervals import expansion, tail_probability
+
+        for k in (2, 3, 6, 10, 24, 200):
+            z_expanded = -_normal_quantile(tail_probability(0.95, k))
+            assert expansion(0.95, k) == pytest.approx(z_expanded / 1.959964, rel=1e-5)
+        assert expansion(0.95, 1) == 1.0 and expansion(0.95, 10_000) == pytest.approx(1.0, abs=1e-3)
+
+    def test_few_clusters_keep_the_width_stable_and_contain_the_estimate(self):
+        from fieldsdk.evaluation.intervals import cluster_bootstrap_mean
+
+        rng = np.random.default_rng(5)
+        v = np.concatenate([rng.normal(m, 1.0, 50) for m in (0.0, 2.0, 5.0)])
+        cl = np.repeat(np.arange(3), 50)
+        widths = []
+        for seed in range(5):
+            iv = cluster_bootstrap_mean(v, cl, n_boot=500, seed=seed)
+            assert iv.low <= iv.estimate <= iv.high
+            widths.append(iv.high - iv.low)
+        assert max(widths) / min(widths) < 1.3
+
     def test_six_clusters_cover_the_true_mean_about_as_often_as_the_level_says(self):
         """Cluster means ~ N(10, 3^2), 20-400 player-frames each (sd 5): a plain percentile interval
         covered 10 in about 85 % of 300 such data sets; the expanded one in about 95 %."""
@@ -93,3 +115,12 @@ class TestSmallSampleExpansion:
             iv = cluster_bootstrap_mean(v, np.repeat(np.arange(6), sizes), n_boot=500, seed=r)
             hits += iv.low <= 10.0 <= iv.high
         assert 0.90 <= hits / 200 <= 0.99, hits
+
+
+def _normal_quantile(p: float) -> float:
+    """The standard normal quantile at ``p``, by bisection of its CDF (accurate far into the tail)."""
+    lo, hi = -40.0, 40.0
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if 0.5 * math.erfc(-mid / math.sqrt(2)) < p else (lo, mid)
+    return (lo + hi) / 2

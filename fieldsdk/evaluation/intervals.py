@@ -14,10 +14,11 @@ Shapes: ``values`` ``(M,)`` per player-frame (NaN = not evaluated, dropped), ``c
 
 With few clusters a plain percentile interval covers less than its level (about 85 % for a
 nominal 95 % with 6 clusters, 73 % with 3: measured on simulated cluster means, stop 29), so
-the percentiles are *expanded* for the number of clusters ``K`` (Hesterberg's expanded
-percentile interval): the tails taken are ``Phi(-sqrt(K / (K - 1)) t_{K-1})`` instead of
-``(1 - level) / 2``, which gives the interval a Student-t width at small ``K`` and leaves it
-unchanged as ``K`` grows (:func:`tail_probability`).
+it is *expanded* for the number of clusters ``K``, to the width of Hesterberg's expanded
+percentile interval (tails ``Phi(-sqrt(K / (K - 1)) t_{K-1})``, :func:`tail_probability`): the
+plain percentile interval widened about the estimate by ``sqrt(K / (K - 1)) t_{K-1} / z``
+(:func:`expansion`; 1.44 at 6 clusters, 1.02 at 100), which keeps its asymmetry and reads no
+extreme replicates.
 """
 
 from __future__ import annotations
@@ -71,10 +72,35 @@ def t_quantile(p: float, df: int) -> float:
     return (lo + hi) / 2
 
 
-def _quantiles(reps: np.ndarray, level: float, clusters: int) -> tuple[float, float]:
-    a = tail_probability(level, clusters)
+def expansion(level: float, clusters: int) -> float:
+    """How much wider than the plain percentile interval the expanded one is, for a normal statistic:
+    ``sqrt(K / (K - 1)) t_{K-1} / z`` (1 for ``K < 2``)."""
+    a = (1 - level) / 2
+    if clusters < 2:
+        return 1.0
+    z = math.sqrt(2) * _erfinv(1 - 2 * a)
+    return math.sqrt(clusters / (clusters - 1)) * t_quantile(1 - a, clusters - 1) / z
+
+
+def _erfinv(y: float) -> float:
+    """Inverse error function by Newton's method (``|y| < 1``)."""
+    x = 0.0
+    for _ in range(60):
+        step = (math.erf(x) - y) / (2 / math.sqrt(math.pi) * math.exp(-x * x))
+        x -= step
+        if abs(step) < 1e-15:
+            break
+    return x
+
+
+def _quantiles(reps: np.ndarray, level: float, clusters: int, estimate: float) -> tuple[float, float]:
+    """The plain percentile interval of ``reps``, widened about ``estimate`` by :func:`expansion`:
+    the expanded interval's width without reading it off a handful of extreme replicates (at 6
+    clusters its tails are 0.24 %: 5 of 2,000 replicates)."""
+    a = (1 - level) / 2
     lo, hi = np.nanquantile(reps, [a, 1 - a])
-    return float(lo), float(hi)
+    c = expansion(level, clusters)
+    return float(estimate - c * (estimate - lo)), float(estimate + c * (hi - estimate))
 
 
 @dataclass(frozen=True)
@@ -125,7 +151,7 @@ def cluster_bootstrap_mean(values, clusters, *, n_boot: int = N_BOOT, level: flo
     if m is None:
         return Interval(float("nan"), float("nan"), float("nan"), level)
     est, reps, k = m
-    lo, hi = _quantiles(reps, level, k)
+    lo, hi = _quantiles(reps, level, k, float(est))
     return Interval(float(est), lo, hi, level)
 
 
@@ -174,8 +200,9 @@ def cluster_bootstrap(stat: Callable[[np.ndarray], float], values, clusters, *, 
     for r in range(n_boot):
         pick = rng.integers(0, len(groups), size=len(groups))
         reps[r] = stat(np.concatenate([groups[i] for i in pick]))
-    lo, hi = _quantiles(reps, level, len(groups))
-    return Interval(float(stat(values)), lo, hi, level)
+    est = float(stat(values))
+    lo, hi = _quantiles(reps, level, len(groups), est)
+    return Interval(est, lo, hi, level)
 
 
 def _ratio_sums(num, den, clusters) -> tuple[np.ndarray, np.ndarray]:
@@ -207,8 +234,9 @@ def cluster_bootstrap_ratio(num, den, clusters, *, n_boot: int = N_BOOT, level: 
     w = _replicate_weights(len(s), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
         reps = (w @ s) / (w @ n)
-    lo, hi = _quantiles(reps, level, int((n > 0).sum()))
-    return Interval(float(s.sum() / n.sum()), lo, hi, level)
+    est = float(s.sum() / n.sum())
+    lo, hi = _quantiles(reps, level, int((n > 0).sum()), est)
+    return Interval(est, lo, hi, level)
 
 
 def paired_ratio_difference(num_a, den_a, num_b, den_b, clusters, *, n_boot: int = N_BOOT,
@@ -227,8 +255,9 @@ def paired_ratio_difference(num_a, den_a, num_b, den_b, clusters, *, n_boot: int
     w = _replicate_weights(len(sa), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
         reps = (w @ sb) / (w @ cb) - (w @ sa) / (w @ ca)
-    lo, hi = _quantiles(reps, level, int((ca > 0).sum()))
-    return Interval(float(sb.sum() / cb.sum() - sa.sum() / ca.sum()), lo, hi, level)
+    est = float(sb.sum() / cb.sum() - sa.sum() / ca.sum())
+    lo, hi = _quantiles(reps, level, int((ca > 0).sum()), est)
+    return Interval(est, lo, hi, level)
 
 
 def _sums_over(values: np.ndarray, clusters: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -242,7 +271,7 @@ def _sums_over(values: np.ndarray, clusters: np.ndarray, labels: np.ndarray) -> 
 def _interval(est: float, reps: np.ndarray, level: float, clusters: int) -> Interval:
     if not np.isfinite(est) or not np.isfinite(reps).any():
         return Interval(float(est), float("nan"), float("nan"), level)
-    lo, hi = _quantiles(reps, level, clusters)
+    lo, hi = _quantiles(reps, level, clusters, float(est))
     return Interval(float(est), lo, hi, level)
 
 

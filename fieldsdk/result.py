@@ -102,11 +102,13 @@ class Result(BaseModel):
 
     def save(self, path: str | Path, format: str | None = None) -> Path:
         """Write to ``.npz`` (default) or ``.json``; see :mod:`fieldsdk.io.outputs`. An existing
-        directory, or a path ending in ``/``, gets ``{sequence}.npz`` (``.json``) inside it."""
+        directory, or a path ending in ``/``, gets ``{sequence}.npz`` (``.json``,
+        ``_submission.npz``) inside it."""
         text = os.fspath(path)
         out = Path(text)
         if text.endswith(("/", os.sep)) or out.is_dir():
-            out = out / f"{self.sequence}{'.json' if format == 'json' else '.npz'}"
+            name = {"json": ".json", "fifa-submission": "_submission.npz"}.get(format or "npz", ".npz")
+            out = out / f"{self.sequence}{name}"
         return write_result(self, out, format=format)
 
     @classmethod

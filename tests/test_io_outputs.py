@@ -169,6 +169,8 @@ def test_save_into_a_directory_names_the_file_after_the_sequence(tmp_path, resul
     assert r.save(tmp_path / "out") == tmp_path / "out" / "a.npz"
     assert r.save(f"{tmp_path}/new/") == tmp_path / "new" / "a.npz"
     assert r.save(tmp_path / "out", format="json") == tmp_path / "out" / "a.json"
+    assert r.save(tmp_path / "out", format="fifa-submission") == tmp_path / "out" / "a_submission.npz"
+    assert read_result(tmp_path / "out" / "a.npz").sequence == "a"          # not overwritten by it
     assert read_result(tmp_path / "new" / "a.npz").sequence == "a"
 
 

@@ -33,6 +33,9 @@ from fieldsdk.stages import (
 from fieldsdk.core.validity import Invalid, combine
 
 
+__all__ = ["Pipeline", "MAX_RESIDUAL_M", "ROOT_HEIGHT_RANGE_M", "answer_codes", "assemble_result", "fallback_of"]
+
+
 def _stage_fields() -> dict[str, Any]:
     """The Pipeline's ``{kind field}`` and ``{kind field}_config`` fields, one pair per stage kind."""
     fields: dict[str, Any] = {}

@@ -414,3 +414,14 @@ def test_warnings_of_any_command_are_one_line(runner, monkeypatch):
     assert res.exit_code == 0, res.output
     assert "Warning: FIELDSDK_LOAD_PLUGINS names no-such-dist" in res.stderr
     assert "UserWarning" not in res.stderr and "registry.py" not in res.stderr
+
+
+@pytest.mark.parametrize("rank,printed", [("0", True), ("1", False)])
+def test_under_torchrun_only_rank_0_prints_the_training_summary(runner, monkeypatch, tmp_path, rank, printed):
+    import fieldsdk.training as training
+
+    monkeypatch.setattr(training, "train", lambda *a, **k: {"best_epoch": 0, "model": str(tmp_path / "m")})
+    monkeypatch.setenv("RANK", rank)
+    res = runner.invoke(cli, ["train", str(tmp_path), "--config", "tcn", "--out", str(tmp_path / "run"), "-q"])
+    assert res.exit_code == 0, res.output
+    assert ('"best_epoch": 0' in res.stdout) is printed

@@ -36,6 +36,17 @@ LEVEL = 0.95
 
 
 @functools.lru_cache(maxsize=256)
+def _expanded_z(level: float, clusters: int) -> tuple[float, float]:
+    """``(z, z')``: the normal quantile of ``level``'s upper tail and its expansion for ``clusters``,
+    ``sqrt(K / (K - 1)) t_{K-1}`` at the same tail (``z`` again for ``K < 2``). Cached: every interval
+    of a study asks for the same few."""
+    a = (1 - level) / 2
+    z = math.sqrt(2) * _erfinv(1 - 2 * a)
+    if clusters < 2:
+        return z, z
+    return z, math.sqrt(clusters / (clusters - 1)) * t_quantile(1 - a, clusters - 1)
+
+
 def tail_probability(level: float, clusters: int) -> float:
     """The lower tail whose bootstrap percentile is an interval's low end, expanded for ``clusters``.
 
@@ -43,11 +54,9 @@ def tail_probability(level: float, clusters: int) -> float:
     ``t`` the Student-t quantile of ``K - 1`` degrees of freedom at ``1 - (1 - level) / 2``
     (Hesterberg's expanded percentile interval, for small samples). ``K < 2``: the plain tail.
     """
-    a = (1 - level) / 2
     if clusters < 2:
-        return a
-    z = math.sqrt(clusters / (clusters - 1)) * t_quantile(1 - a, clusters - 1)
-    return 0.5 * math.erfc(z / math.sqrt(2))
+        return (1 - level) / 2
+    return 0.5 * math.erfc(_expanded_z(level, clusters)[1] / math.sqrt(2))
 
 
 def t_quantile(p: float, df: int) -> float:
@@ -75,11 +84,8 @@ def t_quantile(p: float, df: int) -> float:
 def expansion(level: float, clusters: int) -> float:
     """How much wider than the plain percentile interval the expanded one is, for a normal statistic:
     ``sqrt(K / (K - 1)) t_{K-1} / z`` (1 for ``K < 2``)."""
-    a = (1 - level) / 2
-    if clusters < 2:
-        return 1.0
-    z = math.sqrt(2) * _erfinv(1 - 2 * a)
-    return math.sqrt(clusters / (clusters - 1)) * t_quantile(1 - a, clusters - 1) / z
+    z, z_expanded = _expanded_z(level, clusters)
+    return z_expanded / z
 
 
 def _erfinv(y: float) -> float:

@@ -22,7 +22,7 @@ from fieldsdk.core.errors import InitializerMismatchWarning, InputError, PluginE
 from fieldsdk.registry import get_registry
 from fieldsdk.result import Result
 from fieldsdk.pipeline_checks import check_progress, field_error, input_path
-from fieldsdk.stage_checks import checked_estimate, stage_calls, stage_label
+from fieldsdk.stage_checks import checked_estimate, checked_smoothing, stage_calls, stage_label
 from fieldsdk.anchoring import (  # noqa: F401  (re-exported: the pipeline's last step)
     MAX_RESIDUAL_M, ROOT_HEIGHT_RANGE_M, answer_codes, assemble_result, fallback_of,
 )
@@ -30,7 +30,7 @@ from fieldsdk.stages import (
     STAGE_KINDS, Initializer, OpenedInput, PoseSource, ProgressCallback, Refiner, RootEstimate, Smoother, Stage,
     follow_trained_settings,
 )
-from fieldsdk.core.validity import Invalid, combine
+from fieldsdk.core.validity import Invalid
 
 
 __all__ = ["Pipeline", "MAX_RESIDUAL_M", "ROOT_HEIGHT_RANGE_M", "answer_codes", "assemble_result", "fallback_of"]
@@ -85,7 +85,9 @@ class Pipeline(_StageFields):
 
     def __setattr__(self, name: str, value: Any) -> None:
         if name == "strict":                     # read at run time, builds no stage
-            super().__setattr__(name, bool(value) if isinstance(value, bool) else _strict_value(value))
+            if not isinstance(value, bool):
+                raise PluginError(f"Pipeline field 'strict': expected True or False, got {value!r}")
+            super().__setattr__(name, value)
             return
         if name in type(self).model_fields:      # the stages are built from the fields once
             raise PluginError(f"a Pipeline is not changed after it is built (its stages are made from its "
@@ -369,11 +371,7 @@ class Pipeline(_StageFields):
         stage = self.smoother_stage
         with stage_calls(stage, f"on sequence '{seq.name}'"):
             est = stage.smooth(seq, refined)
-        est = checked_estimate(stage, seq.observations.shape, est)
-        code = combine(refined.code, est.code)
-        if np.array_equal(code, est.code):
-            return est
-        return RootEstimate(root_cam=est.root_cam, code=code, extras=est.extras)
+        return checked_smoothing(stage, seq.observations.shape, refined.code, est)
 
     def _check_trained_initializer(self) -> None:
         trained = getattr(self.refiner_stage, "trained_initializer", None)
@@ -420,7 +418,3 @@ class Pipeline(_StageFields):
                 d = {"name": d.pop("name"), "package": info.package, "version": info.version, **d}
             out[k.field] = d
         return out
-
-
-def _strict_value(value: Any) -> bool:
-    raise PluginError(f"Pipeline field 'strict': expected True or False, got {value!r}")

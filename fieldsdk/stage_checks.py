@@ -19,11 +19,11 @@ from typing import Any, Iterator
 import numpy as np
 
 from fieldsdk.core.errors import FieldsdkError, PluginError
-from fieldsdk.core.validity import Invalid
+from fieldsdk.core.validity import Invalid, combine
 from fieldsdk.registry import get_registry
 from fieldsdk.stages import RootEstimate
 
-__all__ = ["checked_estimate", "stage_calls", "stage_label"]
+__all__ = ["checked_estimate", "checked_smoothing", "stage_calls", "stage_label"]
 
 #: the package the built-in stages are registered from
 BUILTIN_PACKAGE = "fieldsdk"
@@ -95,6 +95,16 @@ def checked_estimate(stage: Any, shape: tuple[int, int], est: Any) -> RootEstima
     if code is est.code:
         return est
     return RootEstimate(root_cam=root, code=code, extras=est.extras)
+
+
+def checked_smoothing(stage: Any, shape: tuple[int, int], refined_code: np.ndarray, est: Any) -> RootEstimate:
+    """A smoother's ``est`` checked (:func:`checked_estimate`), every player-frame the refiner gave no
+    answer (``refined_code``, ``(T, N)``) keeping its reason: a smoother may move roots, not revive them."""
+    est = checked_estimate(stage, shape, est)
+    code = combine(refined_code, est.code)
+    if np.array_equal(code, est.code):
+        return est
+    return RootEstimate(root_cam=est.root_cam, code=code, extras=est.extras)
 
 
 def _unknown_code(label: str, code: np.ndarray, bad: np.ndarray) -> None:

@@ -38,7 +38,6 @@ from tqdm.auto import tqdm
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import BadValueWarning, ObservationsWarning
 from fieldsdk.core.joints import root_of
-from fieldsdk.core.validity import combine
 from fieldsdk.evaluation.metrics import joint_errors
 from fieldsdk.io.atomic import atomic_path
 from fieldsdk.io.spill import Spill
@@ -48,7 +47,7 @@ from fieldsdk.pipeline import Pipeline
 from fieldsdk.refiners.box_convention import BoxConvention, GapHistogram, edge_gaps
 from fieldsdk.refiners.windows import track_spans
 from fieldsdk.result import Result
-from fieldsdk.stage_checks import checked_estimate
+from fieldsdk.stage_checks import checked_smoothing
 from fieldsdk.stages import RootEstimate, SmootherStream
 
 #: frames per chunk: 66k player-frames with 22 tracks (a few hundred MB of features and activations)
@@ -164,9 +163,7 @@ def _stream_with_smoother(pipeline: Pipeline, read: Reader, frames: int, chunk: 
         for a, seq, smoothed in smoother.results(read, chunk):
             b = a + seq.num_frames
             # checked as Pipeline.smooth checks a whole clip's: known codes, and no revived player-frame
-            smoothed = checked_estimate(stage, seq.observations.shape, smoothed)
-            smoothed = RootEstimate(root_cam=smoothed.root_cam, extras=smoothed.extras,
-                                    code=combine(refined_code.read(a, b), smoothed.code))
+            smoothed = checked_smoothing(stage, seq.observations.shape, refined_code.read(a, b), smoothed)
             init = RootEstimate(root_cam=init_root.read(a, b), code=init_code.read(a, b),
                                 extras={} if init_fallback is None else {"fallback": init_fallback.read(a, b) != 0})
             if report is not None:

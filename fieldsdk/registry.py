@@ -73,18 +73,17 @@ def _check_hook_names(plugin: Any, label: str) -> None:
     marker = f"{hookspecs.PROJECT}_impl"
     squashed = {h.replace("_", ""): h for h in hookspecs.HOOK_KINDS}
     for attr in dir(plugin):
+        if attr.startswith("__"):
+            continue
+        fn = getattr(plugin, attr, None)
+        if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
+            continue
         if not attr.startswith("register_"):
-            fn = getattr(plugin, attr, None) if not attr.startswith("__") else None
-            if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
-                continue
             bare = attr.lower().replace("_", "")
             close = next((h for k, h in squashed.items() if _one_slip(bare, k)), None)
             if close:       # Register_initializers, regsiter_initializers, registerinitializers
                 raise PluginError(f"plugin {label}: {attr} looks like the hook {close} misspelt, "
                                   f"and would never be called; hooks are: {', '.join(hookspecs.HOOK_KINDS)}")
-            continue
-        fn = getattr(plugin, attr, None)
-        if not callable(fn) or (own_module and getattr(fn, "__module__", own_module) != own_module):
             continue
         if attr in hookspecs.HOOK_KINDS:
             if not hasattr(fn, marker):

@@ -28,7 +28,7 @@ from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's camer
 from fieldsdk.core.errors import (
     BadValueWarning, InputError, KeypointsOutsideBoxWarning, PoseAxesWarning, ZeroKeypointsWarning,
 )
-from fieldsdk.core.joints import BODY25_NAMES, MID_HIP, NUM_JOINTS, root_of
+from fieldsdk.core.joints import BODY25_NAMES, JOINT_INDEX, MID_HIP, NUM_JOINTS, root_of
 from fieldsdk.core.validity import Invalid, combine
 from fieldsdk.core.values import (  # noqa: F401
     bad_value_message, implausible_poses, is_strict, keypoints_out_of_range, out_of_range, strict_values,
@@ -77,6 +77,11 @@ def pose_root(pose: np.ndarray) -> np.ndarray:
     return np.where(ok, hips, pose[..., MID_HIP, :])
 
 
+def _file_of(files: dict[str, str] | str | None, field: str) -> str | None:
+    """The file an observation ``field`` came from: ``files`` maps fields to files, or is one file for all."""
+    return files.get(field) if isinstance(files, dict) else files
+
+
 def outside_box_share(keypoints_2d: np.ndarray, boxes: np.ndarray, least: int = 10) -> tuple[float, int] | None:
     """``(share, n)`` when in most of the ``n`` player-frames with a box and 5 or more keypoints, fewer
     than half the keypoints lie inside the box grown by half its size each side, else None (None
@@ -102,9 +107,9 @@ def pose_up_axis(pose: np.ndarray, R: np.ndarray, least: int = 10) -> tuple[str,
     (``kind`` "down": a y-up lifter) or lies within 30 degrees of the pitch plane ("sideways":
     world axes, or rotated); None when most stand up, or with fewer than ``least`` such poses."""
     with np.errstate(invalid="ignore"):
-        feet = 0.5 * (pose[..., 11, :] + pose[..., 14, :])
-        feet = np.where(np.isfinite(feet), feet, np.fmax(pose[..., 11, :], pose[..., 14, :]))
-        up = pose[..., 0, :] - feet                                         # (T, N, 3) camera axes
+        r, l = pose[..., JOINT_INDEX["RAnkle"], :], pose[..., JOINT_INDEX["LAnkle"], :]
+        feet = np.where(np.isfinite(r + l), 0.5 * (r + l), np.fmax(r, l))   # both ankles, or the one there is
+        up = pose[..., JOINT_INDEX["Nose"], :] - feet                       # (T, N, 3) camera axes
         up_z = np.einsum("tj,tnj->tn", R[:, :, 2], up)                      # world z of R^T up
         norm = np.linalg.norm(up, axis=-1)
         seen = np.isfinite(up_z) & (norm > 0)
@@ -349,7 +354,7 @@ class Observations(ArrayModel):
                           stacklevel=2)
         if self._pose_axes is not None:
             kind, share, n = self._pose_axes
-            where = files.get("pose_3d") if isinstance(files, dict) else files
+            where = _file_of(files, "pose_3d")
             why = ("the head is below the feet (seen through the cameras): is the lifter's y axis up?"
                    if kind == "down" else "the body lies along the pitch (seen through the cameras): are the "
                    "poses in world axes (z up) or rotated?")
@@ -359,7 +364,7 @@ class Observations(ArrayModel):
                 "from the feet are then wrong by about a metre"), stacklevel=2)
         if self._outside_box is not None:
             share, n = self._outside_box
-            where = files.get("keypoints_2d") if isinstance(files, dict) else files
+            where = _file_of(files, "keypoints_2d")
             most = f"in {100 * share:.0f} % of {n:,} player-frames" if counted else "in most player-frames"
             warnings.warn(KeypointsOutsideBoxWarning(
                 f"{where + ': ' if where else ''}field 'observations.keypoints_2d': {most} the 2D keypoints lie "
@@ -368,7 +373,7 @@ class Observations(ArrayModel):
                 stacklevel=2)
         if self._zero_keypoints is not None:
             n, err = self._zero_keypoints
-            where = err.at(files.get("keypoints_2d") if isinstance(files, dict) else files)
+            where = err.at(_file_of(files, "keypoints_2d"))
             count = f"{n} 2D keypoint{'s' if n != 1 else ''} at exactly (0, 0)" if counted else \
                 "2D keypoints at exactly (0, 0)"
             warnings.warn(ZeroKeypointsWarning(

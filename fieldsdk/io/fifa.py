@@ -187,19 +187,26 @@ def clip_record(cam_path: Path) -> float | None:
     """The ``fps`` a camera file records beside ``K, k, R, t`` (fieldsdk writes it, and the image
     size, which :func:`~fieldsdk.calibration.fifa.read_cameras` reads; the FIFA release has
     neither); None where absent. A damaged value is an InputError."""
-    if not Path(cam_path).is_file():
+    path = Path(cam_path)
+    if not path.is_file():
         return None
-    try:
-        with np.load(cam_path, allow_pickle=False) as z:
-            fps = z["fps"] if "fps" in z.files else None
-    except LOAD_ERRORS:
-        return None                        # read_cameras names the damage
+    st = path.stat()              # a streamed match reads it once, not once per chunk
+    fps = _recorded_fps(str(path.resolve()), st.st_mtime_ns, st.st_size)
     if fps is None:
         return None
     if fps.shape != () or fps.dtype.kind not in "iuf" or not 1 <= float(fps) <= MAX_FPS:
         raise InputError(f"expected a frame rate in [1, {MAX_FPS:g}], got {fps.tolist()!r}",
                          file=str(cam_path), field="fps")
     return float(fps)
+
+
+@functools.lru_cache(maxsize=8)
+def _recorded_fps(cam_path: str, mtime_ns: int, size: int) -> np.ndarray | None:
+    try:
+        with np.load(cam_path, allow_pickle=False) as z:
+            return z["fps"] if "fps" in z.files else None
+    except LOAD_ERRORS:
+        return None                        # read_cameras names the damage
 
 
 def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice | None = None,

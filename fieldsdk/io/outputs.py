@@ -156,7 +156,7 @@ def write_result(result: "Result", path: Path, format: str | None = None) -> Pat
 
 def check_before_writing(result: "Result", path: Path) -> None:
     """The reader's checks on ``result``'s arrays, their error saying that ``path`` was not written."""
-    arrays = {k: getattr(result, k) for k in ("joints_world", "root_cam", "root_init_cam", "valid", "invalid_reason")}
+    arrays = {k: getattr(result, k) for k in RESULT_ARRAYS}              # as held, before the on-disk casts
     arrays["metadata"] = {"player_ids": result.player_ids}
     try:
         check_result_arrays(arrays)

@@ -42,6 +42,32 @@ def test_positions_are_roots_in_pitch_coordinates(result, tmp_path):
     _png_ok(plots.save_figure(fig, tmp_path / "top.png"))
 
 
+def _legends(ax):
+    from matplotlib.legend import Legend
+
+    return [a for a in ax.get_children() if isinstance(a, Legend)]
+
+
+def test_a_valid_player_without_a_hip_is_still_drawn(result):
+    """The pictures place a player as Result.root_world does: MidHip where the pose misses a hip."""
+    from fieldsdk.core.joints import R_HIP
+
+    j = np.array(result.joints_world)
+    p = int(np.flatnonzero(result.valid[7])[0])
+    j[7, p, R_HIP] = np.nan
+    hipless = result.model_copy(update={"joints_world": j})
+    want = hipless.root_world[7][:, :2] + [52.5, 34.0]
+    assert np.isfinite(want[p]).all()
+    ax = plots.plot_positions(hipless, frame=7).axes[0]
+    offsets = [np.asarray(c.get_offsets()) for c in ax.collections if len(c.get_offsets()) == result.valid[7].sum()]
+    assert any(np.allclose(o, want[result.valid[7]], atol=1e-4) for o in offsets)
+    fig = plots.plot_heatmap(hipless, bins=(10, 7))
+    mesh = next(c for c in fig.axes[0].collections if hasattr(c, "get_array") and c.get_array() is not None
+                and np.ma.count(c.get_array()) > 0)
+    assert float(np.nansum(np.ma.filled(mesh.get_array().astype(float), np.nan))) == \
+        pytest.approx(result.valid.sum() / result.fps)
+
+
 def test_trajectories_follow_every_valid_root(result, tmp_path):
     fig = plots.plot_trajectories(result, frames=(2, 15))
     lines = [ln.get_xydata() for ln in fig.axes[0].lines if len(ln.get_xydata()) == 13]
@@ -187,6 +213,10 @@ def test_attach_ground_truth_checks_the_pair(result, seq):
     swapped = bare.model_copy(update={"player_ids": [ids[1], ids[0], *ids[2:]]})
     with pytest.raises(InputError, match=f"track 0 is player '{ids[1]}' in the result, '{ids[0]}' in sequence"):
         attach_ground_truth(swapped, seq.model_copy(update={"player_ids": ids}))
+    # another clip of the same shape (and no player ids to tell): the names decide
+    other = seq.model_copy(update={"name": "another-clip", "player_ids": None})
+    with pytest.raises(InputError, match=f"the result is of sequence '{bare.sequence}', the clip .*holds 'another-clip'"):
+        attach_ground_truth(bare.model_copy(update={"player_ids": None}), other)
 
 
 @pytest.fixture(scope="module")
@@ -240,6 +270,13 @@ def test_team_colours(result):
 
     assert player_colours(4, ["home", "away", "home", "other"]) == \
         [TEAM_COLOURS[0], TEAM_COLOURS[1], TEAM_COLOURS[0], TEAM_COLOURS[2]]
+    # a team keeps its colour whoever comes first (another clip, another track order)
+    assert player_colours(3, ["away", "other", "home"]) == [TEAM_COLOURS[1], TEAM_COLOURS[2], TEAM_COLOURS[0]]
+    assert player_colours(2, ["zebras", "lions"]) == [TEAM_COLOURS[4], TEAM_COLOURS[3]]
+    teams = ["away"] + ["home"] * (result.valid.shape[1] - 1)
+    for fig in (plots.plot_positions(result, frame=3, teams=teams), plots.plot_trajectories(result, teams=teams)):
+        texts = [t.get_text() for leg in _legends(fig.axes[0]) for t in leg.get_texts()]
+        assert "team: home" in texts and "team: away" in texts, texts
     with pytest.raises(InputError, match="3 team labels for 4 players"):
         plots.plot_positions(result, teams=["a", "b", "c"])
 

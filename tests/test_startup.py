@@ -70,3 +70,27 @@ def test_the_lazy_command_list_is_every_command_with_its_own_help():
     want = CliRunner().invoke(eager, ["--help"], prog_name="fieldsdk").output
     assert lazy.split("Commands:")[1] == want.split("Commands:")[1]
     assert CliRunner().invoke(cli, ["nope"]).exit_code == 2
+
+
+EXPORT_PROBE = """
+import sys
+from fieldsdk.cli import cli
+cli.main({args!r}, prog_name="fieldsdk", standalone_mode=False)
+print("TORCH", "torch" in sys.modules)
+"""
+
+
+def test_reading_and_exporting_results_needs_no_torch(tmp_path):
+    """An analyst reading an archive's result files (and the export command) does not wait for torch."""
+    from fieldsdk import Pipeline
+    from fieldsdk.synth import SynthConfig
+    from fieldsdk.synth.scene import simulate
+
+    result = Pipeline(refiner="none", smoother="none").run(simulate(SynthConfig(frames=30), seed=3).sequence)
+    path = result.save(tmp_path / "clip.npz")
+    out = subprocess.run([sys.executable, "-c", EXPORT_PROBE.format(args=[
+        "export", str(path), "-f", "fifa-submission", "-o", str(tmp_path / "submission.npz")])],
+        capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "TORCH False" in out.stdout, out.stdout[-500:]
+    assert (tmp_path / "submission.npz").is_file()

@@ -33,7 +33,6 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
     from fieldsdk import export as ex
     from fieldsdk.io.outputs import attach_ground_truth
     from fieldsdk.result import read_result
-    from fieldsdk.pipeline import Pipeline
 
     for name, value in (("--include-absent", include_absent or None), ("--coordinates", coordinates),
                         ("--teams", teams)):
@@ -72,6 +71,8 @@ def export(results, fmt, out, video, include_absent, coordinates, teams) -> None
     if not (fmt == "rerun" and len(loaded) > 1):     # the name's suffix, before any clip is read
         ex.check_suffix(ex._target(out, fmt, loaded), fmt)
     if video is not None:
+        from fieldsdk.pipeline import Pipeline      # here: exporting alone needs no torch
+
         pipe = Pipeline()
         opened = pipe.open(video)                    # the clip is read once
         names = opened.names

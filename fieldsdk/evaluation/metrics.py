@@ -17,9 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
-from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.joints import FIFA15_INDICES, root_of
 from fieldsdk.evaluation.temporal import temporal_errors
@@ -133,6 +131,10 @@ def reprojection_px(joints_world: np.ndarray, seq: Sequence, valid: np.ndarray) 
 
     NaN where the player-frame is not ``valid`` or the joint was not observed.
     """
+    import torch                                   # here: reading and scoring results needs no torch
+
+    from fieldsdk.core import geometry as geo
+
     c, o = seq.cameras, seq.observations
     T, N = valid.shape
     jw = torch.from_numpy(np.nan_to_num(joints_world.astype(np.float64)).reshape(T, N * 25, 3))

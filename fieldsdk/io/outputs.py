@@ -216,7 +216,8 @@ def read_submission(path: Path) -> dict[str, np.ndarray]:
 
 def attach_ground_truth(result: "Result", sequence, result_file: str | Path | None = None,
                         clip: str | Path | None = None) -> "Result":
-    """``result`` with the ground truth (and player ids) of ``sequence``, checking they belong together.
+    """``result`` with the ground truth (and player ids) of ``sequence``, checking they belong together:
+    the same frames and tracks, the same sequence name and (where both have them) the same player ids.
 
     ``result_file`` and ``clip`` (default the sequence's source) name where each came from in the error."""
     T, N = sequence.observations.shape
@@ -226,6 +227,12 @@ def attach_ground_truth(result: "Result", sequence, result_file: str | Path | No
         raise InputError(f"result '{result.sequence}' has {result.valid.shape[0]} frames x "
                          f"{result.valid.shape[1]} tracks, sequence '{sequence.name}'{in_} {T} x {N}: they do "
                          "not belong together (pass the clip the result was made from)",
+                         file=None if result_file is None else str(result_file), field="sequence")
+    if result.sequence and sequence.name and result.sequence != sequence.name:
+        clip = clip if clip is not None else getattr(sequence, "source", None)
+        raise InputError(f"the result is of sequence '{result.sequence}', the clip{f' {clip}' if clip is not None else ''} "
+                         f"holds '{sequence.name}': they do not belong together (pass the clip the result was made "
+                         "from; clips of one broadcast often have the same frames and tracks, so the names decide)",
                          file=None if result_file is None else str(result_file), field="sequence")
     if result.player_ids and sequence.player_ids and list(result.player_ids) != list(sequence.player_ids):
         n = next(i for i, (a, b) in enumerate(zip(result.player_ids, sequence.player_ids)) if a != b)

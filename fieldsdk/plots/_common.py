@@ -10,6 +10,7 @@ import numpy as np
 
 from fieldsdk.core.errors import InputError
 from fieldsdk.io.atomic import atomic_path
+from fieldsdk.core.data import pose_root
 from fieldsdk.core.joints import root_of
 from fieldsdk.core.pitch import LENGTH as PITCH_LENGTH  # noqa: F401  (re-exported: x extent, metres)
 from fieldsdk.core.pitch import WIDTH as PITCH_WIDTH  # noqa: F401  (y extent)
@@ -46,8 +47,10 @@ class WorldTracks:
 
     @property
     def roots(self) -> np.ndarray:
-        """``(T, N, 3)`` hip midpoints, NaN where invalid."""
-        r = root_of(self.joints.astype(np.float64))
+        """``(T, N, 3)`` roots, NaN where invalid: the hip midpoint, or the MidHip joint where the pose
+        misses a hip, as :attr:`fieldsdk.Result.root_world` and the exports have them (a valid player is
+        never left out of a picture)."""
+        r = pose_root(self.joints.astype(np.float64))
         return np.where(self.valid[..., None], r, np.nan)
 
     @property
@@ -86,17 +89,51 @@ def world_tracks(data) -> WorldTracks:
     raise InputError(f"expected a fieldsdk Result or Sequence, got {type(data).__name__}")
 
 
+#: team labels with a colour of their own, whatever order the players come in (others follow, sorted)
+FIXED_TEAMS = ("home", "away", "other")
+
+
+def team_colour(team: str, teams: Seq[str]) -> str:
+    """The colour of ``team``: ``home``, ``away`` and ``other`` always the first three of
+    :data:`TEAM_COLOURS`, any other label the next ones in sorted order (the same team gets the
+    same colour in every clip)."""
+    extra = sorted({t for t in teams if t not in FIXED_TEAMS})
+    i = FIXED_TEAMS.index(team) if team in FIXED_TEAMS else len(FIXED_TEAMS) + extra.index(team)
+    return TEAM_COLOURS[i % len(TEAM_COLOURS)]
+
+
 def player_colours(n: int, teams: Seq[str] | None = None) -> list[str]:
-    """One colour per player: by team when ``teams`` (N labels) is given, else distinct per player."""
+    """One colour per player: by team when ``teams`` (N labels) is given (:func:`team_colour`), else
+    distinct per player."""
     from matplotlib import colormaps
 
     if teams is not None:
         if len(teams) != n:
             raise InputError(f"{len(teams)} team labels for {n} players", field="teams")
-        order = list(dict.fromkeys(teams))
-        return [TEAM_COLOURS[order.index(t) % len(TEAM_COLOURS)] for t in teams]
+        return [team_colour(t, teams) for t in teams]
     cmap = colormaps["tab20"]
     return [cmap(i % 20) for i in range(n)]
+
+
+def team_handles(teams: Seq[str] | None) -> tuple[list, list[str]]:
+    """Legend handles and labels, one per team in ``teams`` (none without teams)."""
+    if teams is None:
+        return [], []
+    from matplotlib.lines import Line2D
+
+    present = [t for t in FIXED_TEAMS if t in teams] + sorted({t for t in teams if t not in FIXED_TEAMS})
+    return ([Line2D([], [], color=team_colour(t, teams), marker="o", ls="none", markersize=8) for t in present],
+            [f"team: {t}" for t in present])
+
+
+def add_team_legend(ax, teams: Seq[str] | None, loc: str = "lower right") -> None:
+    """A legend of the team colours on ``ax`` (kept beside any legend it has already)."""
+    handles, labels = team_handles(teams)
+    if handles:
+        old = ax.get_legend()
+        ax.legend(handles, labels, loc=loc, fontsize=8, framealpha=0.85)
+        if old is not None:
+            ax.add_artist(old)
 
 
 def new_figure(figsize=(10, 6.5)):

@@ -12,7 +12,7 @@ from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import BONES
-from fieldsdk.plots._common import GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, new_figure, player_colours
+from fieldsdk.plots._common import GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, add_team_legend, new_figure, player_colours
 from fieldsdk.core.pitch import marking_points_3d
 import cv2
 
@@ -180,4 +180,5 @@ def plot_overlay(sequence: "Sequence", frame: int = 0, *, result: "Result | None
     ax.set_ylabel("v (px)")
     what = f", {drawn} projected skeletons" if result is not None else ""
     ax.set_title(f"{sequence.name}: broadcast frame {f} ({W}x{H}){what}")
+    add_team_legend(ax, teams)
     return ax.figure

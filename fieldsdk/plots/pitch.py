@@ -19,8 +19,8 @@ if TYPE_CHECKING:
     from fieldsdk.core.data import Sequence
     from fieldsdk.result import Result
 
-from fieldsdk.plots._common import (GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, WorldTracks, new_figure, player_colours,
-                      world_tracks)
+from fieldsdk.plots._common import (GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, WorldTracks, add_team_legend, new_figure,
+                                   player_colours, team_handles, world_tracks)
 
 
 def _pitch(length: float, width: float):
@@ -152,7 +152,8 @@ def plot_positions(data: "Result | Sequence", frame: int = 0, *, teams: Seq[str]
         for i in idx:
             ax.annotate(tr.ids[i], (xy[i, 0], xy[i, 1]), xytext=(5, 5), textcoords="offset points",
                         color="white", fontsize=8, zorder=5)
-    ax.legend(handles, labels, loc="upper right", fontsize=8, framealpha=0.85)
+    team_h, team_l = team_handles(teams)
+    ax.legend(handles + team_h, labels + team_l, loc="upper right", fontsize=8, framealpha=0.85)
     ax.set_title(f"{tr.name}: frame {f} (t = {f / tr.fps:.2f} s), {len(idx)} players, {tr.label}")
     return ax.figure
 
@@ -193,6 +194,7 @@ def plot_trajectories(data: "Result | Sequence", *, frames: "slice | tuple[int, 
         if show_ids:
             ax.annotate(tr.ids[p], xy[b, p], xytext=(4, 4), textcoords="offset points", color="white",
                         fontsize=8, zorder=5)
+    add_team_legend(ax, teams)
     start, stop, _ = sl.indices(tr.num_frames)
     ax.set_title(f"{tr.name}: trajectories of {drawn} players, frames {start}..{stop - 1} "
                  f"({(stop - start) / tr.fps:.1f} s), {tr.label}")

@@ -8,7 +8,8 @@ import numpy as np
 
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import BONES
-from fieldsdk.plots._common import GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, new_figure, player_colours, world_tracks
+from fieldsdk.plots._common import (GT_COLOUR, PITCH_LENGTH, PITCH_WIDTH, add_team_legend, new_figure, player_colours,
+                                   world_tracks)
 from fieldsdk.core.pitch import marking_points_3d
 
 if TYPE_CHECKING:
@@ -127,4 +128,5 @@ def plot_skeleton_3d(data: "Result | Sequence", frame: int = 0, *, players: Seq[
     gt = " (ground truth dashed)" if ground_truth and tr.gt is not None else ""
     of = f" of {int(tr.valid[f].sum())}" if len(sel) < int(tr.valid[f].sum()) else ""
     ax.set_title(f"{tr.name}: frame {f}, {len(sel)}{of} skeletons, {tr.label}{gt}")
+    add_team_legend(ax, teams)
     return ax.figure

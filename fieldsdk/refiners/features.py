@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.initializers.ray_ground import ray_ground_sequence
+from fieldsdk.refiners.keypoint_boxes import keypoint_boxes
 from fieldsdk.core.joints import NUM_JOINTS
 from fieldsdk.core.pitch import pitch_points
 
@@ -60,6 +61,10 @@ class FeatureConfig(BaseModel):
     #: the boxes the features are computed from: as given, or each clip's mapped to the training
     #: convention first (:mod:`fieldsdk.refiners.box_convention`; not a feature group)
     box_convention: Literal["as-given", "match"] = "as-given"
+    #: where the box of the ``pose2d`` normalisation and the ``box`` group comes from: the detector's
+    #: boxes, or the extent of the observed keypoints (:mod:`fieldsdk.refiners.keypoint_boxes`: no
+    #: detector's box convention reaches the network; ``box_convention`` then has nothing to map)
+    box_source: Literal["detector", "keypoints"] = "detector"
 
     @property
     def groups(self) -> list[str]:
@@ -152,7 +157,7 @@ def sequence_features(seq: Sequence, config: FeatureConfig | None = None,
     kp = o.keypoints_2d
     jv = o.joint_valid
     kp_ok = np.where(jv[..., None], kp, np.nan)                                     # (T, N, 25, 2)
-    b = o.boxes
+    b = keypoint_boxes(o) if cfg.box_source == "keypoints" else o.boxes
     bw, bh = b[..., 2] - b[..., 0], b[..., 3] - b[..., 1]
     bcx, bcy = (b[..., 0] + b[..., 2]) / 2, (b[..., 1] + b[..., 3]) / 2
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -236,7 +236,8 @@ def describe_weights(path: str | Path) -> list[str]:
     settings = ", ".join(f"{k}={v}" for k, v in s.initializer_config.items()) or "default settings"
     lines = [f"{path}: {s.arch}, {model.num_parameters():,} parameters, {s.features.size} inputs",
              f"  {s.mode}" + (f" on {s.initializer} ({settings})" if s.mode == "residual" else " (no initializer)"),
-             f"  windows of {s.window} frames, stride {s.stride}; boxes {s.features.box_convention}"]
+             f"  windows of {s.window} frames, stride {s.stride}; boxes "
+             + ("read off the 2D keypoints" if s.features.box_source == "keypoints" else s.features.box_convention)]
     metrics = meta.get("metrics") or {}
     if metrics.get("val_root_error_cm") is not None:
         scale = metrics.get("val_init_root_error_cm")

@@ -114,7 +114,7 @@ def ground_truth_camera(seq: Sequence) -> np.ndarray:
 
 def sequence_arrays(seq: Sequence, initializer, features: FeatureConfig) -> dict[str, np.ndarray]:
     """The per player-frame arrays of one sequence, flattened to ``(T*N, ...)`` (raw features)."""
-    if features.box_convention == "match":
+    if features.box_convention == "match" and features.box_source == "detector":
         seq = matched_sequence(seq)
     o, c = seq.observations, seq.cameras
     T, N = o.shape

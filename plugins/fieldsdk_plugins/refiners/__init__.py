@@ -148,8 +148,9 @@ class LearnedRefiner(Refiner):
     @property
     def needs_box_convention(self) -> bool:
         """Whether the clip's box convention is measured (streaming measures it over the whole clip
-        first and passes it in ``init.extras['box_convention']``)."""
-        return self.box_convention == "match"
+        first and passes it in ``init.extras['box_convention']``); never for weights whose boxes are
+        read off the keypoints (``features.box_source = "keypoints"``)."""
+        return self.box_convention == "match" and self.model.spec.features.box_source == "detector"
 
     def refine(self, sequence: Sequence, init: RootEstimate) -> RootEstimate:
         c = self.config

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,9 @@ from fieldsdk.core.data import pose_root
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import FIFA15_INDICES, root_of
 from fieldsdk.evaluation.metrics import evaluate
-from fieldsdk.io.outputs import FILE_KEYS, check_result_arrays, read_result_npz, write_result
+from fieldsdk.io.outputs import (
+    FILE_KEYS, RESULT_ARRAYS, check_result_arrays, check_result_metadata, read_result_npz, write_result,
+)
 
 
 class Result(BaseModel):
@@ -103,12 +106,15 @@ class Result(BaseModel):
     def save(self, path: str | Path, format: str | None = None) -> Path:
         """Write to ``.npz`` (default) or ``.json``; see :mod:`fieldsdk.io.outputs`. An existing
         directory, or a path ending in ``/``, gets ``{sequence}.npz`` (``.json``,
-        ``_submission.npz``) inside it."""
+        ``_submission.npz``) inside it; a name without a suffix gets the format's (as ``fieldsdk
+        run --out`` does), so that every reader recognises the file. Returns the path written."""
         text = os.fspath(path)
         out = Path(text)
         if text.endswith(("/", os.sep)) or out.is_dir():
             name = {"json": ".json", "fifa-submission": "_submission.npz"}.get(format or "npz", ".npz")
             out = out / f"{self.sequence}{name}"
+        elif not out.suffix:
+            out = out.with_suffix(".json" if format == "json" else ".npz")
         return write_result(self, out, format=format)
 
     @classmethod
@@ -156,15 +162,47 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def read_result(path: str | Path) -> Result:
-    """A :class:`Result` back from a result ``.npz`` written by :meth:`Result.save` or ``fieldsdk run``."""
+    """A :class:`Result` back from a result file written by :meth:`Result.save` or ``fieldsdk run``:
+    ``.npz``, or the strict JSON document of ``--format json`` (its floats rounded to 10 µm)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such result file", file=str(path))
+    if path.suffix.lower() == ".json":
+        return read_result_json(path)
     z = read_result_npz(path)                   # the archive, and its metadata checked
     check_result_arrays(z, str(path))           # every array's shape and type, the player ids
-    meta = z["metadata"]
-    return Result(sequence=meta.get("sequence", path.stem), fps=float(meta.get("fps") or 50.0),
-                  joints_world=z["joints_world"], root_cam=z["root_cam"], root_init_cam=z["root_init_cam"],
-                  valid=z["valid"].astype(bool), invalid_reason=z["invalid_reason"].astype(np.uint8),
+    return _result_of(z, z["metadata"], path)
+
+
+def _result_of(arrays: dict[str, Any], meta: dict[str, Any], path: Path) -> Result:
+    return Result(sequence=meta.get("sequence") or path.stem, fps=float(meta.get("fps") or 50.0),
+                  joints_world=np.asarray(arrays["joints_world"], dtype=np.float32),
+                  root_cam=arrays["root_cam"], root_init_cam=arrays["root_init_cam"],
+                  valid=arrays["valid"].astype(bool), invalid_reason=arrays["invalid_reason"].astype(np.uint8),
                   metadata={k: v for k, v in meta.items() if k not in FILE_KEYS},
                   player_ids=meta.get("player_ids"))
+
+
+def read_result_json(path: str | Path) -> Result:
+    """A :class:`Result` back from a result ``.json`` (``fieldsdk run --format json``; ``null`` is NaN)."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"not a readable fieldsdk result .json ({type(exc).__name__}: {exc})", file=str(path)) from None
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object (a result .json of `fieldsdk run`)", file=str(path))
+    missing = [k for k in RESULT_ARRAYS if k not in doc]
+    if missing:
+        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))
+    arrays = {}
+    for k in RESULT_ARRAYS:
+        try:          # JSON null is NaN in the float arrays
+            arrays[k] = np.array(doc[k], dtype=np.float64 if k not in ("valid", "invalid_reason") else None)
+        except (ValueError, TypeError) as exc:
+            raise InputError(f"expected a rectangular nested list of numbers, could not read it ({exc})",
+                             file=str(path), field=k) from None
+    meta = {k: v for k, v in doc.items() if k not in RESULT_ARRAYS}
+    check_result_metadata(meta, str(path))
+    check_result_arrays({**arrays, "metadata": meta}, str(path))
+    return _result_of(arrays, meta, path)

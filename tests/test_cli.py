@@ -102,6 +102,8 @@ def test_default_and_mismatched_output_names(runner, fifa_dir, video, tmp_path, 
     assert (tmp_path / "submission.npz").is_file()
     one_line_error(runner.invoke(cli, ["run", str(video), "-o", "x.npz", "--format", "json"]),
                    "x.npz", "ends in .npz but --format is json")
+    ok(runner.invoke(cli, ["run", str(video), "-q", "-o", "named.json"]))     # the name's suffix picks JSON
+    assert json.loads((tmp_path / "named.json").read_text())["sequence"] == "clip"
 
 
 def test_fifa_submission(runner, fifa_dir, tmp_path):

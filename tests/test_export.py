@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from fieldsdk import Pipeline
+from fieldsdk import InputError, Pipeline
 from fieldsdk.cli import cli
 from fieldsdk.export import (
     COLUMNS, MissingDependencyError, export, fieldsdk_coordinate_system, kloppy_positions, to_columns, to_kloppy,
@@ -149,6 +149,34 @@ def test_missing_optional_dependency_message(result, tmp_path, monkeypatch, modu
     assert res.exit_code == 1 and f"pip install 'fieldsdk[{extra}]'" in res.output and "Traceback" not in res.output
 
 
+def test_an_installed_package_that_fails_to_import_is_not_called_missing(tmp_path, monkeypatch):
+    from fieldsdk.export._optional import require
+
+    pkg = tmp_path / "fakepkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("import psutil_not_here_either\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(MissingDependencyError, match=r"'fakepkg', which is installed but cannot be imported: "
+                                                     r"ModuleNotFoundError: No module named 'psutil_not_here_either'"):
+        require("fakepkg", "the test export")
+    with pytest.raises(MissingDependencyError, match="'nosuchpkg', which is not installed"):
+        require("nosuchpkg", "the test export")
+
+
+def test_a_name_ending_in_a_slash_is_a_directory(result, tmp_path):
+    """As fieldsdk run reads --out: 'sub/' is a directory to create, not a file 'sub.npz'."""
+    npz = _saved(result, tmp_path)
+    run = CliRunner().invoke
+    out = run(cli, ["export", str(npz), "-f", "fifa-submission", "-o", str(tmp_path / "sub") + "/"])
+    assert out.exit_code == 0, out.output
+    assert (tmp_path / "sub" / "submission.npz").is_file() and not (tmp_path / "sub.npz").exists()
+    assert export(result, str(tmp_path / "new" / "deeper") + "/", "csv") == \
+        [tmp_path / "new" / "deeper" / f"{result.sequence}.csv"]
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InputError, match="exists and is not a directory"):
+        export(result, str(tmp_path / "afile") + "/", "csv")
+
+
 def _saved(result, tmp_path):
     return result.save(tmp_path / "result.npz")
 
@@ -213,3 +241,14 @@ def test_kloppy_csv_has_seconds_and_one_dtype_per_column(tmp_path):
     body = [ln.split(",") for ln in text.splitlines()]
     col = body[0].index(f"{ids[1]}_track")
     assert [row[col] for row in body[1:]] == ["", "", "1", "1", "1", "1"]
+
+
+def test_kloppy_parquet_has_the_columns_of_its_csv(result, tmp_path):
+    pytest.importorskip("kloppy")
+    pytest.importorskip("pyarrow")
+    a = pd.read_csv(export(result, tmp_path / "k.csv", "kloppy")[0])
+    b = pd.read_parquet(export(result, tmp_path / "k.parquet", "kloppy")[0])
+    assert list(b.columns) == list(a.columns)                  # the empty speeds and ball columns too
+    ids = player_names(result)
+    assert b[f"{ids[0]}_s"].dtype == np.float64 and b[f"{ids[0]}_s"].isna().all()
+    np.testing.assert_array_equal(b[f"{ids[0]}_x"].to_numpy(), a[f"{ids[0]}_x"].to_numpy())

@@ -79,6 +79,20 @@ def test_json_output(tmp_path, results):
     np.testing.assert_allclose(np.array(doc["joints_world"][0], dtype=float),
                                results[0].joints_world[0], atol=1e-5)
     assert doc["valid"][2][1] is False and doc["initializer"]["name"] == "ray-ground"
+    # and read back like the .npz: the same arrays to 10 µm, NaN where null, the run's settings
+    back, ref = read_result(path), results[0]
+    assert outputs.is_result_file(path) and back.sequence == ref.sequence and back.fps == ref.fps
+    np.testing.assert_allclose(back.joints_world, ref.joints_world, atol=1e-5)
+    np.testing.assert_array_equal(back.valid, ref.valid)
+    np.testing.assert_array_equal(back.invalid_reason, ref.invalid_reason)
+    assert back.metadata["initializer"] == read_result(ref.save(tmp_path / "same.npz")).metadata["initializer"]
+
+
+def test_a_video_json_is_not_a_result_file(tmp_path):
+    from fieldsdk.io.videojson import write_video_json
+
+    clip = write_video_json(toy_sequence(frames=3, players=2), tmp_path / "clip.video.json")
+    assert not outputs.is_result_file(clip)
 
 
 def test_fifa_submission(tmp_path, results):
@@ -172,6 +186,9 @@ def test_save_into_a_directory_names_the_file_after_the_sequence(tmp_path, resul
     assert r.save(tmp_path / "out", format="fifa-submission") == tmp_path / "out" / "a_submission.npz"
     assert read_result(tmp_path / "out" / "a.npz").sequence == "a"          # not overwritten by it
     assert read_result(tmp_path / "new" / "a.npz").sequence == "a"
+    # a bare name gets the format's suffix, so that plot, export and evaluate recognise the file
+    assert r.save(tmp_path / "poses") == tmp_path / "poses.npz" and outputs.is_result_file(tmp_path / "poses.npz")
+    assert r.save(tmp_path / "poses", format="json") == tmp_path / "poses.json"
 
 
 @pytest.mark.parametrize("name,fmt", [("b.npz", "json"), ("b.json", "npz")])

@@ -12,6 +12,7 @@ pytest.importorskip("mplsoccer", reason="plots need the plot extra (mplsoccer)")
 from fieldsdk import InputError, Pipeline, plots  # noqa: E402
 from fieldsdk.cli import cli  # noqa: E402
 from fieldsdk.io.outputs import attach_ground_truth  # noqa: E402
+from fieldsdk.result import read_result  # noqa: E402
 from fieldsdk.io.videojson import write_video_json  # noqa: E402
 from fieldsdk.core.joints import BONES, root_of  # noqa: E402
 from fieldsdk.synth.toy import template_skeleton, toy_sequence  # noqa: E402
@@ -244,6 +245,9 @@ def test_cli_plot_clip_and_errors(files):
     assert r.exit_code == 0, r.output
     r = run(cli, ["plot", str(poses), "-k", "overlay", "-o", str(d / "x.png")])
     assert r.exit_code == 1 and "pass --video" in r.output and "Traceback" not in r.output
+    as_json = read_result(poses).save(d / "poses.json")          # a JSON result plots as its .npz does
+    r = run(cli, ["plot", str(as_json), "-k", "top", "--video", str(video), "-o", str(d / "j.png")])
+    assert r.exit_code == 0, r.output
     r = run(cli, ["plot", str(poses), "-f", "99", "-o", str(d / "x.png")])
     assert r.exit_code == 1 and "frame 99 is out of range" in r.output
     r = run(cli, ["plot", str(poses), "-k", "heatmap", "--frames", "a:b", "-o", str(d / "x.png")])

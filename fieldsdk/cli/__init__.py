@@ -67,7 +67,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
               'Evaluate on DATA (FIFA-layout directory or video.json with ground truth): --pred files and/or '
               '--refiner rows.'),
     "export": ("export", "export",
-              "Export RESULTS (result .npz files of `fieldsdk run`) to another tool's format."),
+              "Export RESULTS (result .npz or .json files of `fieldsdk run`) to another tool's format."),
     "install-weights": ("train", "install_weights",
               'Copy trained weights MODEL to DEST (e.g. fieldsdk/refiners/shipped/tcn.safetensors), checked '
               'and re-stored.'),

@@ -17,8 +17,9 @@ from fieldsdk.cli.common import read_json_object
               help="parquet/csv: tidy long table (one row per frame, player, joint); kloppy: kloppy's "
                    "tracking table of pitch positions (.parquet or .csv); fifa-submission: the challenge's "
                    "submission.npz; rerun: a .rrd recording of 3D skeletons on the pitch")
-@click.option("--out", "-o", type=click.Path(path_type=Path), required=True,
-              help="output file (a directory for rerun with several results)")
+@click.option("--out", "-o", type=click.Path(path_type=str), required=True,
+              help="output file, or a directory (one that exists, or a name ending in '/'): "
+                   "DIR/{sequence}.csv, DIR/submission.npz, ...; a directory for rerun with several results")
 @click.option("--video", "-v", type=click.Path(path_type=Path),
               help="the clip (video.json or FIFA directory) the results came from: adds ground truth "
                    "(root_error, joint_error columns; ground-truth skeletons in rerun)")
@@ -29,7 +30,7 @@ from fieldsdk.cli.common import read_json_object
 @click.option("--teams", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="kloppy: JSON object mapping player ids to \"home\" or \"away\"")
 def export(results, fmt, out, video, include_absent, coordinates, teams) -> None:
-    """Export RESULTS (result .npz files of `fieldsdk run`) to another tool's format."""
+    """Export RESULTS (result .npz or .json files of `fieldsdk run`) to another tool's format."""
     from fieldsdk import export as ex
     from fieldsdk.io.outputs import attach_ground_truth
     from fieldsdk.result import read_result

@@ -127,9 +127,13 @@ def plot(data, kind, frame, frames, players, video, sequence, image, teams, out,
 
 
 def _is_result_path(data: Path) -> bool:
-    """A ``.npz`` is a result file (read and checked as one) unless an installed pose source reads it."""
+    """A ``.npz`` is a result file (read and checked as one) unless an installed pose source reads it;
+    a ``.json`` is one when the document says so (``fieldsdk run --format json``)."""
+    from fieldsdk.io import outputs
     from fieldsdk.pipeline import Pipeline
 
+    if data.suffix.lower() == ".json" and not data.is_dir():
+        return outputs.is_result_file(data)
     if data.suffix.lower() != ".npz" or data.is_dir():
         return False
     try:

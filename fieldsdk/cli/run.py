@@ -197,8 +197,9 @@ def _jobs(pipe, data: tuple[Path, ...], sequence: tuple[str, ...], out: Path | N
               help="output file (one sequence; named *.npz or *.json as --format) or directory (several; a "
                    "name ending in '/' is always one)  [default: poses.npz, poses.json, poses/ for several "
                    "sequences, submission.npz]")
-@click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default="npz", show_default=True,
-              help="npz / json per sequence, or the challenge's submission.npz")
+@click.option("--format", "fmt", type=click.Choice(outputs.FORMATS), default=None,
+              help="npz / json per sequence, or the challenge's submission.npz  [default: json for an --out "
+                   "name ending in .json, else npz]")
 @click.option("--resume", is_flag=True, help="skip sequences whose output file is already complete")
 @click.option("--keep-going", "-k", is_flag=True,
               help="a sequence with bad input is reported and skipped, the others still run; "
@@ -230,6 +231,8 @@ def run(data, sequence, calibration, out, fmt, resume, keep_going, executor, ray
     """
     from fieldsdk.batch import run_jobs
 
+    if fmt is None:                        # the output name's suffix decides, as Result.save's does
+        fmt = "json" if out is not None and Path(out).suffix.lower() == ".json" else "npz"
     # options that mean nothing without another: refused rather than silently ignored
     if calibration is not None and stage_args.get("calibration_source") is None:
         raise click.UsageError("--calibration needs --calibration-source NAME (the plugin that reads that path); "

@@ -17,7 +17,6 @@ player-frames of one sequence are resampled together.
 
 from __future__ import annotations
 
-import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -113,36 +112,9 @@ def load_sequences(data: str | Path, names: list[str] | None = None, pose_source
     return seqs
 
 
-def _read_result_json(path: Path) -> Result:
-    try:
-        doc = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(f"not a readable fieldsdk result .json ({type(exc).__name__}: {exc})", file=str(path)) from None
-    if not isinstance(doc, dict):
-        raise InputError("expected a JSON object (a result .json of `fieldsdk run`)", file=str(path))
-    missing = [k for k in outputs.RESULT_ARRAYS if k not in doc]
-    if missing:
-        raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))
-    arrays = {}
-    for k in outputs.RESULT_ARRAYS:
-        try:          # JSON null is NaN in the float arrays
-            arrays[k] = np.array(doc[k], dtype=np.float64 if k not in ("valid", "invalid_reason") else None)
-        except (ValueError, TypeError) as exc:
-            raise InputError(f"expected a rectangular nested list of numbers, could not read it ({exc})",
-                             file=str(path), field=k) from None
-    meta = {k: v for k, v in doc.items() if k not in outputs.RESULT_ARRAYS}
-    outputs.check_result_metadata(meta, str(path))
-    outputs.check_result_arrays({**arrays, "metadata": meta}, str(path))
-    return Result(sequence=doc.get("sequence") or path.stem, fps=float(doc.get("fps") or 50.0),
-                  joints_world=arrays["joints_world"].astype(np.float32), root_cam=arrays["root_cam"],
-                  root_init_cam=arrays["root_init_cam"], valid=arrays["valid"].astype(bool),
-                  invalid_reason=arrays["invalid_reason"].astype(np.uint8), player_ids=doc.get("player_ids"))
-
-
 def read_prediction(path: Path) -> Result:
     """One result file of ``fieldsdk run`` (``.npz`` or ``.json``)."""
-    path = Path(path)
-    return _read_result_json(path) if path.suffix.lower() == ".json" else read_result(path)
+    return read_result(path)
 
 
 def _is_result_file(path: Path) -> bool:

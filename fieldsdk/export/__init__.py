@@ -13,6 +13,7 @@ missing one raises :class:`MissingDependencyError` saying what to install.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable
 
@@ -57,10 +58,24 @@ def write_kloppy(results: "Result | Iterable[Result]", path: str | Path, *,
     csv = path.suffix.lower() == ".csv"
     if not csv:
         require("pyarrow", "the kloppy export to Parquet")
-        df = df.dropna(axis=1, how="all")          # no ball, no speeds: all-None columns have no type
+        df = typed_empty_columns(df)                # no ball, no speeds: give all-None columns a type
     with atomic_path(path) as tmp:
         df.to_csv(tmp, index=False) if csv else df.to_parquet(tmp, index=False)
     return path
+
+
+#: kloppy columns that hold numbers (also when a dataset leaves them all empty)
+NUMERIC_SUFFIXES = ("_x", "_y", "_z", "_d", "_s", "_speed")
+
+
+def typed_empty_columns(df):
+    """``df`` with each all-empty column typed for Parquet (which has no type for a column of
+    ``None``): float64 NaN for kloppy's numeric columns, nullable strings for the rest — the Parquet
+    file keeps every column its CSV has."""
+    df = df.copy()
+    for c in df.columns[df.isna().all()]:
+        df[c] = df[c].astype("float64" if str(c).endswith(NUMERIC_SUFFIXES) else "string")
+    return df
 
 
 def tidy_kloppy_table(df, ids: list[str], pd):
@@ -79,10 +94,15 @@ def tidy_kloppy_table(df, ids: list[str], pd):
     return df[rest + player_cols]
 
 
-def _target(path: Path, format: str, results: list) -> Path:
-    """``path`` as given when it names a file; a directory gets a default file name, a bare name a suffix."""
+def _target(path: str | Path, format: str, results: list) -> Path:
+    """``path`` as given when it names a file; a directory (one that exists, or a name ending in ``/``,
+    as ``fieldsdk run`` reads it) gets a default file name, a bare name a suffix."""
     suffix = SUFFIX[format]
-    if path.is_dir() or (format == "rerun" and len(results) > 1):
+    trailing = isinstance(path, str) and path.endswith(("/", os.sep))
+    path = Path(path)
+    if trailing and path.exists() and not path.is_dir():
+        raise InputError("exists and is not a directory (the name ends in '/')", file=str(path))
+    if trailing or path.is_dir() or (format == "rerun" and len(results) > 1):
         if format == "rerun":
             return path
         name = "submission" if format == "fifa-submission" else (
@@ -96,11 +116,10 @@ def export(results: "Result | Iterable[Result]", path: str | Path, format: str, 
 
     Tables, kloppy and the submission hold every result in one file; ``rerun`` writes one
     ``.rrd`` per result (``path`` is a directory when there are several). A ``path`` without
-    a suffix gets the format's (:data:`SUFFIX`); an existing directory gets a file named after
-    the sequence (``submission.npz`` for the submission).
+    a suffix gets the format's (:data:`SUFFIX`); a directory (one that exists, or a name ending
+    in ``/``) gets a file named after the sequence (``submission.npz`` for the submission).
     Options: ``include_absent`` (tables), ``coordinate_system``, ``teams`` (kloppy).
     """
-    path = Path(path)
     results = [results] if hasattr(results, "joints_world") else list(results)
     if not results:
         raise InputError("nothing to export: no results")

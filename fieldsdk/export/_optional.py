@@ -22,10 +22,17 @@ class MissingDependencyError(FieldsdkError):
 
 def require(module: str, purpose: str) -> ModuleType:
     """Import ``module`` or raise :class:`MissingDependencyError` naming the pip package and extra."""
+    package, extra = PACKAGES.get(module, (module, "export"))
     try:
         return importlib.import_module(module)
-    except ImportError:
-        package, extra = PACKAGES.get(module, (module, "export"))
+    except ImportError as exc:
+        missing = getattr(exc, "name", None)
+        if missing is not None and missing.split(".")[0] != module.split(".")[0]:
+            # the package is there and one of its own imports failed: say that, not "not installed"
+            raise MissingDependencyError(
+                f"{purpose} needs the optional package '{package}', which is installed but cannot be imported: "
+                f"{type(exc).__name__}: {exc} (install what it lacks, or reinstall it: pip install --force-reinstall "
+                f"{package})") from None
         raise MissingDependencyError(
             f"{purpose} needs the optional package '{package}', which is not installed; "
             f"install it with: pip install 'fieldsdk[{extra}]' (or pip install {package})") from None

@@ -13,6 +13,7 @@ whose metadata records a newer format ``version`` than :data:`RESULT_VERSION` is
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
@@ -256,8 +257,12 @@ def read_result_metadata(path: str | Path) -> dict[str, Any] | None:
 
 
 def is_result_file(path: str | Path) -> bool:
-    """True for a result ``.npz`` (by name and content), False for clips (video.json, FIFA dirs)."""
+    """True for a result ``.npz`` or ``.json`` (by name and content), False for clips (video.json, FIFA dirs)."""
     path = Path(path)
+    if path.is_file() and path.suffix.lower() == ".json":
+        with open(path, "rb") as fh:           # the document names its format first (write_json)
+            head = fh.read(256).decode("utf-8", "replace")
+        return re.match(r'\s*\{\s*"format"\s*:\s*"' + re.escape(RESULT_FORMAT) + '"', head) is not None
     if not (path.is_file() and path.suffix.lower() == ".npz"):
         return False
     with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:     # fh closes even if np.load fails

@@ -254,8 +254,11 @@ class Pipeline(_StageFields):
         stage = self._stages.get("calibration-source")
         if stage is None:
             return seq
-        with stage_calls(stage, f"reading {self.calibration_path} for sequence '{seq.name}'"):
-            cams = stage.read(self.calibration_path, seq)
+        try:
+            with stage_calls(stage, f"reading {self.calibration_path} for sequence '{seq.name}'"):
+                cams = stage.read(self.calibration_path, seq)
+        except InputError as exc:          # a source's error without a file is about the path it was given
+            raise exc.at(str(self.calibration_path)) from None
         if not isinstance(cams, Cameras):
             raise PluginError(f"{stage_label(stage)} returned {type(cams).__name__}; expected fieldsdk Cameras")
         fields = {k: getattr(seq, k) for k in type(seq).model_fields}

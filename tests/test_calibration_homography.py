@@ -91,8 +91,14 @@ def test_errors():
     K, R, t = broadcast_camera()
     tpl = PitchTemplate(y_axis="away")
     H = camera_homography(K, R, t)
-    with pytest.raises(InputError, match="below the pitch with the template's y axis 'toward'; expected y_axis='away'"):
+    with pytest.raises(InputError, match="below the pitch with the template's y axis 'toward' and x axis 'right': "
+                                         "one of the two runs the other way; expected y_axis='away' .* or x_axis='left'"):
         decompose_homography(H, (1280, 720), template=PitchTemplate(y_axis="toward"))
+    for bad, what in ((np.nan, "NaN"), (np.inf, "inf")):
+        Hb = H.copy()
+        Hb[1, 2] = bad
+        with pytest.raises(InputError, match=f"expected a finite 3x3 homography, got {what} in it"):
+            decompose_homography(Hb, (1280, 720), template=tpl)
     with pytest.raises(InputError, match="singular"):
         decompose_homography(np.ones((3, 3)), (1280, 720), template=tpl)
     with pytest.raises(InputError, match="3x3"):
@@ -100,6 +106,44 @@ def test_errors():
     far = np.array([[1, 0, 5000], [0, 1, 5000], [0, 0, 1.0]])
     with pytest.raises(InputError, match="pitch grid points inside"):
         decompose_homography(far, (1280, 720), template=tpl)
+
+
+def test_a_camera_panned_exactly_to_the_centre_is_well_posed():
+    """Pan 0, roll 0: the orthogonality constraint is 0 = 0 (any focal length); the other one decides."""
+    R, t = level_camera(np.array([0.0, -70.0, 15.0]), np.zeros(3))
+    K = np.array([[3000.0, 0, 960], [0, 3000.0, 540], [0, 0, 1]])
+    cam = decompose_homography(camera_homography(K, R, t), (1920, 1080), template=PitchTemplate(y_axis="away"))
+    assert np.isnan(cam.focal_estimates[0]) and cam.focal_estimates[1] == pytest.approx(3000)
+    assert cam.well_posed and cam.focal_agreement < 1e-9
+    np.testing.assert_allclose(cam.center, [0.0, -70.0, 15.0], atol=1e-6)
+
+
+def test_a_template_from_the_other_goal():
+    """x running the other way: with y_axis=auto the pitch comes out turned half round (the camera on the
+    far touchline, which a warning says); x_axis=left recovers the camera."""
+    from fieldsdk.calibration import cameras_from_homographies
+    from fieldsdk.core.errors import FarSideCameraWarning
+
+    K, R, t = broadcast_camera(center=(10.0, -70.0, 15.0))
+    left = PitchTemplate(x_axis="left", y_axis="away")
+    H = camera_homography(K, R, t) @ template_to_world(left)
+    turned = decompose_homography(H, (1280, 720), template=PitchTemplate())
+    np.testing.assert_allclose(turned.center, [-10.0, 70.0, 15.0], atol=1e-6)      # half a turn, fits exactly
+    with pytest.warns(FarSideCameraWarning, match=r"y = \+70.0 m .*beyond the far touchline.*x_axis=left"):
+        cameras_from_homographies(H[None], 4, (1280, 720), template=PitchTemplate(), file="h.npy")
+    cam = decompose_homography(H, (1280, 720), template=PitchTemplate(x_axis="left"))
+    np.testing.assert_allclose(cam.center, [10.0, -70.0, 15.0], atol=1e-6)
+    jump = np.stack([camera_homography(K, R, t)] * 3 + [H])                        # one frame's template reversed
+    with pytest.warns(FarSideCameraWarning, match="in 1 of 4 frames .*frame 3"):
+        cameras_from_homographies(jump, 4, (1280, 720), template=PitchTemplate(), file="h.npy")
+
+
+def test_an_empty_text_file_says_so(tmp_path):
+    from fieldsdk.calibration.files import read_homography_file
+
+    (tmp_path / "h.txt").write_text("\n")
+    with pytest.raises(InputError, match="holds no numbers"):
+        read_homography_file(tmp_path / "h.txt")
 
 
 def _toy_homographies(seq, template):

@@ -181,3 +181,18 @@ def test_plugin_static_camera_and_errors(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps([one, bad, one, one]))
     with pytest.raises(InputError, match="bad.json, field 'x_focal_length', frame 1"):
         Pipeline(calibration_source="soccernet-json", calibration_path=tmp_path / "bad.json").load(seq)
+    # a camera the checks refuse: the file and its own field named, the frame's z-up reading explained
+    below = dict(one, position_meters=[one["position_meters"][0], one["position_meters"][1],
+                                       -one["position_meters"][2]])          # SoccerNet z down: under the pitch
+    (tmp_path / "below.json").write_text(json.dumps([one, below, one, one]))
+    with pytest.raises(InputError, match=r"below.json, field 'position_meters', frame 1: the camera centre is at "
+                                         r"z = .* SoccerNet's position_meters has z down"):
+        Pipeline(calibration_source="soccernet-json", calibration_path=tmp_path / "below.json").load(seq)
+
+
+def test_the_derived_image_size_is_explained():
+    cam = sn_camera()
+    cam["principal_point"] = [501.0, 246.0]                        # off centre, as broadcast ones are
+    with pytest.raises(InputError, match=r"1002x492 images \(twice the first frame's principal point.*"
+                                         r"source_image_size=\[W, H\]"):
+        cameras_from_soccernet([cam], (1920, 1080))

@@ -69,6 +69,24 @@ def test_first_frame_only_R_t_is_a_static_camera_with_a_warning(tmp_path):
         fifa_cameras.read_cameras(fifa.write_fifa_dir(tmp_path / "e", [src]) / "cameras" / "toy.npz")
 
 
+def test_a_camera_beyond_the_far_touchline_is_warned_about(tmp_path):
+    """R given camera-to-world (transposed) still reads as a rotation; it puts the main camera across the pitch."""
+    from fieldsdk.core.errors import FarSideCameraWarning
+
+    src = toy_sequence(frames=3, players=2)
+    assert (src.cameras.centers[:, 1] < 0).all()
+    root = fifa.write_fifa_dir(tmp_path / "d", [src])
+    path = root / "cameras" / "toy.npz"
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    c = src.cameras
+    arrays["R"] = np.swapaxes(c.R, 1, 2)
+    arrays["t"] = -np.einsum("tij,tj->ti", arrays["R"], c.centers * [1, -1, 1])   # the far side, above the pitch
+    np.savez(path, **arrays)
+    with pytest.warns(FarSideCameraWarning, match=r"toy.npz: the camera centre is at y = \+.* R may be transposed"):
+        fifa_cameras.read_cameras(path, frames=3)
+
+
 def save_cam(path: Path, **arrays) -> Path:
     base = dict(K=np.tile(np.array([[3000.0, 0, 960], [0, 3000, 540], [0, 0, 1]]), (3, 1, 1)),
                 k=np.tile([0.3, 0.6, 0, 0, 0], (3, 1)), R=np.eye(3)[None], t=np.array([[0.0, 5, 60]]))

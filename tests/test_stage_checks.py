@@ -199,6 +199,25 @@ class Short(CalibrationSource):
         return sequence.cameras.slice(slice(0, sequence.num_frames // 2))
 
 
+class Below(CalibrationSource):
+    """Cameras under the pitch: the Cameras checks refuse them inside read(), with no file named."""
+
+    name = "below"
+
+    def read(self, path, sequence):
+        c = sequence.cameras
+        return Cameras(K=c.K, R=c.R, t=c.t + c.R @ np.array([0.0, 0.0, 500.0]), dist=c.dist,
+                       image_size=c.image_size)
+
+
+def test_a_calibration_sources_error_names_the_calibration_path(plugin, seq, tmp_path):
+    plugin(calibration_sources=Below)
+    cal = tmp_path / "cal"
+    cal.write_text("x")
+    with pytest.raises(InputError, match=rf"^{cal}, field 'cameras.t', frame 0: the camera centre is at z"):
+        Pipeline(calibration_source="below", calibration_path=cal).run(seq)
+
+
 def test_a_loaded_sequence_is_calibrated_like_a_file(plugin, seq, tmp_path):
     plugin(calibration_sources=Shifted)
     cal = tmp_path / "cal"

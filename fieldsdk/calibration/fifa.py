@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fieldsdk.core.data import Cameras
+from fieldsdk.core.cameras import warn_if_far_side
 from fieldsdk.core.errors import InputError, load_error_message
 
 #: numpy raises many kinds of error on a damaged file (header parse: SyntaxError, tokenize
@@ -110,6 +111,9 @@ def read_cameras(path: Path, frames: int | None = None, image_size=None) -> Came
                          frame=exc.frame, player=exc.player) from None
     if guessed:
         _warn_off_centre(path, cams)
+    warn_if_far_side(cams, str(path), "if this is the main camera, R may be transposed (camera-to-world) or "
+                     "the world's axes another convention (expected: x along the pitch, y away from the main "
+                     "camera, z up; X_cam = R X_world + t)")
     return cams
 
 

@@ -8,7 +8,7 @@ Homographies (template plane -> image); ``path`` is a file, or a directory holdi
 * ``.json``: a 3x3 nested list, a list of them, ``{"homography": ...}``,
   ``{"homographies": [...]}``, or an object keyed by frame number. Beside
   ``homography``/``homographies`` the object may describe itself with the keys of
-  :data:`FILE_SETTINGS` (``units``, ``origin``, ``y_axis``, ``length``, ``width``,
+  :data:`FILE_SETTINGS` (``units``, ``origin``, ``y_axis``, ``x_axis``, ``length``, ``width``,
   ``homography_image_size``, ``principal_point``).
 
 SoccerNet (sn-calibration) cameras; ``path`` is
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +52,8 @@ def _as_stack(a: Any, file: str) -> np.ndarray:
 
 
 #: keys a homography JSON document may carry to describe its template and image
-FILE_SETTINGS = ("units", "origin", "y_axis", "length", "width", "homography_image_size", "principal_point")
+FILE_SETTINGS = ("units", "origin", "y_axis", "x_axis", "length", "width", "homography_image_size",
+                 "principal_point")
 
 
 def read_homographies(path: Path) -> np.ndarray:
@@ -67,7 +69,13 @@ def read_homography_file(path: Path) -> tuple[np.ndarray, dict[str, Any]]:
         if suffix == ".npy":
             return _as_stack(np.load(path, allow_pickle=False), file), {}
         if suffix == ".txt":
-            return _as_stack(np.loadtxt(path, ndmin=2), file), {}
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)        # numpy's "input contained no data"
+                rows = np.loadtxt(path, ndmin=2)
+            if rows.size == 0:
+                raise InputError("holds no numbers; expected 9 per homography (a 3x3 per 3 rows, or 9 per row)",
+                                 file=file)
+            return _as_stack(rows, file), {}
         if suffix == ".json":
             doc = json.loads(path.read_text())
         else:

@@ -49,6 +49,11 @@ class PitchTemplate(BaseModel):
         y_axis: ``away`` (y grows away from the main camera, as in fieldsdk), ``toward``
             (y grows toward it, as in an image of the pitch seen from the main camera), or
             ``auto`` (pick the one that puts the camera above the pitch).
+        x_axis: ``right`` (x grows to the right as the main camera sees the pitch, as in
+            fieldsdk) or ``left`` (a template measured from the other goal). The homography
+            alone cannot tell them apart (a pitch turned half round is the same pitch): with
+            ``y_axis = auto`` a ``left`` template read as ``right`` puts the main camera beyond
+            the far touchline, which a :class:`~fieldsdk.core.errors.FarSideCameraWarning` says.
         length: pitch length in template units (default 105 m, 115 yd); with ``width``,
             used to move a corner origin to the centre.
         width: pitch width in template units (default 68 m, 74 yd).
@@ -59,6 +64,7 @@ class PitchTemplate(BaseModel):
     units: Literal["metres", "yards"] = "metres"
     origin: Literal["centre", "corner"] = "centre"
     y_axis: Literal["auto", "away", "toward"] = "auto"
+    x_axis: Literal["right", "left"] = "right"
     length: float | None = Field(None, gt=0)
     width: float | None = Field(None, gt=0)
 
@@ -92,8 +98,9 @@ def template_to_world(template: PitchTemplate, y_axis: str | None = None) -> np.
     s = template.scale
     L, W = template.size
     ox, oy = (L / 2, W / 2) if template.origin == "corner" else (0.0, 0.0)
+    sx = s if template.x_axis == "right" else -s
     sy = s if y_axis == "away" else -s
-    return np.array([[s, 0.0, -s * ox], [0.0, sy, -sy * oy], [0.0, 0.0, 1.0]])
+    return np.array([[sx, 0.0, -sx * ox], [0.0, sy, -sy * oy], [0.0, 0.0, 1.0]])
 
 
 def camera_homography(K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -126,6 +133,14 @@ def focal_estimates(H_world: np.ndarray, principal_point) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         f2 = -a / b
     return np.where(np.isfinite(f2) & (f2 > 0), np.sqrt(np.abs(f2)), np.nan)
+
+
+def _void_constraints(H_world: np.ndarray, pp: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """``(2,)`` bool: the constraints whose both coefficients vanish (``0 / f^2 + 0 = 0``), relative to
+    the largest of each kind."""
+    a, b = _constraints(H_world, pp)
+    tiny = np.finfo(np.float64).tiny
+    return (np.abs(a) <= rtol * max(np.abs(a).max(), tiny)) & (np.abs(b) <= rtol * max(np.abs(b).max(), tiny))
 
 
 def _focal_least_squares(H_world: np.ndarray, pp: np.ndarray) -> float:
@@ -298,8 +313,11 @@ def decompose_homography(
     """
     template = template or PitchTemplate()
     H = np.asarray(H, dtype=np.float64)
-    if H.shape != (3, 3) or not np.isfinite(H).all():
-        raise InputError(f"expected a finite 3x3 homography, got shape {H.shape}", field="homography")
+    if H.shape != (3, 3):
+        raise InputError(f"expected a 3x3 homography, got shape {H.shape}", field="homography")
+    if not np.isfinite(H).all():
+        raise InputError(f"expected a finite 3x3 homography, got {'NaN' if np.isnan(H).any() else 'inf'} in it",
+                         field="homography")
     sv = np.linalg.svd(H, compute_uv=False)
     if sv[2] <= 1e-12 * sv[0]:
         raise InputError("the homography is singular; expected an invertible template->image map",
@@ -330,16 +348,22 @@ def decompose_homography(
     y_axis, M, H_world, K, R, t, above = best
     if not above:
         raise InputError(f"the camera comes out below the pitch with the template's y axis "
-                         f"'{y_axis}'; expected y_axis='{'toward' if y_axis == 'away' else 'away'}' "
-                         "(or 'auto')", field="homography")
+                         f"'{y_axis}' and x axis '{template.x_axis}': one of the two runs the other way; "
+                         f"expected y_axis='{'toward' if y_axis == 'away' else 'away'}' (or 'auto') or "
+                         f"x_axis='{'left' if template.x_axis == 'right' else 'right'}' — for the main camera, the "
+                         "one that puts it at y < 0", field="homography")
     world = np.concatenate((pts, np.ones((len(pts), 1))), axis=1) @ M.T
     X = np.concatenate((world[:, :2], np.zeros((len(pts), 1))), axis=1)
     if refine:
         K, R, t = refine_camera(X, uv, K, R, t)
     err = np.linalg.norm(_project(X, K, R, t) - uv, axis=-1)
     fe = focal_estimates(H_world, pp)
+    void = _void_constraints(H_world, pp)
+    # a constraint that any focal length satisfies (0 = 0: a camera panned exactly to the centre, no
+    # roll) says nothing; the other one is then checked against the focal length of the fit
+    pair = (fe[~void][0], float(K[0, 0])) if void.sum() == 1 else (fe[0], fe[1])
     with np.errstate(invalid="ignore"):
-        agree = float(abs(fe[0] - fe[1]) / (0.5 * (fe[0] + fe[1])))
+        agree = float(abs(pair[0] - pair[1]) / (0.5 * (pair[0] + pair[1])))
     agree = agree if np.isfinite(agree) else float("inf")
     return HomographyCamera(K=K, R=R, t=t, focal_estimates=fe, focal_agreement=agree,
                             well_posed=bool(agree < focal_tolerance), y_axis=y_axis,

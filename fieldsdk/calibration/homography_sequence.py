@@ -13,6 +13,7 @@ from typing import Any, Callable
 import numpy as np
 
 from fieldsdk.calibration.homography import PitchTemplate, decompose_homography
+from fieldsdk.core.cameras import warn_if_far_side
 from fieldsdk.core.data import Cameras
 from fieldsdk.core.errors import InputError
 
@@ -52,6 +53,9 @@ def cameras_from_homographies(
         if progress is not None:
             progress(f, len(Hs))
         try:
+            if not np.isfinite(Hs[f]).all():          # before any arithmetic on it
+                raise InputError(f"expected a finite 3x3 homography, got {'NaN' if np.isnan(Hs[f]).any() else 'inf'} "
+                                 "in it", field="homography")
             cam = decompose_homography(S @ Hs[f], dst, principal_point=pp, template=template,
                                        refine=refine, focal_tolerance=focal_tolerance)
         except InputError as exc:
@@ -74,5 +78,13 @@ def cameras_from_homographies(
                       f"(focal estimates disagree by more than {focal_tolerance:.0%}); their cameras are "
                       f"least-squares fits (max reprojection error {max(err):.2f} px)",
                       IllPosedHomographyWarning, stacklevel=3)
-    cams = Cameras(K=np.stack(K), R=np.stack(R), t=np.stack(t), dist=np.zeros((T, 2)), image_size=dst)
+    try:
+        cams = Cameras(K=np.stack(K), R=np.stack(R), t=np.stack(t), dist=np.zeros((T, 2)), image_size=dst)
+    except InputError as exc:
+        raise InputError(f"{exc.detail.split('; expected')[0]}: the camera decomposed from the homography is no "
+                         "broadcast camera; expected a template -> image homography in the template's units and "
+                         "origin (units=, origin=) and the image size it maps into (homography_image_size=)",
+                         file=file, field="homography", frame=exc.frame) from None
+    warn_if_far_side(cams, file, "if this is the main camera, the template's x axis runs the other way "
+                     "(measured from the other goal): x_axis=left")
     return cams, report

@@ -30,12 +30,16 @@ from typing import Any, Iterable, Literal, Mapping
 
 import numpy as np
 
+from fieldsdk.core.cameras import warn_if_far_side
 from fieldsdk.core.data import Cameras
 from fieldsdk.core.errors import InputError
 
 #: SoccerNet pitch frame -> fieldsdk pitch frame (x kept, y and z flipped).
 SOCCERNET_TO_FIELD = np.diag([1.0, -1.0, -1.0])
 
+#: fieldsdk's camera fields -> the SoccerNet keys they come from (for errors)
+SOCCERNET_FIELDS = {"t": "position_meters", "K": "x_focal_length", "R": "pan_degrees", "dist": "radial_distortion",
+                    "image_size": "principal_point"}
 REQUIRED_KEYS = ("pan_degrees", "tilt_degrees", "roll_degrees", "position_meters",
                  "x_focal_length", "y_focal_length", "principal_point")
 _DIST_KEYS = {"radial_distortion": 6, "tangential_distortion": 2, "thin_prism_distortion": 4}
@@ -203,8 +207,20 @@ def cameras_from_soccernet(
     if dst != src:
         sx, sy = dst[0] / src[0], dst[1] / src[1]
         if abs(sx - sy) > 1e-6 * max(sx, sy):
-            raise InputError(f"calibration is for {src[0]}x{src[1]} images, the sequence is "
-                             f"{dst[0]}x{dst[1]}: expected the same aspect ratio", file=file)
+            given = "source_image_size" if source_image_size is not None else \
+                "twice the first frame's principal point, as sn-calibration takes it"
+            raise InputError(f"calibration is for {src[0]}x{src[1]} images ({given}), the sequence is "
+                             f"{dst[0]}x{dst[1]}: expected the same aspect ratio; give the resolution the "
+                             "calibration was made for: --calibration-source-opt 'source_image_size=[W, H]'",
+                             file=file)
         K[:, :2] *= sx
-    return Cameras(K=K, R=np.stack([c["R"] for c in cams]), t=np.stack([c["t"] for c in cams]),
-                   dist=np.stack([c["dist"] for c in cams]), image_size=dst)
+    try:
+        out = Cameras(K=K, R=np.stack([c["R"] for c in cams]), t=np.stack([c["t"] for c in cams]),
+                      dist=np.stack([c["dist"] for c in cams]), image_size=dst)
+    except InputError as exc:         # name the file's own field; the numbers are in fieldsdk's frame (z up)
+        field = SOCCERNET_FIELDS.get((exc.field or "").removeprefix("cameras."), exc.field)
+        raise InputError(f"{exc.detail} (fieldsdk's world frame, z up; SoccerNet's position_meters has z down)",
+                         file=file, field=field, frame=exc.frame) from None
+    warn_if_far_side(out, file, "if this is the main camera, its position or angles may follow another "
+                     "convention than SoccerNet's")
+    return out

@@ -106,6 +106,12 @@ class Cameras(ArrayModel):
             "geo-referenced coordinates"))
         return self
 
+    def far_side(self) -> tuple[int, float]:
+        """``(frames, median y)``: how many frames' camera centres lie beyond the far touchline (world
+        y > 0, where fieldsdk's frame has no main camera), and the median centre y over all frames (m)."""
+        y = self.centers[:, 1]
+        return int((y > 0).sum()), float(np.median(y))
+
     def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:
         """Intrinsics no lens has: a focal length outside ``FOCAL_RANGE`` image widths, a principal point
         more than an image size outside the image, or a distortion that magnifies the image's radii more
@@ -142,3 +148,29 @@ class Cameras(ArrayModel):
     def slice(self, frames: slice | np.ndarray) -> "Cameras":
         return Cameras(K=self.K[frames], R=self.R[frames], t=self.t[frames],
                        dist=self.dist[frames], image_size=self.image_size)
+
+
+def warn_if_far_side(cams: Cameras, file: str | None, hint: str) -> None:
+    """A :class:`~fieldsdk.core.errors.FarSideCameraWarning` when most frames' camera centres lie
+    beyond the far touchline (world y > 0); ``hint`` says what in this kind of calibration would put a
+    main camera there."""
+    import warnings
+
+    from fieldsdk.core.errors import FarSideCameraWarning
+
+    n, y = cams.far_side()
+    T = len(cams.t)
+    if n == 0:
+        return
+    where = f"{file}: " if file else ""
+    if n < T:                         # a camera that jumps across the pitch for some frames
+        first = int(np.flatnonzero(cams.centers[:, 1] > 0)[0])
+        warnings.warn(f"{where}the camera centre is beyond the far touchline (y > 0) in {n} of {T} frames (the "
+                      f"first: frame {first}, y = {cams.centers[first, 1]:+.1f} m) and on the near side in the "
+                      f"others: those frames' calibration is mirrored or wrong; {hint}", FarSideCameraWarning,
+                      stacklevel=3)
+        return
+    warnings.warn(f"{where}the camera centre is at y = {y:+.1f} m (median over {T} frames), beyond the far "
+                  "touchline: fieldsdk's y axis points away from the main camera, so a main camera sits "
+                  f"at y < 0; {hint} (a reverse-angle camera on the far side may ignore this)",
+                  FarSideCameraWarning, stacklevel=3)

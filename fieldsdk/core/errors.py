@@ -105,6 +105,13 @@ class BadValueWarning(UserWarning):
         self.code = code
 
 
+class FarSideCameraWarning(UserWarning):
+    """A camera centre lies beyond the far touchline (world y > 0). fieldsdk's y axis points away
+    from the main camera, so a main camera sits at y < 0: an axis of the calibration may run the other
+    way (a template measured from the other goal, a transposed rotation). A reverse-angle camera on
+    the far side is where it should be."""
+
+
 class ObservationsWarning(UserWarning):
     """Something about a clip's observations as a whole that the user should know (the subclasses
     say what). ``code`` names the reason, so a streamed clip warns once per reason."""

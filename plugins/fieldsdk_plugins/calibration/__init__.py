@@ -69,6 +69,9 @@ class HomographyCameraSource(CalibrationSource):
         y_axis: Literal["auto", "away", "toward"] = Field(
             "auto", description="template y relative to the main camera; auto: the one putting the camera "
                                 "above the pitch")
+        x_axis: Literal["right", "left"] = Field(
+            "right", description="template x relative to the main camera: right (as fieldsdk's), left (a template "
+                                 "measured from the other goal)")
         length: float | None = Field(None, description="pitch length in template units (default 105 m / 115 yd)")
         width: float | None = Field(None, description="pitch width in template units (default 68 m / 74 yd)")
         homography_image_size: tuple[int, int] | None = Field(
@@ -99,7 +102,7 @@ class HomographyCameraSource(CalibrationSource):
             except ValidationError as exc:
                 e = exc.errors()[0]
                 raise InputError(f"{e['msg']}", file=str(file), field=".".join(map(str, e["loc"]))) from None
-        template = PitchTemplate(units=c.units, origin=c.origin, y_axis=c.y_axis, length=c.length,
+        template = PitchTemplate(units=c.units, origin=c.origin, y_axis=c.y_axis, x_axis=c.x_axis, length=c.length,
                                  width=c.width)
         cams, self.report = cameras_from_homographies(
             Hs, sequence.num_frames, sequence.cameras.image_size, template=template,

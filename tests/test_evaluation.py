@@ -16,7 +16,8 @@ from fieldsdk.evaluation import evaluator as ev
 from fieldsdk.evaluation import tables
 from fieldsdk.evaluation.coverage import sequence_coverage
 from fieldsdk.evaluation.intervals import cluster_bootstrap_ratio, paired_ratio_difference
-from fieldsdk.evaluation.metrics import ray_components, sequence_errors, to_camera
+from fieldsdk.evaluation.metrics import ray_components, to_camera
+from fieldsdk.evaluation.sequence_metrics import sequence_errors
 from fieldsdk.evaluation.temporal import temporal_errors
 from fieldsdk.core.joints import root_of
 from fieldsdk.io.fifa import write_fifa_dir

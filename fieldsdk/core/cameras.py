@@ -7,13 +7,14 @@ Conventions (also in ``docs/concepts.md``): OpenCV axes (x right, y down, z forw
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
 from pydantic import field_validator, model_validator
 
 from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
-from fieldsdk.core.errors import InputError
+from fieldsdk.core.errors import FarSideCameraWarning, InputError
 
 #: Largest ``|R^T R - I|`` entry accepted for a rotation.
 ORTHO_TOL = 1e-3
@@ -154,10 +155,6 @@ def warn_if_far_side(cams: Cameras, file: str | None, hint: str) -> None:
     """A :class:`~fieldsdk.core.errors.FarSideCameraWarning` when most frames' camera centres lie
     beyond the far touchline (world y > 0); ``hint`` says what in this kind of calibration would put a
     main camera there."""
-    import warnings
-
-    from fieldsdk.core.errors import FarSideCameraWarning
-
     n, y = cams.far_side()
     T = len(cams.t)
     if n == 0:

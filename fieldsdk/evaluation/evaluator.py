@@ -32,7 +32,8 @@ from fieldsdk.evaluation.coverage import Coverage, sequence_coverage
 from fieldsdk.evaluation.covariates import sequence_covariates
 from fieldsdk.evaluation.intervals import (N_BOOT, Interval, cluster_bootstrap, cluster_bootstrap_ratio,
                                            paired_ratio_difference)
-from fieldsdk.evaluation.metrics import METRICS, sequence_errors
+from fieldsdk.evaluation.metrics import METRICS
+from fieldsdk.evaluation.sequence_metrics import sequence_errors
 from fieldsdk.io import outputs
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.result import Result, read_result

@@ -16,6 +16,7 @@ its config, so results equal the serial run's.
 from __future__ import annotations
 
 import json
+import logging
 import socket
 import warnings
 import zipfile
@@ -47,7 +48,13 @@ def clip_paths(inputs: list[Path], pipeline: Pipeline) -> list[Path]:
     """The clips among ``inputs``: a path the pose sources read is a clip; a directory they do not
     read is searched one level down for clips (sorted)."""
     clips: list[Path] = []
+    given: dict[Path, Path] = {}
     for p in map(Path, inputs):
+        key = p.resolve()
+        if key in given:
+            raise InputError(f"is given twice (also as {given[key]}); give each clip or directory once",
+                             file=str(p))
+        given[key] = p
         try:
             pipeline.source_for(p)
             clips.append(p)
@@ -115,7 +122,9 @@ def is_done(job: Job) -> bool:
 
 
 #: the stages whose name and config a resumed run must share with the files it keeps
-RESUMED_STAGES = ("calibration_source", "initializer", "refiner", "smoother")
+RESUMED_STAGES = ("pose_source", "calibration_source", "initializer", "refiner", "smoother")
+#: what a file written before its metadata recorded a stage stands for (the pose source: the defaults)
+UNRECORDED = {"pose_source": {"name": "auto", "config": {}}}
 
 
 def written_by(target: Path) -> dict[str, Any] | None:
@@ -141,11 +150,17 @@ def pipeline_difference(stored: dict[str, Any] | None, current: dict[str, Any]) 
         return ""
     out = []
     for k in RESUMED_STAGES:
-        a, b = stored.get(k), current.get(k)
+        a, b = stored.get(k, UNRECORDED.get(k)), current.get(k)
         if _stage_key(a) != _stage_key(b):
             an, bn = (d.get("name") if d else None for d in (a, b))
-            out.append(f"{k.replace('_', ' ')} {an} there, {bn} now" if an != bn else
-                       f"{k.replace('_', ' ')} {an} with other settings")
+            if an != bn:
+                out.append(f"{k.replace('_', ' ')} {an} there, {bn} now")
+                continue
+            ac, bc = ((d.get("config") or {}) if d else {} for d in (a, b))
+            keys = sorted(set(ac) | set(bc), key=str)
+            changed = ", ".join(f"{key} {ac.get(key, '(default)')!r} there, {bc.get(key, '(default)')!r} now"
+                                for key in keys if ac.get(key) != bc.get(key))
+            out.append(f"{k.replace('_', ' ')} {an} with other settings" + (f": {changed}" if changed else ""))
     return "; ".join(out)
 
 
@@ -182,6 +197,7 @@ def _run_job(spec: dict[str, Any], job: Job, chunk: int, progress: ProgressCallb
     data, target = Path(job.data), Path(job.target)
     source = pipe.source_for(data)
     streamable = hasattr(source, "read_frames") and spec.get("calibration_source") is None
+    atomic.remove_leftovers(target)         # what a killed earlier writer of this file left beside it
     try:
         if streamable and target.suffix == ".npz":
             T = source.num_frames(data, job.sequence)
@@ -309,7 +325,8 @@ def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: 
     if started:
         _check_reachable(address)
         try:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True,
+                     logging_level=logging.WARNING)        # no "Started a local Ray instance" line
         except (ValueError, ConnectionError, RuntimeError, TimeoutError) as exc:
             raise InputError(f"--ray-address: could not start or reach Ray at {address or 'a local instance'} "
                              f"({exc}); expected HOST:PORT of a Ray head, ray://HOST:10001 (needs 'ray[client]') "
@@ -319,7 +336,18 @@ def _run_ray(spec: dict[str, Any], jobs: list[Job], address: str | None, chunk: 
         pending = [task.remote(spec, j, chunk, None, keep_going) for j in jobs]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+            try:
+                summary = ray.get(done[0])
+            except ray.exceptions.RayTaskError as exc:
+                # as the serial run: the run stops at the bad sequence (the files finished are kept), and a
+                # fieldsdk error is its one line, not the remote traceback Ray wraps it in
+                for p in pending:
+                    ray.cancel(p)
+                cause = getattr(exc, "cause", None)
+                if isinstance(cause, FieldsdkError):
+                    raise cause from None
+                raise
+            yield summary
     finally:
         if started:
             ray.shutdown()

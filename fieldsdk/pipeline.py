@@ -411,6 +411,9 @@ class Pipeline(_StageFields):
         reg = get_registry()
         self._follow_trained_initializer()
         out: dict[str, Any] = {"fieldsdk_version": __version__}
+        # the pose source as asked for (auto: found per input), and its settings (fps, image size: they
+        # change the numbers, so a resumed run compares them)
+        out["pose_source"] = {"name": self.pose_source, "config": dict(self.pose_source_config)}
         for k in STAGE_KINDS:
             stage = self._stages.get(k.kind)
             if stage is None or k.kind == "pose-source":

@@ -56,9 +56,14 @@ def test_a_directory_of_clips_writes_each_sequence_and_resumes(tmp_path, clips):
     for other, why in ((Pipeline(refiner="none", smoother="none"), "refiner tcn there, none now"),
                        (Pipeline(refiner="tcn", smoother="rts"), "smoother none there, rts now"),
                        (Pipeline(refiner="tcn", refiner_config={"windowing": "full"}, smoother="none"),
-                        "refiner tcn with other settings")):
-        with pytest.raises(InputError, match=f"c1.npz.*written by another pipeline \\({why}\\)"):
+                        "refiner tcn with other settings: windowing 'exact' there, 'full' now")):
+        with pytest.raises(InputError, match=f"c1.npz.*written by another pipeline \\({why}"):
             list(run_jobs(other, plan_jobs(other, [clips], tmp_path / "out"), resume=True, chunk=30))
+    # the frame rate changes the numbers (the smoother's, the refiners'): a directory never mixes two either
+    fps25 = Pipeline(refiner="tcn", smoother="none", pose_source_config={"fps": 25})
+    with pytest.raises(InputError, match="a1.npz.*written by another pipeline \\(pose source auto with other "
+                                         "settings: fps '\\(default\\)' there, 25 now"):
+        list(run_jobs(fps25, plan_jobs(fps25, [clips / "matchA"], tmp_path / "out"), resume=True, chunk=30))
     res = CliRunner().invoke(cli, ["run", str(clips), "-r", "none", "--smoother", "none", "--resume",
                                    "--out", str(tmp_path / "out")])
     assert res.exit_code == 1 and "written by another pipeline (refiner tcn there, none now)" in res.output
@@ -146,6 +151,11 @@ def test_a_ray_head_that_does_not_answer_is_said_at_once(tmp_path, clips, addres
     assert str(err.value).startswith("--ray-address") and not (tmp_path / "out").exists()
 
 
+def test_a_clip_given_twice_is_said_so(tmp_path, clips):
+    with pytest.raises(InputError, match="matchA: is given twice \\(also as .*matchA\\)"):
+        plan_jobs(Pipeline(), [clips / "matchA", clips / "matchA" / "."], tmp_path / "out")
+
+
 def test_keep_going_yields_the_error_and_runs_the_rest(tmp_path, clips):
     """A broken clip among good ones: without keep_going its error is raised; with it, every other
     sequence is written and the broken one's summary holds its one-line error (serial and Ray)."""
@@ -155,9 +165,10 @@ def test_keep_going_yields_the_error_and_runs_the_rest(tmp_path, clips):
     (root / "matchA" / "skel_2d" / "a2.npy").write_bytes(b"not an array")
     pipe = Pipeline(smoother="none")
     jobs = plan_jobs(pipe, [root], tmp_path / "out")
-    with pytest.raises(Exception, match="a2.npy"):
-        list(run_jobs(pipe, jobs, chunk=30))
     executors = ["serial"] + (["ray"] if importlib.util.find_spec("ray") else [])
+    for executor in executors:       # without keep_going: the one-line fieldsdk error, from Ray as well
+        with pytest.raises(InputError, match="a2.npy"):
+            list(run_jobs(pipe, plan_jobs(pipe, [root], tmp_path / f"stop-{executor}"), chunk=30, executor=executor))
     for executor in executors:
         out = tmp_path / executor
         jobs = plan_jobs(pipe, [root], out)

@@ -106,6 +106,23 @@ def test_kill_during_run_writing_leaves_no_output(tmp_path, video):
     np.testing.assert_array_equal(read_result(out).joints_world, ref.joints_world)
 
 
+def test_the_next_run_removes_what_a_killed_streamed_write_left(tmp_path):
+    """A FIFA clip streams its arrays into a hidden ``.NAME.*.parts`` directory; kill -9 leaves it (and the
+    complete ``.part`` archive); the run that writes NAME next (here --resume) removes both."""
+    from fieldsdk.io.fifa import write_fifa_dir
+
+    root = write_fifa_dir(tmp_path / "clips", [toy_sequence(frames=40, players=3, seed=1, name="s1")])
+    out = tmp_path / "out"
+    proc = fieldsdk(["run", root, "-r", "none", "-q", "--out", f"{out}/", "--chunk-frames", "16"], kill_at="s1.npz")
+    assert killed(proc), proc
+    left = sorted(p.name.rsplit(".", 1)[-1] for p in out.iterdir())
+    assert not (out / "s1.npz").exists() and left == ["part", "parts"], left
+    res = CliRunner().invoke(cli, ["run", str(root), "-r", "none", "-q", "--resume", "--out", f"{out}/",
+                                   "--chunk-frames", "16"])
+    assert res.exit_code == 0, res.output
+    assert [p.name for p in out.iterdir()] == ["s1.npz"]
+
+
 def test_kill_during_export_leaves_no_output(tmp_path, video):
     pytest.importorskip("pandas")
     res_file = write_result(Pipeline().run(video), tmp_path / "clip.npz")

@@ -1,7 +1,9 @@
 """Write files atomically: a temporary sibling is renamed into place only on success.
 
 A process killed at any point (even ``kill -9``) leaves either the old file or the new one
-under the final name, never a part; at worst a hidden ``.NAME.*.part`` sibling remains.
+under the final name, never a part; at worst a hidden ``.NAME.*.part`` sibling remains (and,
+for a streamed result, a hidden ``.NAME.*.parts`` directory of its arrays so far), which the
+next run writing ``NAME`` removes (:func:`remove_leftovers`).
 
 Testing hook: with ``FIELDSDK_TEST_KILL_AT=NAME`` (or ``NAME#K``) in the environment the
 process kills itself with SIGKILL just before renaming the (complete) temporary into a file
@@ -11,7 +13,9 @@ called ``NAME`` (the K-th time), so fault tests can stop a command at an exact p
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
+import shutil
 import signal
 import tempfile
 from pathlib import Path
@@ -67,6 +71,25 @@ def _temp_beside(target: Path) -> str:
         raise OSError(exc.errno, exc.strerror or os.strerror(exc.errno), str(target)) from exc
     os.close(fd)
     return tmp
+
+
+def remove_leftovers(target: str | os.PathLike) -> int:
+    """Remove the hidden temporaries an interrupted writer of ``target`` left beside it (``.NAME.*.part``
+    files, ``.NAME.*.parts`` directories of a streamed result); returns how many. Called by a job about
+    to write ``target`` itself, so nothing of another output is touched."""
+    target = Path(target)
+    if not target.parent.is_dir():
+        return 0
+    n = 0
+    for p in target.parent.glob(f".{glob.escape(target.name)}.*"):
+        if p.name.endswith(".part") and p.is_file():
+            p.unlink(missing_ok=True)
+        elif p.name.endswith(".parts") and p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            continue
+        n += 1
+    return n
 
 
 def user_path(failed: str | os.PathLike | None, targets: "list[str | os.PathLike]") -> str | None:

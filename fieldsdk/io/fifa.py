@@ -233,11 +233,20 @@ def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice
     b = arrays["boxes"]
     if b.ndim != 3 or b.shape[-1] != 4 or b.shape[0] == 0:
         raise InputError(f"expected shape (T, N, 4) with T >= 1, got {tuple(b.shape)}", file=str(files["boxes"]))
+    gt_path = root / "joints_3d_gt" / f"{name}.npy"
+    gt = _load_array(gt_path) if gt_path.is_file() else None
     if frames is None:
         cameras = read_cameras(cam_path, frames=b.shape[0], image_size=size)
     else:
+        # the whole clip's length is checked before a chunk is cut: a shorter array would pass as the chunk's
+        for d, a in (*arrays.items(), ("joints_3d_gt", gt)):
+            if a is not None and (a.ndim == 0 or a.shape[0] != b.shape[0]):
+                path = gt_path if d == "joints_3d_gt" else files[d]
+                raise InputError(f"has {a.shape[0] if a.ndim else 0} frames (shape {tuple(a.shape)}), the clip "
+                                 f"{b.shape[0]} (boxes/{name}.npy): expected one row per frame",
+                                 file=str(path))
         cameras = _match_cameras(cam_path, b.shape[0], size).slice(frames)
-        arrays = {d: a[frames] if a.ndim and a.shape[0] == b.shape[0] else a for d, a in arrays.items()}
+        arrays = {d: a[frames] for d, a in arrays.items()}
     # errors and warnings count frames from the clip's start, also when only a chunk is read
     span = (0, b.shape[0], 1) if frames is None else frames.indices(b.shape[0])
     offset, whole = span[0], span == (0, b.shape[0], 1)
@@ -251,8 +260,6 @@ def read_sequence(root: Path, name: str, fps: float | None = None, frames: slice
         raise InputError(exc.detail, file=str(files[sub]), player=exc.player,
                          frame=None if exc.frame is None else exc.frame + offset) from None
     obs.shift_frames(offset)
-    gt_path = root / "joints_3d_gt" / f"{name}.npy"
-    gt = _load_array(gt_path) if gt_path.is_file() else None
     if gt is not None:
         gt = np.array(gt[frames] if frames is not None else gt)
     pp_path = root / "pitch_points.txt"

@@ -249,6 +249,10 @@ def test_adapted_weights_record_source_clips_and_settings_and_run(tmp_path):
     assert load_model(out).metadata["adaptation"] == meta and "adaptation" not in load_model(weights).metadata
     res = CliRunner().invoke(cli, ["refiners", "--weights", str(out)])
     assert res.exit_code == 0 and f"adapted (label-free) from {weights} on clip0" in res.output, res.output
+    # installed (float16) they are still adapted weights, and say so
+    installed = tmp_path / "installed.safetensors"
+    assert CliRunner().invoke(cli, ["install-weights", str(out), str(installed)]).exit_code == 0
+    assert read_adaptation(installed) == meta
     # ordinary weights: the run uses them
     npz = tmp_path / "poses.npz"
     res = CliRunner().invoke(cli, ["run", str(video), "--refiner", "tcn", "--refiner-opt", f"weights={out}",

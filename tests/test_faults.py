@@ -251,8 +251,11 @@ def test_synth_full_disk_and_read_only(tmp_path, monkeypatch, fault):
     one_line_error(res, "the disk is full" if fault == "full-disk" else "permission denied")
     s = tmp_path / "s"
     assert not (s / "sequences.txt").exists() and parts(s) == []
-    for f in (p for p in s.rglob("*") if p.is_file()):       # at most whole files (a camera .npz)
-        getattr(np.load(f, allow_pickle=False), "close", lambda: None)()
+    for f in (p for p in s.rglob("*") if p.is_file()):       # at most whole files (a camera .npz, the marker)
+        if f.suffix == ".json":
+            json.loads(f.read_text())                       # the unfinished data set's settings
+        else:
+            getattr(np.load(f, allow_pickle=False), "close", lambda: None)()
 
 
 @pytest.mark.parametrize("fault", ["full-disk", "read-only"])

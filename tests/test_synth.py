@@ -338,3 +338,23 @@ def test_synth_refuses_to_write_another_data_set_into_a_directory_that_holds_one
     res = CliRunner().invoke(cli, args[:-1] + ["--seed", "9", "-q"])
     assert res.exit_code == 1 and "holds another simulated data set (made with seed 0; different seed now)" in res.output
     assert "Traceback" not in res.output
+    # another rig plan (not a setting of the simulator's config) is another data set too
+    res = CliRunner().invoke(cli, args[:-2] + ["2", "-q"])
+    assert res.exit_code == 1 and "different clips_per_rig now" in res.output
+    # data no manifest describes (another tool's, an older run's): refused, not overwritten
+    import shutil
+    other = tmp_path / "other"
+    shutil.copytree(out, other)
+    (other / "synth_manifest.json").unlink()
+    res = CliRunner().invoke(cli, ["synth", "--out", str(other), "-n", "1", "-f", "8", "-q"])
+    assert res.exit_code == 1 and "holds data (sequences.txt, cameras" in res.output
+    # an interrupted run of other settings: its marker says so
+    from fieldsdk.synth.dataset import PARTIAL_MANIFEST
+    half = tmp_path / "half"
+    half.mkdir()
+    (half / PARTIAL_MANIFEST).write_text((out / "synth_manifest.json").read_text())
+    res = CliRunner().invoke(cli, ["synth", "--out", str(half), "-n", "2", "-f", "8", "--clips-per-rig", "1",
+                                   "--seed", "9", "-q"])
+    assert res.exit_code == 1 and "holds another unfinished simulated data set" in res.output
+    assert CliRunner().invoke(cli, args[:2] + [str(half)] + args[3:]).exit_code == 0      # the same: completed
+    assert not (half / PARTIAL_MANIFEST).exists() and (half / "synth_manifest.json").is_file()

@@ -1,5 +1,7 @@
 """Training inputs: several data roots pooled, and fine-tuning with fewer feature groups."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -136,3 +138,44 @@ def test_mirror_augmentation_adds_each_training_clip_mirrored(tmp_path):
     flip = torch.tensor([-1.0, 1.0, 1.0])
     for key in ("init", "gt_root"):                   # camera-axes roots: x mirrored, y and z the same
         torch.testing.assert_close(trm.arrays[key][n:][m], tr.arrays[key][m] * flip, atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("overrides, needle", [
+    ({"mode.x": 1}, "'mode' is a setting of its own ('residual'), not a group of settings"),
+    ({"net.foo": 1}, "net.foo: not a setting of the tcn network; its settings: channels"),
+    ({"net.in_features": 5}, "net.in_features: set by fieldsdk"),
+    ({"net.dropout": 2}, "net: the tcn network cannot be built with {'dropout': 2} (dropout probability"),
+    ({"arch": "mlp", "net": {"hidden": 7}}, "the mlp network cannot be built"),
+    ({"device": "banana"}, "not a torch device: 'banana'"),
+])
+def test_settings_that_cannot_train_are_one_line_errors_before_any_data_are_read(overrides, needle):
+    from fieldsdk import InputError
+
+    with pytest.raises(InputError, match=re.escape(needle)):
+        load_config("tcn", overrides)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a machine with a GPU runs device=cuda")
+def test_cuda_without_a_gpu_is_refused():
+    from fieldsdk import InputError
+
+    with pytest.raises(InputError, match="no CUDA GPU is available"):
+        load_config("tcn", {"device": "cuda"})
+
+
+def test_resume_refuses_other_data_and_a_fresh_run_refuses_an_old_runs_directory(tmp_path):
+    from fieldsdk import InputError
+
+    a, b = write_data_root(tmp_path / "a"), write_data_root(tmp_path / "b", sizes=(("train", 2), ("val", 1)))
+    cfg = load_config("tcn", {**TINY, "optim.epochs": 1, "optim.steps_per_epoch": 2})
+    train(cfg, a, tmp_path / "run", progress=False, log=lambda m: None)
+    with pytest.raises(InputError, match="holds a training run \\(model.safetensors, last.safetensors"):
+        train(cfg, a, tmp_path / "run", progress=False, log=lambda m: None)
+    more = load_config("tcn", {**TINY, "optim.epochs": 2, "optim.steps_per_epoch": 2, "threads": 2})
+    with pytest.raises(WeightsError, match="checkpoint was trained on other data \\(train: 3 sequences there, 2 now"):
+        train(more, b, tmp_path / "run", resume=True, progress=False, log=lambda m: None)
+    other = load_config("tcn", {**TINY, "optim.epochs": 2, "optim.steps_per_epoch": 2, "optim.lr": 1e-4})
+    with pytest.raises(WeightsError, match="different config \\(optim.lr 0.003 there, 0.0001 now\\)"):
+        train(other, a, tmp_path / "run", resume=True, progress=False, log=lambda m: None)
+    # more epochs and another thread count: the same run, resumed
+    train(more, a, tmp_path / "run", resume=True, progress=False, log=lambda m: None)

@@ -27,6 +27,7 @@ from fieldsdk.refiners.weights import default_weights_path, load_model
 from fieldsdk.synth.dataset import generate_dataset
 from fieldsdk.training import load_config
 from fieldsdk.training import train as run_training
+from fieldsdk.training.trainer import clear_run
 
 #: the short training budget of every trained row (``--set`` style overrides of the built-in configs)
 SHORT_BUDGET = {"optim.steps_per_epoch": 60, "optim.epochs": 4, "optim.lr": 1e-3, "optim.schedule": "cosine",
@@ -150,6 +151,7 @@ def train_configuration(c: Configuration, plan: StudyPlan, log: Callable[[str], 
     budget = {**plan.budget, **(plan.ablation_budget if c.budget == "ablation" else {})}
     cfg = load_config(c.arch, {**budget, **c.overrides()})
     t0 = time.perf_counter()
+    clear_run(run)                           # the study's own directory: a configuration trained afresh
     run_training(cfg, plan.data_root, run, progress=progress, log=lambda m: log(f"{c.key}: {m}"))
     return _training_record(run, False, time.perf_counter() - t0)
 

@@ -29,6 +29,18 @@ MIN_SPEEDUP = 1.15
 NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
 
 
+
+def check_device(device: str) -> str:
+    """``device`` when torch can run on it here; a ``ValueError`` saying why not (not a torch device, or
+    CUDA asked for where no GPU is)."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError) as exc:
+        raise ValueError(f"not a torch device: {device!r} ({exc})") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} requested but no CUDA GPU is available (use device=cpu)")
+    return device
+
 @dataclass(frozen=True)
 class Precision:
     """The resolved choice: ``enabled`` and why (``reason``), with the measured speed-up if any."""

@@ -116,6 +116,8 @@ def save_model(path: str | Path, model: RefinerModel, *, dtype: str = "float32",
     meta = {"format": FORMAT, "spec": model.spec.model_dump(mode="json"),
             "training": training if training is not None else model.metadata.get("training", {}),
             "metrics": metrics if metrics is not None else model.metadata.get("metrics", {})}
+    if "adaptation" in model.metadata:         # adapted weights stay adapted weights (what from, on what)
+        meta["adaptation"] = model.metadata["adaptation"]
     return save_tensors(path, tensors, meta)
 
 

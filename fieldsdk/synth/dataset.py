@@ -91,25 +91,42 @@ def _sequences_per_split(n: int, rigs: dict[str, list]) -> dict[str, int]:
 
 
 #: what makes two simulated data sets the same (the manifest's keys)
-SAME_DATA_KEYS = ("seed", "n_sequences", "frames", "split", "config")
+SAME_DATA_KEYS = ("seed", "n_sequences", "frames", "split", "config", "clips_per_rig", "val_fraction",
+                  "test_fraction")
+#: keys older manifests lack: compared only where the old manifest has them
+LATER_KEYS = ("clips_per_rig", "val_fraction", "test_fraction")
+#: written when a run starts, replaced by the manifest when it ends: a directory with it holds an
+#: unfinished data set of these settings (a rerun with them completes it; other settings are refused)
+PARTIAL_MANIFEST = ".synth_manifest.partial.json"
+#: what a directory holding a FIFA-layout data set has (one of them is enough to call it one)
+DATA_MARKS = ("sequences.txt", "cameras", "boxes", "train", "val", "test")
 
 
 def _refuse_another_data_set(out_dir: Path, manifest: dict) -> None:
-    """An error when ``out_dir`` already holds a simulated data set made with other settings: writing into
-    it would leave that set's clips beside the new ones (re-running the same settings is fine)."""
-    path = Path(out_dir) / "synth_manifest.json"
-    if not path.is_file():
+    """An error when ``out_dir`` already holds a simulated data set made with other settings (finished
+    or interrupted), or data that no manifest describes: writing into it would leave those clips beside
+    the new ones (re-running the same settings is fine, also after an interrupted run)."""
+    out_dir = Path(out_dir)
+    for name, what in (("synth_manifest.json", "simulated data set"), (PARTIAL_MANIFEST, "unfinished simulated data set")):
+        path = out_dir / name
+        if not path.is_file():
+            continue
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError):
+            old = {}
+        differ = [k for k in SAME_DATA_KEYS if (k in old or k not in LATER_KEYS) and old.get(k) != manifest[k]]
+        if differ:
+            was = ", ".join(f"{k} {old.get(k)}" for k in differ if k != "config")
+            raise InputError(f"holds another {what} (made with {was or 'other simulator settings'}; "
+                             f"different {', '.join(differ)} now): writing into it would mix the two; remove it "
+                             "first or give another --out", file=str(out_dir))
         return
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError):
-        old = {}
-    differ = [k for k in SAME_DATA_KEYS if old.get(k) != manifest[k]]
-    if differ:
-        was = ", ".join(f"{k} {old.get(k)}" for k in differ if k != "config")
-        raise InputError(f"holds another simulated data set (made with {was or 'other simulator settings'}; "
-                         f"different {', '.join(differ)} now): writing into it would mix the two; remove it "
-                         "first or give another --out", file=str(out_dir))
+    marks = [m for m in DATA_MARKS if (out_dir / m).exists()]
+    if marks:
+        raise InputError(f"holds data ({', '.join(marks)}) that no synth manifest describes (another tool's, or an "
+                         "older fieldsdk's): writing into it would mix two data sets; remove it first or give "
+                         "another --out", file=str(out_dir))
 
 
 def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, seed: int = 0,
@@ -145,8 +162,13 @@ def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, se
     counts = _sequences_per_split(n_sequences, rigs)
     manifest: dict = {"generator": f"fieldsdk.synth {__version__}", "simulated": True, "seed": int(seed),
                       "n_sequences": int(n_sequences), "frames": int(frames), "split": bool(split),
+                      "clips_per_rig": int(clips_per_rig), "val_fraction": float(val_fraction),
+                      "test_fraction": float(test_fraction),
                       "config": json.loads(cfg.model_dump_json()), "splits": {}}
     _refuse_another_data_set(out_dir, manifest)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out_dir / PARTIAL_MANIFEST) as tmp:        # until the manifest says the set is whole
+        Path(tmp).write_text(json.dumps({k: v for k, v in manifest.items() if k != "splits"}, indent=1))
     bar = tqdm(total=n_sequences, desc="simulating", unit="clip", disable=not progress)
     index = 0
     for part, groups in rigs.items():
@@ -171,9 +193,9 @@ def generate_dataset(out_dir: Path, n_sequences: int = 36, frames: int = 750, se
         manifest["splits"][part] = {"dir": str(target), "rigs": sorted({e["rig"] for e in entries}),
                                     "sequences": entries}
     bar.close()
-    out_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(out_dir / "synth_manifest.json") as tmp:
         Path(tmp).write_text(json.dumps(manifest, indent=1))
+    (out_dir / PARTIAL_MANIFEST).unlink(missing_ok=True)
     if echo:
         for part, m in manifest["splits"].items():
             echo(f"{part}: {len(m['sequences'])} sequences, rigs {', '.join(m['rigs'])} -> {m['dir']}")

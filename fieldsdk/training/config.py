@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import inspect
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from fieldsdk.core.errors import InputError, refused_value, setting_location, setting_message
 from fieldsdk.refiners.features import FeatureConfig
+from fieldsdk.refiners.nets import NETS, build_net
+from fieldsdk.refiners.precision import check_device
 from fieldsdk.refiners.windows import STRIDE, WINDOW
 
 CONFIG_DIR = Path(__file__).parent / "configs"
@@ -84,6 +87,10 @@ class DataConfig(_Strict):
                                       description="the feature groups group_dropout may blank")
 
 
+#: network arguments fieldsdk sets itself
+NET_RESERVED = ("in_features", "out_features")
+
+
 class TrainConfig(_Strict):
     arch: Literal["mlp", "tcn", "transformer"] = "tcn"
     mode: Literal["residual", "direct"] = "residual"
@@ -107,6 +114,30 @@ class TrainConfig(_Strict):
         "fine-tune: start from this weights file's (or shipped weights' name, e.g. tcn) network and "
         "keep its feature and target statistics "
         "(its architecture, net sizes, mode and feature groups must match this config)"))
+
+    @field_validator("device")
+    @classmethod
+    def _device_exists(cls, v: str) -> str:
+        return check_device(v)
+
+    @model_validator(mode="after")
+    def _net_builds(self) -> "TrainConfig":
+        """The ``net`` settings are the network's own: checked (and the network built once) here, before
+        any data are prepared."""
+        params = [p for p in inspect.signature(NETS[self.arch]).parameters if p not in NET_RESERVED]
+        for k in self.net:
+            if k in NET_RESERVED:
+                raise ValueError(f"net.{k}: set by fieldsdk (the feature groups give the inputs, the output is the "
+                                 "3D root), not a setting")
+            if k not in params:
+                raise ValueError(f"net.{k}: not a setting of the {self.arch} network; its settings: "
+                                 f"{', '.join(params)}")
+        try:
+            build_net(self.arch, in_features=self.features.size, **self.net)
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise ValueError(f"net: the {self.arch} network cannot be built with {self.net} "
+                             f"({str(exc).splitlines()[0]})") from None
+        return self
 
     @model_validator(mode="after")
     def _stride_fits_the_window(self) -> "TrainConfig":
@@ -145,8 +176,13 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     for key, value in (overrides or {}).items():
         d = data
         *head, last = key.split(".")
-        for h in head:
+        for i, h in enumerate(head):
             d = d.setdefault(h, {})
+            if not isinstance(d, dict):
+                where = ".".join(head[:i + 1])
+                raise InputError(f"--set {key}: '{where}' is a setting of its own ({d!r}), not a group of settings; "
+                                 f"expected --set {where}=VALUE", file=str(path) if path else None,
+                                 field=where)
         d[last] = value
     try:
         return TrainConfig.model_validate(data)

@@ -29,6 +29,7 @@ from fieldsdk.registry import get_registry
 from fieldsdk.refiners.model import ModelSpec, RefinerModel
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model, load_tensors, save_model, save_tensors
 from fieldsdk.training.init_weights import narrow_features
+from fieldsdk.training.resume import config_difference, data_difference, data_key_of, resumable_config
 from fieldsdk.core.mirror import mirror_sequence
 from fieldsdk.training.config import TrainConfig
 from fieldsdk.refiners.precision import resolve_bf16
@@ -138,19 +139,6 @@ def _load_checkpoint(out: Path, model: RefinerModel, opt: torch.optim.Optimizer)
     return state
 
 
-def _resumable(cfg: dict | None) -> dict | None:
-    """A config with the fields a resumed run may change (the epoch/time budget) removed."""
-    if cfg is None:
-        return None
-    try:   # fields added since the checkpoint was written take their defaults
-        c = TrainConfig.model_validate(cfg).model_dump(mode="json")
-    except ValueError:
-        return cfg
-    for k in ("epochs", "patience", "time_limit_min"):
-        c.get("optim", {}).pop(k, None)
-    return c
-
-
 def _no_model_error(history: list[dict[str, Any]], lr: float, out: Path) -> InputError:
     """Why a run that ended wrote no model: it diverged (a non-finite loss or validation error), or its
     validation split had nothing to measure."""
@@ -239,6 +227,17 @@ def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
     return train, val, fstats, tstats
 
 
+#: the files a training run writes into its --out directory
+RUN_FILES = ("model.safetensors", "last.safetensors", "last.json", "history.json")
+
+
+def clear_run(out: str | Path) -> None:
+    """Remove a training run's files from ``out`` (for a caller that owns the directory, e.g. a study
+    retraining a configuration from scratch; :func:`train` itself refuses to write over a run)."""
+    for f in RUN_FILES:
+        (Path(out) / f).unlink(missing_ok=True)
+
+
 def train(cfg: TrainConfig, data_root: DataRoots, out: str | Path, *, resume: bool = False,
           progress: bool = True, log: Callable[[str], None] = print,
           data: tuple | None = None) -> dict[str, Any]:
@@ -249,6 +248,10 @@ def train(cfg: TrainConfig, data_root: DataRoots, out: str | Path, *, resume: bo
     may pass pre-built ``prepare_data`` output (tests, sweeps).
     """
     out = Path(out)
+    held = [f for f in RUN_FILES if (out / f).exists()]
+    if held and not resume:         # a new run's files beside an old run's model would be taken for one run
+        raise InputError(f"holds a training run ({', '.join(held)}): --resume continues it; to start over, remove "
+                         "it first, or give another --out", file=str(out))
     created = not out.exists()
     try:
         return _train(cfg, data_root, out, resume=resume, progress=progress, log=log, data=data)
@@ -293,16 +296,22 @@ def _train(cfg: TrainConfig, data_root: DataRoots, out: Path, *, resume: bool, p
     net = wrap(model.net, ctx)
     o = cfg.optim
     opt = torch.optim.AdamW(model.net.parameters(), lr=o.lr, weight_decay=o.weight_decay)
+    data_key = data_key_of(train_data.description, val_data.description)
     state: dict[str, Any] = {"epoch": -1, "best_epoch": -1, "best": math.inf, "bad_epochs": 0, "history": [],
-                             "config": cfg.model_dump(mode="json")}
+                             "config": cfg.model_dump(mode="json"), "data": data_key}
     if resume and not (out / "last.safetensors").is_file():
         log(f"Note: --resume: no checkpoint {out / 'last.safetensors'} to continue from; starting from scratch")
     elif resume:
         state = _load_checkpoint(out, model, opt)
-        if _resumable(state.get("config")) != _resumable(cfg.model_dump(mode="json")):
-            raise WeightsError(f"{out}: checkpoint was written by a different config; use another --out "
+        differ = config_difference(resumable_config(state.get("config")), resumable_config(cfg.model_dump(mode="json")))
+        if differ:
+            raise WeightsError(f"{out}: checkpoint was written by a different config ({differ}); use another --out "
                                "or the same config to resume")
-        state["config"] = cfg.model_dump(mode="json")
+        other = data_difference(state.get("data"), data_key)
+        if other:        # another standardisation under the same network, two validation sets in one history
+            raise WeightsError(f"{out}: checkpoint was trained on other data ({other}); resume with the same "
+                               "DATA (and --val-data), or use another --out")
+        state["config"], state["data"] = cfg.model_dump(mode="json"), data_key
         log(f"resumed after epoch {state['epoch'] + 1} (best val root error {state['best']:.2f} cm)")
     mean, std = torch.tensor(tstats.mean, device=ctx.device), torch.tensor(tstats.std, device=ctx.device)
     residual = cfg.mode == "residual"

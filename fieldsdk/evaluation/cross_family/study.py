@@ -40,6 +40,7 @@ from fieldsdk.synth.config import SynthConfig
 from fieldsdk.synth.dataset import generate_dataset
 from fieldsdk.training import load_config
 from fieldsdk.training import train as run_training
+from fieldsdk.training.trainer import clear_run
 
 GEOMETRY = "geometry"
 #: the second geometry-only row: the whole skeleton fitted to its rays (``skeleton-fit``), the
@@ -257,6 +258,8 @@ def train_refiner(plan: CrossFamilyPlan, protocol: Protocol, real: RealData, *, 
     else:
         log(f"training {cfg.arch} ({record['config']}) on {root}" + (" (resuming)" if same else ""))
         run.mkdir(parents=True, exist_ok=True)
+        if not same:
+            clear_run(run)                   # another config or data: the study trains it afresh
         (run / RUN_RECORD).write_text(json.dumps({**want, "finished": False}, indent=1))
         run_training(cfg, root, run, resume=same, progress=progress, log=log)
         (run / RUN_RECORD).write_text(json.dumps({**want, "finished": True}, indent=1))

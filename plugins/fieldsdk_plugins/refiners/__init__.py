@@ -57,15 +57,9 @@ class LearnedRefinerConfig(StageConfig):
     @field_validator("device")
     @classmethod
     def _check_device(cls, v: str) -> str:
-        import torch
+        from fieldsdk.refiners.precision import check_device     # here: listing plugins needs no torch
 
-        try:
-            dev = torch.device(v)
-        except (RuntimeError, ValueError) as exc:
-            raise ValueError(f"not a torch device: {v!r} ({exc})") from None
-        if dev.type == "cuda" and not torch.cuda.is_available():
-            raise ValueError(f"device {v!r} requested but no CUDA GPU is available (use device=cpu)")
-        return v
+        return check_device(v)
 
 
 class LearnedRefiner(Refiner):

@@ -17,7 +17,7 @@ from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import FIFA15_INDICES, root_of
 from fieldsdk.evaluation.metrics import evaluate
 from fieldsdk.io.outputs import (
-    FILE_KEYS, RESULT_ARRAYS, check_result_arrays, check_result_metadata, read_result_npz, write_result,
+    FILE_KEYS, RESULT_ARRAYS, RESULT_FORMAT, check_result_arrays, check_result_metadata, read_result_npz, write_result,
 )
 
 
@@ -192,6 +192,10 @@ def read_result_json(path: str | Path) -> Result:
         raise InputError(f"not a readable fieldsdk result .json ({type(exc).__name__}: {exc})", file=str(path)) from None
     if not isinstance(doc, dict):
         raise InputError("expected a JSON object (a result .json of `fieldsdk run`)", file=str(path))
+    if doc.get("format") not in (None, RESULT_FORMAT):
+        what = " (a clip: video.json, the input of `fieldsdk run`)" if doc.get("format") == "fieldsdk.video" else ""
+        raise InputError(f"format is {doc.get('format')!r}{what}, not a result ({RESULT_FORMAT!r}, "
+                         "written by `fieldsdk run`)", file=str(path), field="format")
     missing = [k for k in RESULT_ARRAYS if k not in doc]
     if missing:
         raise InputError(f"not a fieldsdk result: missing arrays {', '.join(missing)}", file=str(path))

@@ -222,7 +222,7 @@ def test_refuses_a_too_short_or_poorly_observed_clip(tmp_path):
     seen = list(FOOT_JOINTS) + [8, 9, 12]                          # feet and hips only: 11 of 25 joints
     jv[..., [j for j in range(25) if j not in seen]] = False
     dark = seq.model_copy(update={"observations": o.model_copy(update={"joint_valid": jv})})
-    with pytest.raises(InputError, match=r"dark: only 44% of the 2D joints are observed"):
+    with pytest.raises(InputError, match=r"dark: only 4[0-9].[0-9]% of the 2D joints are observed"):
         adapt(src, [dark], AdaptConfig(**FAST), progress=False)
     with pytest.raises(InputError, match=r"only \d+ player-frames have an initial root; .* at least 100000"):
         adapt(src, [seq], AdaptConfig(**{**FAST, "min_player_frames": 100000}), progress=False)
@@ -268,13 +268,15 @@ def test_adapted_weights_record_source_clips_and_settings_and_run(tmp_path):
 def test_python_api_matches_and_refusal_is_one_line_in_the_cli(tmp_path):
     weights = _tiny(tmp_path)
     video = write_video_json(toy_sequence(frames=20, players=3, name="short"), tmp_path / "short.video.json")
-    res = CliRunner().invoke(cli, ["adapt", str(video), "--weights", str(weights), "--out", str(tmp_path / "a.st"),
+    res = CliRunner().invoke(cli, ["adapt", str(video), "--weights", str(weights), "--out", str(tmp_path / "a.safetensors"),
                                    "--quiet"])
     assert res.exit_code == 1
     assert res.output.strip().splitlines() == ["Error: short: clip has 20 frames; adaptation needs at least 41 "
                                                "(one window)"]
     with pytest.raises(InputError, match="sequence 'nope' not found"):
         adapt_refiner(video, tmp_path / "b.st", weights=weights, sequences=["nope"])
+    res = CliRunner().invoke(cli, ["adapt", str(video), "--weights", str(weights), "--out", str(tmp_path / "a.txt")])
+    assert res.exit_code == 1 and "expected a name ending in .safetensors" in res.output
 
 
 def test_a_long_clip_is_read_only_where_its_segments_lie(tmp_path):

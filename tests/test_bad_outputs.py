@@ -263,7 +263,7 @@ def test_load_npy_text_and_pickle(clip, tmp_path):
     with pytest.raises(InputError, match=r"holds one \.npy array .*not a result \.npz") as info:
         Result.load(tmp_path / "x.npy")
     assert "TypeError" not in str(info.value) and "context manager" not in str(info.value)
-    with pytest.raises(InputError, match="found JSON text") as info:
+    with pytest.raises(InputError, match=r"format is 'fieldsdk.video' \(a clip: video.json.*not a result") as info:
         Result.load(video)
     assert "pickle" not in info.value.detail
     (tmp_path / "junk.npz").write_text("junk")

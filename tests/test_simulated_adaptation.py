@@ -118,6 +118,9 @@ def test_refuses_clips_too_poorly_observed_to_measure(tmp_path):
     with pytest.raises(InputError, match="player-frames are observed"):
         adapt_by_simulation(model, [_clip(21, frames=100)], FAST.model_copy(update={"min_player_frames": 10 ** 6}),
                             progress=False)
+    with pytest.raises(InputError, match="clip has 30 frames; adapting by simulation needs at least 41"):
+        adapt_by_simulation(model, [_clip(21, frames=30)], FAST.model_copy(update={"min_player_frames": 1}),
+                            progress=False)
 
 
 def test_cli_writes_weights_whose_metadata_records_the_match(tmp_path):

@@ -40,12 +40,21 @@ def adapt(data: Path, refiner: str, out: Path, weights: Path | None, initializer
     simulated clips with biased keypoints or lifted poses (drifting 2D, biased bone
     lengths) adapting the shipped TCN made it worse while the label-free criterion
     improved (docs/adaptation.md).
+
+    Refused, with one line naming the clip: a clip shorter than one window (41 frames), or too
+    poorly observed (label-free: fewer than 400 answered player-frames or half the 2D joints;
+    simulate: fewer than 500 observed player-frames).
     """
     from pydantic import ValidationError
+
+    from fieldsdk.core.errors import InputError
 
     from fieldsdk.training.adaptation import AdaptConfig, adapt_refiner
     from fieldsdk.training.simulated_adaptation import SimulateConfig
 
+    if out.suffix.lower() != ".safetensors":
+        raise InputError("adapted weights are a .safetensors file; expected a name ending in .safetensors",
+                         file=str(out))
     try:
         cfg = (SimulateConfig if method == "simulate" else AdaptConfig).model_validate(parse_key_values(sets, "--set"))
     except ValidationError as exc:

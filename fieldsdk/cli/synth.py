@@ -15,6 +15,8 @@ from fieldsdk.io.atomic import atomic_path
 def _apply_overrides(data: dict, pairs: tuple[str, ...]) -> dict:
     """``noise.kp_sigma_rel=0.03`` style overrides into the nested config dict."""
     for key, val in parse_key_values(pairs, "--set").items():
+        if key == "frames":               # the data set's clip length is --frames (it would be overwritten)
+            raise click.BadParameter("frames per clip are set with --frames, not --set frames", param_hint="--set")
         node = data
         parts = key.split(".")
         for p in parts[:-1]:
@@ -59,7 +61,7 @@ def load_config(config_file: Path | None, overrides: tuple[str, ...], no_noise: 
               help="frames per clip (50 fps)")
 @click.option("--seed", type=int, default=0, show_default=True, help="the data set's seed (deterministic)")
 @click.option("--split/--no-split", default=False, show_default=True,
-              help="match-disjoint train/val/test directories (no camera rig in two splits)")
+              help="match-disjoint train/val/test directories (no camera rig in two splits; needs at least 3 rigs)")
 @click.option("--cameras", "cameras_dir", type=click.Path(path_type=Path, exists=True, file_okay=False),
               help="real FIFA camera files: keep centre, intrinsics and zoom; synthesise R after frame 0")
 @click.option("--motions", "motions_dir", type=click.Path(path_type=Path, exists=True, file_okay=False),

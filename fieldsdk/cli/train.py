@@ -18,7 +18,8 @@ from fieldsdk.io.atomic import atomic_path
 @click.command()
 @click.argument("data", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--config", "config", default="tcn", show_default=True,
-              help="TOML training config, or a built-in name (mlp, tcn, transformer, tcn_direct)")
+              help="TOML training config, or a built-in name (mlp, tcn, transformer, tcn_direct, tcn_finetune, "
+                   "tcn_general, mlp_general; fieldsdk/training/configs/)")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="run directory: checkpoints, history.json, model.safetensors")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",

@@ -126,6 +126,10 @@ def load_model(path: str | Path, arch: str | None = None) -> RefinerModel:
     path = Path(path)
     tensors, meta = load_tensors(path)
     if meta.get("format") != FORMAT:
+        if "param_groups" in meta and "state" in meta:       # trainer.py's last.safetensors
+            raise WeightsError(f"{path}: a `fieldsdk train` checkpoint (network and optimizer state, for "
+                               f"--resume), not refiner weights; the trained model is "
+                               f"{path.parent / 'model.safetensors'}")
         raise WeightsError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
     if not isinstance(meta.get("spec"), dict):
         raise WeightsError(f"{path}: metadata has no model spec ('spec', a JSON object)")
@@ -243,7 +247,8 @@ def describe_weights(path: str | Path) -> list[str]:
     metrics = meta.get("metrics") or {}
     if metrics.get("val_root_error_cm") is not None:
         scale = metrics.get("val_init_root_error_cm")
-        lines.append(f"  validation root error {metrics['val_root_error_cm']:.2f} cm"
+        whose = " of the source weights (before adaptation)" if "adaptation" in model.metadata else ""
+        lines.append(f"  validation root error{whose} {metrics['val_root_error_cm']:.2f} cm"
                      + (f" (geometry {scale:.2f} cm on the same clips)" if scale is not None else ""))
     training = meta.get("training") or {}
     if "soup" in training:

@@ -69,6 +69,13 @@ def plan_rigs(config: SynthConfig, n_sequences: int, seed: int, *, split: bool, 
                               name=f"stadium{r:02d}")] for r in range(n_rigs)]
     if not split:
         return {"all": groups}
+    if len(groups) < 3:
+        made = (f"the cameras directory holds {len(groups)} rig(s)" if config.cameras_dir is not None else
+                f"{n_sequences} sequences at {clips_per_rig} per rig make {len(groups)}")
+        hint = ("" if config.cameras_dir is not None else
+                f": give --sequences {2 * clips_per_rig + 1} or more, or --clips-per-rig 1")
+        raise InputError(f"--split needs at least 3 camera rigs, one each for train, val and test; {made}{hint} "
+                         "(or leave --split out: one directory)", field="split")
     n_tr, n_va, n_te = _split_counts(len(groups), val_fraction, test_fraction)
     return {"train": groups[:n_tr], "val": groups[n_tr:n_tr + n_va], "test": groups[n_tr + n_va:]}
 

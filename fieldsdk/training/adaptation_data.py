@@ -158,8 +158,8 @@ def check_clip(seq: Sequence, valid: np.ndarray, cfg: AdaptConfig) -> None:
                          f"{cfg.min_player_frames}", file=seq.name)
     share = float(seq.observations.joint_valid[valid].mean())
     if share < cfg.min_joint_share:
-        raise InputError(f"only {share:.0%} of the 2D joints are observed on answered player-frames; "
-                         f"adaptation needs at least {cfg.min_joint_share:.0%}", file=seq.name)
+        raise InputError(f"only {share:.1%} of the 2D joints are observed on answered player-frames; "
+                         f"adaptation needs at least {cfg.min_joint_share:.1%}", file=seq.name)
 
 
 def rest_feet(seq: Sequence, root_cam: np.ndarray, cfg: AdaptConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -45,6 +45,7 @@ from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.refiners.box_convention import BoxConventionSetting, spec_with_setting
 from fieldsdk.refiners.model import RefinerModel
+from fieldsdk.refiners.windows import WINDOW
 from fieldsdk.stages import follow_trained_settings
 from fieldsdk.synth.cameras import RealCamera, real_rig
 from fieldsdk.synth.config import MAX_FRAMES, NoiseConfig, SynthConfig
@@ -101,6 +102,8 @@ class SimulateConfig(BaseModel):
         "differences in standard errors); farther, the simulator cannot reproduce these clips and the "
         "source weights are kept (null: adapt regardless)"))
     min_player_frames: int = Field(500, ge=1, description="refuse clips with fewer observed player-frames")
+    min_frames: int = Field(WINDOW, ge=2, description=(
+        "refuse a clip shorter than this (one window: the statistics and the fine-tune read windows)"))
     seed: int = 0
 
 
@@ -241,11 +244,15 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
     if not seqs:
         raise InputError("no clips to adapt on")
     for s in seqs:
+        if s.num_frames < cfg.min_frames:
+            raise InputError(f"clip has {s.num_frames} frames; adapting by simulation needs at least "
+                             f"{cfg.min_frames} (one window)", file=s.name)
         n = int(np.asarray(s.observations.present).sum())
         if n < cfg.min_player_frames:
             raise InputError(f"only {n} player-frames are observed; adapting by simulation needs at least "
                              f"{cfg.min_player_frames} to measure the observations", file=s.name)
     t0 = time.perf_counter()
+    init_config = follow_trained_settings(initializer, {}, model.spec.initializer, model.spec.initializer_config)
     matched = match_observation_model(seqs, cfg, progress=progress, log=log)
     match = {k: (v["family"], v["strength"]) for k, v in matched["match"].items()}
     dist = {k: matched["distances"][k][f"{f}@{s:g}"] for k, (f, s) in match.items()}
@@ -257,7 +264,8 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
                  + ", ".join(KIND_LABELS[k] for k in far) + f" (at most {cfg.max_distance:g})")
         log(f"source weights kept: {guard}; fine-tuning on a model that does not match could make it worse "
             "(--set max_distance=null adapts regardless)")
-        return model, {"method": "simulate", "initializer": initializer, "adopted": False, "guard": guard,
+        return model, {"method": "simulate", "initializer": initializer, "initializer_config": init_config,
+                       "adopted": False, "guard": guard,
                        **matched, "steps_run": 0, "best_step": 0, "history": [],
                        "simulate_seconds": time.perf_counter() - t0}
     # fine-tune on the boxes inference will feed: mapped as the refiners' box_convention option maps them
@@ -273,8 +281,11 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
              f"({-100 * gain:+.1f} %, step {ft['best_step']} of {ft['steps_run']})")
     if adopted:
         log(f"adopted: {guard}")
+    elif ft["best_step"] == 0:
+        log(f"source weights kept: {guard}; the source scored best on the matched validation clips")
     else:
         log(f"source weights kept: {guard}; a fall of at least {100 * cfg.min_gain:g} % is needed")
-    summary = {"method": "simulate", "initializer": initializer, "adopted": adopted, "guard": guard,
+    summary = {"method": "simulate", "initializer": initializer, "initializer_config": init_config,
+               "adopted": adopted, "guard": guard,
                **matched, **ft, "simulate_seconds": t_sim}
     return (tuned if adopted else source), summary

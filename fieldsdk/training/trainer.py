@@ -186,8 +186,15 @@ def recorded_initializer_config(cfg: TrainConfig) -> dict[str, Any]:
 
 
 def data_roots(data_root: DataRoots) -> list[Path]:
-    """One data root or several, as a list of paths."""
-    return [Path(data_root)] if isinstance(data_root, (str, Path)) else [Path(r) for r in data_root]
+    """One data root or several, as a list of paths (a root given twice would count its clips twice: refused)."""
+    roots = [Path(data_root)] if isinstance(data_root, (str, Path)) else [Path(r) for r in data_root]
+    seen: dict[Path, Path] = {}
+    for r in roots:
+        if r.resolve() in seen:
+            raise InputError(f"is given twice (also as {seen[r.resolve()]}): its clips would count twice; give "
+                             "each data root once", file=str(r))
+        seen[r.resolve()] = r
+    return roots
 
 
 def _split_sequences(data_root: DataRoots, split: str, max_sequences: int | None) -> list:

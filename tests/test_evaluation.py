@@ -140,9 +140,10 @@ def test_identical_methods_evaluate_to_an_interval_around_zero(toy):
         assert iv.low <= 0 <= iv.high
     root = rep.summaries[0]["metrics"]["root"]
     # two sequences (10 and 20 cm): the plain percentile interval was their range [10, 20]; expanded for
-    # two clusters (t with one degree of freedom) it is much wider, symmetric about the estimate
-    assert root.estimate == pytest.approx(15.0) and root.low < 10.0 and root.high > 20.0
-    assert root.estimate - root.low == pytest.approx(root.high - root.estimate)
+    # two clusters (t with one degree of freedom) it is much wider, symmetric about the estimate, and an
+    # error's is bounded below by 0 (it would reach -31 cm)
+    assert root.estimate == pytest.approx(15.0) and root.low == 0.0 and root.high > 20.0
+    assert root.high - root.estimate > root.estimate
     text = tables.format_table(rep)
     assert "b − a" in text and "root error (cm)" in text and "2 sequences" in text
     assert "kind,method,metric" in tables.format_csv(rep)

@@ -124,3 +124,19 @@ def _normal_quantile(p: float) -> float:
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if 0.5 * math.erfc(-mid / math.sqrt(2)) < p else (lo, mid)
     return (lo + hi) / 2
+
+
+def test_an_error_interval_never_reaches_below_zero():
+    """With 2 clusters the expansion widens ~9x about the estimate; an error (or a ratio of errors) is
+    bounded below by 0, a signed metric (a bias) is not."""
+    from fieldsdk.evaluation.evaluator import bounded
+    from fieldsdk.evaluation.intervals import cluster_bootstrap_ratio
+
+    num = np.array([1.0, 1.0, 30.0, 30.0])
+    den = np.ones(4)
+    clusters = np.array([0, 0, 1, 1])
+    raw = cluster_bootstrap_ratio(num, den, clusters, n_boot=400)
+    assert raw.low < 0 < raw.estimate                        # the expanded interval of 2 clusters
+    iv = bounded("root", raw)
+    assert iv.low == 0.0 and iv.high == raw.high and iv.estimate == raw.estimate
+    assert bounded("depth_bias", raw) == raw

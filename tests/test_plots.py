@@ -214,6 +214,16 @@ def test_attach_ground_truth_checks_the_pair(result, seq):
     swapped = bare.model_copy(update={"player_ids": [ids[1], ids[0], *ids[2:]]})
     with pytest.raises(InputError, match=f"track 0 is player '{ids[1]}' in the result, '{ids[0]}' in sequence"):
         attach_ground_truth(swapped, seq.model_copy(update={"player_ids": ids}))
+    # another clip of the same shape and name (another seed): its players are in the picture elsewhere
+    o = seq.observations
+    boxes = np.array(o.boxes)
+    boxes[3, 1] = np.nan
+    moved = seq.model_copy(update={"observations": o.model_copy(update={"boxes": boxes})})
+    with pytest.raises(InputError, match="disagree on which players are in the picture in 1 player-frames "
+                                         r"\(the first: frame 3, track 1: answered in the result, no box"):
+        attach_ground_truth(bare, moved)
+    with pytest.raises(InputError, match="the result was made at .* fps, the clip is read at 12.5 fps"):
+        attach_ground_truth(bare, seq.model_copy(update={"fps": 12.5}))
     # another clip of the same shape (and no player ids to tell): the names decide
     other = seq.model_copy(update={"name": "another-clip", "player_ids": None})
     with pytest.raises(InputError, match=f"the result is of sequence '{bare.sequence}', the clip .*holds 'another-clip'"):

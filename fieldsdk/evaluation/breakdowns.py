@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from fieldsdk.evaluation.covariates import COVARIATES, REGIMES
-from fieldsdk.evaluation.evaluator import MethodErrors, check_aligned
+from fieldsdk.evaluation.evaluator import MethodErrors, bounded, check_aligned
 from fieldsdk.evaluation.intervals import cluster_bootstrap_ratio, paired_ratio_difference
 
 #: bootstrap replicates per bin (many bins x methods: fewer than for the headline numbers)
@@ -53,7 +53,7 @@ def binned(methods: list[MethodErrors], covariate: str, *, metric: str = "root",
     for m in methods:
         check_aligned(first, m)
         out["methods"][m.label] = [
-            cluster_bootstrap_ratio(*_masked(m, metric, bins == b), m.clusters, n_boot=n_boot).as_dict()
+            bounded(metric, cluster_bootstrap_ratio(*_masked(m, metric, bins == b), m.clusters, n_boot=n_boot)).as_dict()
             for b in range(len(edges) - 1)]
     return out
 
@@ -61,7 +61,7 @@ def binned(methods: list[MethodErrors], covariate: str, *, metric: str = "root",
 def per_axis(methods: list[MethodErrors], *, n_boot: int = N_BOOT_BIN) -> dict[str, Any]:
     """Root error per camera axis (mean absolute component, cm) for every method."""
     return {"axes": [a for _, a in AXES],
-            "methods": {m.label: [cluster_bootstrap_ratio(*m.errors[k], m.clusters, n_boot=n_boot).as_dict()
+            "methods": {m.label: [bounded(k, cluster_bootstrap_ratio(*m.errors[k], m.clusters, n_boot=n_boot)).as_dict()
                                   for k, _ in AXES] for m in methods}}
 
 
@@ -75,8 +75,8 @@ def regime_gains(reference: MethodErrors, models: list[MethodErrors], *, metric:
                            "reference_error": [], "gains": {}}
     for i in range(len(REGIMES)):
         out["reference_error"].append(
-            cluster_bootstrap_ratio(*_masked(reference, metric, regime == i), reference.clusters,
-                                    n_boot=n_boot).as_dict())
+            bounded(metric, cluster_bootstrap_ratio(*_masked(reference, metric, regime == i), reference.clusters,
+                                                    n_boot=n_boot)).as_dict())
     for m in models:
         check_aligned(reference, m)
         gains = []

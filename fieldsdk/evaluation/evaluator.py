@@ -180,15 +180,20 @@ def evaluate_pipeline(seqs: list[Sequence], pipeline: Pipeline, label: str | Non
 # -- summaries -------------------------------------------------------------------------------
 def summarize(m: MethodErrors, *, n_boot: int = N_BOOT, seed: int = 0) -> dict[str, Any]:
     """Every metric's pooled mean with its interval, the root error's median and p90, coverage."""
-    metrics = {k: cluster_bootstrap_ratio(*m.errors[k], m.clusters, n_boot=n_boot, seed=seed)
+    metrics = {k: bounded(k, cluster_bootstrap_ratio(*m.errors[k], m.clusters, n_boot=n_boot, seed=seed))
                for k in METRICS if k in m.errors}
     root = m.values("root")
     nq = min(n_boot, N_BOOT_QUANTILE)
     return {"label": m.label, "sequences": len(m.sequences), "metrics": metrics,
-            "root_median": cluster_bootstrap(np.median, root, m.clusters, n_boot=nq, seed=seed),
+            "root_median": cluster_bootstrap(np.median, root, m.clusters, n_boot=nq, seed=seed).nonnegative(),
             "root_p90": cluster_bootstrap(lambda x: float(np.quantile(x, 0.9)), root, m.clusters, n_boot=nq,
-                                          seed=seed),
+                                          seed=seed).nonnegative(),
             "coverage": m.coverage}
+
+
+def bounded(metric: str, iv: Interval) -> Interval:
+    """``iv`` bounded below by 0 for a metric that cannot be negative (every unsigned one: errors)."""
+    return iv if METRICS[metric].signed else iv.nonnegative()
 
 
 def check_aligned(a: MethodErrors, b: MethodErrors) -> None:

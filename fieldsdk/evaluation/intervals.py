@@ -128,6 +128,12 @@ class Interval:
     def excludes_zero(self) -> bool:
         return self.low > 0 or self.high < 0
 
+    def nonnegative(self) -> "Interval":
+        """This interval for a statistic that cannot be negative (an error, a ratio of errors): bounded
+        below by 0. The expansion for few clusters widens about the estimate and may reach past 0
+        (with 2 sequences 9x the plain width); no value there is possible."""
+        return Interval(self.estimate, max(self.low, 0.0), max(self.high, 0.0), self.level)
+
 
 def _cluster_sums(values: np.ndarray, clusters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-cluster sum and count of the finite ``values``."""

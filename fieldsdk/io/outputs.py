@@ -235,6 +235,22 @@ def attach_ground_truth(result: "Result", sequence, result_file: str | Path | No
                          f"holds '{sequence.name}': they do not belong together (pass the clip the result was made "
                          "from; clips of one broadcast often have the same frames and tracks, so the names decide)",
                          file=None if result_file is None else str(result_file), field="sequence")
+    if abs(float(result.fps) - float(sequence.fps)) > 1e-6 * float(sequence.fps):
+        raise InputError(f"the result was made at {result.fps:g} fps, the clip{f' {clip}' if clip is not None else ''} "
+                         f"is read at {sequence.fps:g} fps: speeds and accelerations would be scored on another "
+                         "time base (read the clip as the run did, e.g. --pose-source-opt fps=...)",
+                         file=None if result_file is None else str(result_file), field="fps")
+    # a player-frame without a box has no answer: where the two disagree on that, they are other clips
+    absent = np.asarray(result.invalid_reason) == Invalid.ABSENT
+    present = np.asarray(sequence.observations.present)
+    other = (np.asarray(result.valid) & ~present) | (absent & present)
+    if other.any():
+        f, p = (int(i[0]) for i in np.nonzero(other))
+        how = "absent in the result, a box in the clip" if present[f, p] else "answered in the result, no box in the clip"
+        raise InputError(f"the result and sequence '{sequence.name}' disagree on which players are in the picture "
+                         f"in {int(other.sum())} player-frames (the first: frame {f}, track {p}: {how}): they do not "
+                         "belong together (pass the clip the result was made from)",
+                         file=None if result_file is None else str(result_file), field="valid")
     if result.player_ids and sequence.player_ids and list(result.player_ids) != list(sequence.player_ids):
         n = next(i for i, (a, b) in enumerate(zip(result.player_ids, sequence.player_ids)) if a != b)
         clip = clip if clip is not None else getattr(sequence, "source", None)

@@ -119,16 +119,17 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
                               "difference_cm": _iv(d_twin, 100)})
             rows.append({
                 "set": name, "model": m, "smoother": s, "pipeline": pipeline_name(m, s), "out_of_family": oof,
-                "root_cm": _iv(cluster_bootstrap_mean(e.root, c, n_boot=n_boot), 100),
-                "ratio_geometry": _iv(ratio_of_means(geo.root, e.root, c, n_boot=n_boot)),
-                "ratio_in_family": _iv(r_in),
-                "ratio_twin": _iv(r_twin) if r_twin is not None else None, "twin_paired": paired_twin,
+                "root_cm": _iv(cluster_bootstrap_mean(e.root, c, n_boot=n_boot).nonnegative(), 100),
+                "ratio_geometry": _iv(ratio_of_means(geo.root, e.root, c, n_boot=n_boot).nonnegative()),
+                "ratio_in_family": _iv(r_in.nonnegative()),
+                "ratio_twin": _iv(r_twin.nonnegative()) if r_twin is not None else None, "twin_paired": paired_twin,
                 "depth_bias_cm": _iv(cluster_bootstrap_mean(e.depth, c, n_boot=n_boot), 100),
                 "lateral_bias_cm": _iv(cluster_bootstrap_mean(e.lateral, c, n_boot=n_boot), 100),
-                "airborne_cm": _iv(cluster_bootstrap_mean(_masked(e.root, e.airborne), c, n_boot=n_boot), 100),
-                "grounded_cm": _iv(cluster_bootstrap_mean(_masked(e.root, ~e.airborne), c, n_boot=n_boot), 100),
+                "airborne_cm": _iv(cluster_bootstrap_mean(_masked(e.root, e.airborne), c, n_boot=n_boot).nonnegative(), 100),
+                "grounded_cm": _iv(cluster_bootstrap_mean(_masked(e.root, ~e.airborne), c, n_boot=n_boot).nonnegative(),
+                                   100),
                 "airborne_ratio": _iv(ratio_of_means(_masked(e.root, ~e.airborne), _masked(e.root, e.airborne), c,
-                                                     n_boot=n_boot)),
+                                                     n_boot=n_boot).nonnegative()),
                 "player_frames": int(np.isfinite(e.root).sum()),
                 "airborne_player_frames": int((np.isfinite(e.root) & e.airborne).sum())})
 

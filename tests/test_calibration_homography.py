@@ -120,7 +120,7 @@ def test_a_camera_panned_exactly_to_the_centre_is_well_posed():
 
 def test_a_template_from_the_other_goal():
     """x running the other way: with y_axis=auto the pitch comes out turned half round (the camera on the
-    far touchline, which a warning says); x_axis=left recovers the camera."""
+    far side of the pitch, which a warning says); x_axis=left recovers the camera."""
     from fieldsdk.calibration import cameras_from_homographies
     from fieldsdk.core.errors import FarSideCameraWarning
 
@@ -129,7 +129,7 @@ def test_a_template_from_the_other_goal():
     H = camera_homography(K, R, t) @ template_to_world(left)
     turned = decompose_homography(H, (1280, 720), template=PitchTemplate())
     np.testing.assert_allclose(turned.center, [-10.0, 70.0, 15.0], atol=1e-6)      # half a turn, fits exactly
-    with pytest.warns(FarSideCameraWarning, match=r"y = \+70.0 m .*beyond the far touchline.*x_axis=left"):
+    with pytest.warns(FarSideCameraWarning, match=r"y = \+70.0 m .*on the far side of the pitch.*x_axis=left"):
         cameras_from_homographies(H[None], 4, (1280, 720), template=PitchTemplate(), file="h.npy")
     cam = decompose_homography(H, (1280, 720), template=PitchTemplate(x_axis="left"))
     np.testing.assert_allclose(cam.center, [10.0, -70.0, 15.0], atol=1e-6)

@@ -422,3 +422,42 @@ def test_a_steep_camera_is_no_reason_to_warn_about_the_pose_axes(tilt_deg):
     obs = Observations(boxes=o.boxes, keypoints_2d=o.keypoints_2d, pose_3d=np.einsum("ij,tnkj->tnki", Rx, o.pose_3d))
     steep = Sequence(name="s", fps=seq.fps, cameras=cams, observations=obs)
     assert steep.observations._pose_axes is None
+
+
+def test_joint_flags_as_a_block_of_confidences_are_refused_as_in_a_list(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    conf = np.where(seq.observations.joint_valid, 0.3, 0.0)
+    doc["observations"]["joint_valid"] = vj.encode(conf, "float32")
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "observations.joint_valid" and "has flag 0.3" in str(err)
+    doc["observations"]["joint_valid"] = vj.encode(seq.observations.joint_valid.astype(np.uint8), "uint8")
+    back = vj.read_video_json(write_doc(tmp_path, doc))
+    np.testing.assert_array_equal(back.observations.joint_valid, seq.observations.joint_valid)
+
+
+def test_an_image_size_the_principal_point_does_not_fit_is_warned_about(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    w, h = doc["image_size"]
+    doc["image_size"] = [h, w]                            # [height, width]
+    with pytest.warns(UserWarning, match=rf"principal point .* far from the centre of the {h}x{w} image .*"
+                                         r"image_size = \[width, height\]"):
+        vj.read_video_json(write_doc(tmp_path, doc))
+
+
+def test_ground_truth_in_millimetres_and_a_fps_below_one_are_one_line_errors(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    doc["ground_truth"]["joints_world"] = vj.encode(seq.joints_world_gt * 1000, "float32")
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "ground_truth.joints_world" and "given in millimetres or centimetres?" in str(err)
+    doc = vj.sequence_to_document(seq)
+    doc["fps"] = 0.5
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "fps" and "greater than or equal to 1" in str(err)
+
+
+def test_a_camera_given_once_says_to_repeat_it(tmp_path, seq):
+    doc = vj.sequence_to_document(seq)
+    for k in ("K", "R", "t", "dist"):
+        doc["cameras"][k] = vj.encode(getattr(seq.cameras, k)[:1], "float64")
+    err = read_error(write_doc(tmp_path, doc))
+    assert "cameras have 1 frames, observations 8; a static camera is given once per frame (repeat it)" in str(err)

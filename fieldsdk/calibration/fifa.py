@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fieldsdk.core.data import Cameras
-from fieldsdk.core.cameras import warn_if_far_side
+from fieldsdk.core.cameras import braces, warn_if_far_side, warn_if_off_centre
 from fieldsdk.core.errors import InputError, load_error_message
 
 #: numpy raises many kinds of error on a damaged file (header parse: SyntaxError, tokenize
@@ -124,23 +124,13 @@ def _recorded_size(size: np.ndarray, path: Path) -> tuple[int, int]:
     return int(size[0]), int(size[1])
 
 
-#: where a broadcast camera's principal point lies, in image widths and heights (0.5: the centre;
-#: the 16 real FIFA camera files: 0.49-0.52 wide, 0.44-0.50 high; a 1280 x 720 clip taken as
-#: 1920 x 1080 reads 0.33)
-CENTRE_RANGE = (0.4, 0.6)
-
-
 def _warn_off_centre(path: Path, cams: Cameras) -> None:
     """A principal point far from the centre of the image size taken says the size is another:
     the FIFA layout records none (1920 x 1080 unless told)."""
-    w, h = cams.image_size
-    cx, cy = float(np.median(cams.K[:, 0, 2])), float(np.median(cams.K[:, 1, 2]))
-    lo, hi = CENTRE_RANGE
-    if not (lo * w <= cx <= hi * w and lo * h <= cy <= hi * h):
-        warnings.warn(f"{path}: the principal point ({cx:.0f}, {cy:.0f}) px is far from the centre of a "
-                      f"{w}x{h} image, the size taken (the FIFA layout records none); if the frames are "
-                      f"about {2 * cx:.0f}x{2 * cy:.0f}, give it: --pose-source-opt 'image_size=[W, H]' "
-                      "(the box checks and the refiners' image-normalised features use it)", stacklevel=2)
+    warn_if_off_centre(cams, f"{braces(path)}: the principal point ({{cx:.0f}}, {{cy:.0f}}) px is far from the centre "
+                             "of a {w}x{h} image, the size taken (the FIFA layout records none); if the frames are "
+                             "about {cx2:.0f}x{cy2:.0f}, give it: --pose-source-opt 'image_size=[W, H]' (the box checks and "
+                             "the refiners' image-normalised features use it)")
 
 
 __all__ = ["read_cameras", "StaticCameraWarning", "LOAD_ERRORS"]

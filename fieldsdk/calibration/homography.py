@@ -52,8 +52,8 @@ class PitchTemplate(BaseModel):
         x_axis: ``right`` (x grows to the right as the main camera sees the pitch, as in
             fieldsdk) or ``left`` (a template measured from the other goal). The homography
             alone cannot tell them apart (a pitch turned half round is the same pitch): with
-            ``y_axis = auto`` a ``left`` template read as ``right`` puts the main camera beyond
-            the far touchline, which a :class:`~fieldsdk.core.errors.FarSideCameraWarning` says.
+            ``y_axis = auto`` a ``left`` template read as ``right`` puts the main camera on
+            the far side of the pitch, which a :class:`~fieldsdk.core.errors.FarSideCameraWarning` says.
         length: pitch length in template units (default 105 m, 115 yd); with ``width``,
             used to move a corner origin to the centre.
         width: pitch width in template units (default 68 m, 74 yd).

@@ -108,7 +108,7 @@ class Cameras(ArrayModel):
         return self
 
     def far_side(self) -> tuple[int, float]:
-        """``(frames, median y)``: how many frames' camera centres lie beyond the far touchline (world
+        """``(frames, median y)``: how many frames' camera centres lie on the far side of the pitch (world
         y > 0, where fieldsdk's frame has no main camera), and the median centre y over all frames (m)."""
         y = self.centers[:, 1]
         return int((y > 0).sum()), float(np.median(y))
@@ -153,7 +153,7 @@ class Cameras(ArrayModel):
 
 def warn_if_far_side(cams: Cameras, file: str | None, hint: str) -> None:
     """A :class:`~fieldsdk.core.errors.FarSideCameraWarning` when most frames' camera centres lie
-    beyond the far touchline (world y > 0); ``hint`` says what in this kind of calibration would put a
+    on the far side of the pitch (world y > 0); ``hint`` says what in this kind of calibration would put a
     main camera there."""
     n, y = cams.far_side()
     T = len(cams.t)
@@ -162,12 +162,36 @@ def warn_if_far_side(cams: Cameras, file: str | None, hint: str) -> None:
     where = f"{file}: " if file else ""
     if n < T:                         # a camera that jumps across the pitch for some frames
         first = int(np.flatnonzero(cams.centers[:, 1] > 0)[0])
-        warnings.warn(f"{where}the camera centre is beyond the far touchline (y > 0) in {n} of {T} frames (the "
+        warnings.warn(f"{where}the camera centre is on the far side of the pitch (y > 0) in {n} of {T} frames (the "
                       f"first: frame {first}, y = {cams.centers[first, 1]:+.1f} m) and on the near side in the "
                       f"others: those frames' calibration is mirrored or wrong; {hint}", FarSideCameraWarning,
                       stacklevel=3)
         return
-    warnings.warn(f"{where}the camera centre is at y = {y:+.1f} m (median over {T} frames), beyond the far "
-                  "touchline: fieldsdk's y axis points away from the main camera, so a main camera sits "
+    warnings.warn(f"{where}the camera centre is at y = {y:+.1f} m (median over {T} frames), on the far side of "
+                  "the pitch: fieldsdk's y axis points away from the main camera, so a main camera sits "
                   f"at y < 0; {hint} (a reverse-angle camera on the far side may ignore this)",
                   FarSideCameraWarning, stacklevel=3)
+
+
+#: where a broadcast camera's principal point lies, in image widths and heights (0.5: the centre;
+#: the 16 real FIFA camera files: 0.49-0.52 wide, 0.44-0.50 high; a 1280 x 720 clip taken as
+#: 1920 x 1080 reads 0.33, a size given as [height, width] 0.93 / 0.26)
+CENTRE_RANGE = (0.4, 0.6)
+
+
+def braces(text: object) -> str:
+    """``text`` with its braces doubled, to sit in a :meth:`str.format` template as itself."""
+    return str(text).replace("{", "{{").replace("}", "}}")
+
+
+def warn_if_off_centre(cams: Cameras, message: str) -> bool:
+    """A warning ``message`` (formatted with ``cx, cy, w, h`` and ``cx2, cy2``, twice the point) when the median principal point lies
+    outside :data:`CENTRE_RANGE` of the image size the cameras carry: that size is likely not the
+    frames'. True when it warned."""
+    w, h = cams.image_size
+    cx, cy = float(np.median(cams.K[:, 0, 2])), float(np.median(cams.K[:, 1, 2]))
+    lo, hi = CENTRE_RANGE
+    if lo * w <= cx <= hi * w and lo * h <= cy <= hi * h:
+        return False
+    warnings.warn(message.format(cx=cx, cy=cy, w=w, h=h, cx2=2 * cx, cy2=2 * cy), stacklevel=3)
+    return True

@@ -424,6 +424,10 @@ class Observations(ArrayModel):
         return tuple(self.boxes.shape[:2])  # type: ignore[return-value]
 
 
+#: the farthest a ground-truth joint may lie from the pitch centre (metres): the pitch is 105 x 68 m
+MAX_WORLD_M = 1000.0
+
+
 class Sequence(ArrayModel):
     """One clip: T frames of N player tracks seen by a calibrated camera.
 
@@ -452,7 +456,8 @@ class Sequence(ArrayModel):
                              "separator (it names output files)", field="name")
         T, N = self.observations.shape
         if self.cameras.num_frames != T:
-            raise InputError(f"cameras have {self.cameras.num_frames} frames, observations {T}",
+            hint = "; a static camera is given once per frame (repeat it)" if self.cameras.num_frames == 1 else ""
+            raise InputError(f"cameras have {self.cameras.num_frames} frames, observations {T}{hint}",
                              field="cameras")
         if self.joints_world_gt is not None:
             gt = as_array(self.joints_world_gt, "joints_world_gt")
@@ -461,6 +466,13 @@ class Sequence(ArrayModel):
                 f, p = first_bad(np.isinf(gt))[:2]
                 raise InputError("expected finite values or NaN, got inf", field="joints_world_gt",
                                  frame=f, player=p)
+            with np.errstate(invalid="ignore"):
+                far = np.abs(gt) > MAX_WORLD_M
+            if far.any():                  # no player stands a kilometre from the pitch: another unit
+                f, p = first_bad(far)[:2]
+                raise InputError(f"a joint lies {float(np.nanmax(np.abs(gt))):.4g} m from the pitch centre; expected "
+                                 f"world metres (within {MAX_WORLD_M:g} m): given in millimetres or centimetres?",
+                                 field="joints_world_gt", frame=f, player=p)
             self.joints_world_gt = gt
         if self.pitch_points is not None:
             pp = as_array(self.pitch_points, "pitch_points")

@@ -106,7 +106,7 @@ class BadValueWarning(UserWarning):
 
 
 class FarSideCameraWarning(UserWarning):
-    """A camera centre lies beyond the far touchline (world y > 0). fieldsdk's y axis points away
+    """A camera centre lies on the far side of the pitch (world y > 0). fieldsdk's y axis points away
     from the main camera, so a main camera sits at y < 0: an axis of the calibration may run the other
     way (a template measured from the other goal, a transposed rotation). A reverse-angle camera on
     the far side is where it should be."""

@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError
 
+from fieldsdk.core.cameras import braces, warn_if_far_side, warn_if_off_centre
 from fieldsdk.core.data import MAX_FPS, Cameras, Observations, Sequence, check_unique_ids
 from fieldsdk.core.errors import InputError, setting_location
 from fieldsdk.io.atomic import atomic_path
@@ -92,8 +93,8 @@ class VideoDocument(BaseModel):
     format: Literal["fieldsdk.video"] = FORMAT
     version: Literal[1] = VERSION
     name: str = Field(description="sequence name (no path separators)")
-    fps: float = Field(50.0, gt=0, le=MAX_FPS, allow_inf_nan=False,
-                       description=f"frames per second (0 < fps <= {MAX_FPS:g})")
+    fps: float = Field(50.0, ge=1, le=MAX_FPS, allow_inf_nan=False,
+                       description=f"frames per second (1 <= fps <= {MAX_FPS:g})")
     image_size: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]] = Field(
         (1920, 1080), description="(width, height) pixels")
     player_ids: list[str] | None = Field(None, description="N track identifiers")
@@ -131,6 +132,8 @@ def decode(value: BinaryArray | list, field: str, dtype=np.float64) -> np.ndarra
             raise InputError(f"{len(raw)} bytes of data for shape {value.shape} {value.dtype} "
                              f"(expected {expected})", field=field)
         arr = np.frombuffer(raw, dtype=_DTYPES[value.dtype]).reshape(value.shape)
+        if dtype is bool:       # flags: checked as a nested list's are (0/1), not cast (0.3 or NaN is no flag)
+            return arr.copy()
         return arr.astype(dtype) if dtype is not None else arr.copy()
     try:
         if dtype is bool:
@@ -233,6 +236,14 @@ def document_to_sequence(doc: VideoDocument, source: str | None = None) -> Seque
             raise InputError(exc.detail, field=field, frame=exc.frame, player=exc.player) from None
     except InputError as exc:
         raise exc.at(source) from None
+    where = f"{braces(source)}: " if source else ""
+    warn_if_off_centre(cams, f"{where}the principal point ({{cx:.0f}}, {{cy:.0f}}) px is far from the centre of "
+                             f"the {{w}}x{{h}} image its image_size gives: if the frames are another size (or it was "
+                             "given as [height, width]), give image_size = [width, height] of the frames (the box "
+                             "checks and the refiners' image-normalised features use it)")
+    warn_if_far_side(cams, source, "if this is the main camera, R may be camera-to-world (transposed) or the world's "
+                     "axes another convention (expected: x along the pitch, y away from the main camera, z up; "
+                     "X_cam = R X_world + t)")
     seq.observations.warn_bad_values(source)
     return seq
 

@@ -286,3 +286,17 @@ def test_evaluate_reads_data_with_the_pose_source_options(tmp_path):
     r50 = json.loads(at50.output)["methods"][0]["metrics"]["root"]["estimate"]
     r25 = json.loads(at25.output)["methods"][0]["metrics"]["root"]["estimate"]
     assert r50 != r25
+
+
+def test_a_row_names_shipped_weights_by_variant_and_duplicate_labels_fail_before_any_work(tmp_path, monkeypatch):
+    from fieldsdk.evaluation.study import ModelRow
+
+    assert ModelRow.parse("p=tcn:paper").config() == {"variant": "paper"}          # as study --model reads it
+    assert ModelRow.parse("w=tcn:some/file.safetensors").config() == {"weights": "some/file.safetensors"}
+    calls = []
+    monkeypatch.setattr(ev, "load_sequences", lambda *a, **k: calls.append(a) or [])
+    with pytest.raises(InputError, match="two methods share a label \\(a\\)"):
+        ev.evaluate_all(tmp_path, rows=[ModelRow("a", "none"), ModelRow("a", "none")])
+    with pytest.raises(Exception, match="nope.safetensors"):
+        ev.evaluate_all(tmp_path, rows=[ModelRow("a", "none"), ModelRow("b", "tcn", "nope.safetensors")])
+    assert calls == []                                      # refused before the data were read

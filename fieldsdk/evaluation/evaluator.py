@@ -231,7 +231,10 @@ class EvaluationReport:
                          "coverage": s["coverage"].as_dict()} for s, me in zip(self.summaries, self.methods)],
             "differences": [{"a": d["a"], "b": d["b"], "metrics": {k: iv(v) for k, v in d["metrics"].items()}}
                             for d in self.differences],
-            "interval": "95 % percentile interval, sequence-cluster bootstrap (paired for differences)",
+            "interval": ("95 % interval: a sequence-cluster bootstrap's percentile interval, expanded for the number "
+                         "of sequences (paired for differences; an error's bounded below by 0; docs/evaluation.md)"
+                         + ("; one sequence: no interval (low = high)" if len(self.methods) and
+                            len(self.methods[0].sequences) < 2 else "")),
         }
 
 
@@ -269,15 +272,20 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
             raise InputError("the same prediction is given twice (--pred); give each result file or "
                              "directory once", file=str(p))
         seen[key] = p
+    rows = list(rows)
+    labels = [str(p) for p in predictions] + [r.label for r in rows]
+    twice = sorted({x for x in labels if labels.count(x) > 1})
+    if twice:                                      # before any work: a long evaluation must not fail at its end
+        raise InputError(f"two methods share a label ({', '.join(twice)}); name them LABEL=REFINER")
+    chosen = {} if initializer is None else {"initializer": initializer}   # unset: the row's trained one
+    pipes = [Pipeline(**chosen, initializer_config=initializer_config or {}, refiner=row.refiner,
+                      refiner_config=row.config(refiner_config)) for row in rows]     # every row's weights checked now
     seqs = load_sequences(data, sequences, pose_source, pose_source_config)
     methods: list[MethodErrors] = []
     roles: dict[str, Any] = {"reference": None, "temporal": []}
     for p in predictions:
         methods.append(evaluate_predictions(seqs, p, label=str(p), progress=progress))
-    for row in rows:
-        chosen = {} if initializer is None else {"initializer": initializer}   # unset: the row's trained one
-        pipe = Pipeline(**chosen, initializer_config=initializer_config or {},
-                        refiner=row.refiner, refiner_config=row.config(refiner_config))
+    for row, pipe in zip(rows, pipes):
         methods.append(evaluate_pipeline(seqs, pipe, label=row.label, progress=progress))
         if row.refiner == "mlp" and roles["reference"] is None:
             roles["reference"] = row.label

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from fieldsdk.refiners.weights import shipped_variants
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
@@ -66,7 +67,9 @@ class ModelRow:
         """The refiner config of this row: ``common`` (learned rows only), then its options and weights."""
         cfg = dict(common or {}) if self.refiner != "none" else {}
         cfg.update(self.options)
-        if self.weights:
+        if self.weights and not Path(self.weights).is_file() and self.weights in shipped_variants(self.refiner):
+            cfg["variant"] = self.weights           # a shipped variant by name (tcn:paper), as study --model reads it
+        elif self.weights:
             cfg["weights"] = self.weights
         return cfg
 

@@ -11,6 +11,7 @@ from typing import Any
 import torch
 
 from fieldsdk import __version__
+from fieldsdk.evaluation.covariates import AIRBORNE_CLEARANCE_M
 from fieldsdk.evaluation.evaluator import difference, summarize
 from fieldsdk.evaluation.figures import write_breakdowns
 from fieldsdk.evaluation.intervals import Interval
@@ -187,7 +188,7 @@ def _figures(r: Report, c: _Ctx, out: Path) -> None:
     r.h(2, "Breakdowns")
     r.p("Root error per quantile bin of each covariate (bins from the geometry row's player-frames), with 95 % "
         "bands; data in `figures/breakdowns.json`. Motion regimes: airborne when the lowest foot is over "
-        "0.10 m, else standing < 0.5 m/s ≤ walking < 2 m/s ≤ running (true horizontal root speed).")
+        f"{AIRBORNE_CLEARANCE_M:.2f} m, else standing < 0.5 m/s ≤ walking < 2 m/s ≤ running (true horizontal root speed).")
     for name, p in paths.items():
         if p.suffix == ".png":
             r.img(f"figures/{p.name}", CAPTIONS.get(name, name))

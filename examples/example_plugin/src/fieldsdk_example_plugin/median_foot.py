@@ -93,4 +93,8 @@ class MedianFoot(Initializer):
             as_t(o.keypoints_2d), torch.as_tensor(o.joint_valid), as_t(o.pose_3d),
             as_t(c.K), as_t(c.R), as_t(c.t), as_t(c.dist), torch.as_tensor(o.present),
             contact_height=self.config.contact_height, min_candidates=self.config.min_candidates)
+        # a player in view without a relative pose is said as such, not as a missing foot
+        no_pose = np.where(o.missing_pose(), int(Invalid.NO_POSE_3D), 0).astype(np.uint8)
+        code = combine(no_pose, code)
+        root[code != 0] = np.nan
         return RootEstimate(root, code, {"candidates": count})

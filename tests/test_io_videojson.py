@@ -461,3 +461,16 @@ def test_a_camera_given_once_says_to_repeat_it(tmp_path, seq):
         doc["cameras"][k] = vj.encode(getattr(seq.cameras, k)[:1], "float64")
     err = read_error(write_doc(tmp_path, doc))
     assert "cameras have 1 frames, observations 8; a static camera is given once per frame (repeat it)" in str(err)
+
+
+def test_a_key_given_twice_and_wrapped_base64_are_named(tmp_path, seq):
+    path = write_doc(tmp_path, vj.sequence_to_document(seq))
+    text = path.read_text()
+    path.write_text(text.replace('"fps": ', '"fps": 25, "fps": ', 1))
+    err = read_error(path)
+    assert "key 'fps' appears twice in one object" in str(err)
+    doc = vj.sequence_to_document(seq)
+    data = doc["observations"]["boxes"]["data"]
+    doc["observations"]["boxes"]["data"] = "\n".join(data[i:i + 76] for i in range(0, len(data), 76))
+    err = read_error(write_doc(tmp_path, doc))
+    assert err.field == "observations.boxes" and "line breaks or spaces" in str(err)

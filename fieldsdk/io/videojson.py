@@ -15,6 +15,7 @@ import base64
 import binascii
 import gzip
 import json
+import math
 import re
 import warnings
 import zlib
@@ -125,16 +126,18 @@ def decode(value: BinaryArray | list, field: str, dtype=np.float64) -> np.ndarra
         try:
             raw = base64.b64decode(value.data, validate=True)
         except (binascii.Error, ValueError) as exc:
-            raise InputError(f"invalid base64 data ({exc})", field=field) from None
+            wrapped = " (it holds line breaks or spaces: write the block on one line)" if re.search(r"\s", value.data) else ""
+            raise InputError(f"invalid base64 data ({exc}){wrapped}", field=field) from None
         itemsize = np.dtype(_DTYPES[value.dtype]).itemsize
-        expected = int(np.prod(value.shape, dtype=np.int64)) * itemsize
+        expected = math.prod(int(n) for n in value.shape) * itemsize       # exact: no int64 wrap-around
         if len(raw) != expected:
             raise InputError(f"{len(raw)} bytes of data for shape {value.shape} {value.dtype} "
                              f"(expected {expected})", field=field)
         arr = np.frombuffer(raw, dtype=_DTYPES[value.dtype]).reshape(value.shape)
         if dtype is bool:       # flags: checked as a nested list's are (0/1), not cast (0.3 or NaN is no flag)
             return arr.copy()
-        return arr.astype(dtype) if dtype is not None else arr.copy()
+        with np.errstate(invalid="ignore", over="ignore"):   # a bad value is the checks' to name, with its place
+            return arr.astype(dtype) if dtype is not None else arr.copy()
     try:
         if dtype is bool:
             arr = np.array(value)
@@ -248,6 +251,20 @@ def document_to_sequence(doc: VideoDocument, source: str | None = None) -> Seque
     return seq
 
 
+class DuplicateKeyError(ValueError):
+    """A JSON object holding one key twice (the reader would keep only the last value)."""
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise DuplicateKeyError(f"key '{k}' appears twice in one object; expected each key once (a JSON "
+                                    "reader keeps only one of the two values)")
+        out[k] = v
+    return out
+
+
 def read_video_json(path: str | Path) -> Sequence:
     """Load a ``video.json`` (or ``.json.gz``) file into a :class:`~fieldsdk.core.data.Sequence`."""
     path = Path(path)
@@ -255,7 +272,9 @@ def read_video_json(path: str | Path) -> Sequence:
         raise InputError("no such file", file=str(path))
     text = _read_text(path)
     try:
-        raw = json.loads(text)
+        raw = json.loads(text, object_pairs_hook=_unique_keys)
+    except DuplicateKeyError as exc:
+        raise InputError(str(exc), file=str(path)) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}",
                          file=str(path)) from None

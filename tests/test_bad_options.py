@@ -143,8 +143,8 @@ def test_synth_config_must_be_a_json_object(runner, tmp_path, text, kind):
 
 
 # -- 6. fps ----------------------------------------------------------------------------------
-@pytest.mark.parametrize("fps, needle", [(1e12, "less than or equal to 1000"), (0, "greater than 0"),
-                                         (-5, "greater than 0")])
+@pytest.mark.parametrize("fps, needle", [(1e12, "less than or equal to 1000"), (0, "greater than or equal to 1"),
+                                         (-5, "greater than or equal to 1"), (0.5, "greater than or equal to 1")])
 def test_video_json_fps_must_be_plausible(runner, video, tmp_path, fps, needle):
     bad = edited(video, tmp_path / "fps.video.json", fps=fps)
     with pytest.raises(InputError, match="fps"):

@@ -37,7 +37,8 @@ def evaluate(data, preds, refiners, initializer, initializer_opt, refiner_opt, s
              pose_source_opt, fmt, out, breakdowns, reference, n_boot, threads, quiet) -> None:
     """Evaluate on DATA (FIFA-layout directory or video.json with ground truth): --pred files and/or --refiner rows.
 
-    Several methods are compared with the first by paired differences ("B − A").
+    Several methods are compared with the first by paired differences ("B − A"); the --pred
+    methods come first (in the order given), then the --refiner rows.
     """
     import torch
 

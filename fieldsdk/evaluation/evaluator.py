@@ -135,8 +135,7 @@ def _load_predictions(pred: str | Path) -> dict[str, tuple[Result, Path]]:
     """``{sequence: (Result, its file)}``: :func:`load_predictions` with where each came from."""
     pred = Path(pred)
     if pred.is_dir():
-        files = sorted(p for p in pred.iterdir() if p.suffix.lower() in (".npz", ".json") and
-                       (p.suffix.lower() == ".json" or _is_result_file(p)))
+        files = sorted(p for p in pred.iterdir() if p.suffix.lower() in (".npz", ".json") and _is_result_file(p))
         if not files:
             raise InputError("holds no result files (.npz or .json of `fieldsdk run`)", file=str(pred))
     elif pred.is_file():

@@ -300,3 +300,13 @@ def test_a_row_names_shipped_weights_by_variant_and_duplicate_labels_fail_before
     with pytest.raises(Exception, match="nope.safetensors"):
         ev.evaluate_all(tmp_path, rows=[ModelRow("a", "none"), ModelRow("b", "tcn", "nope.safetensors")])
     assert calls == []                                      # refused before the data were read
+
+
+def test_the_footer_counts_the_sequences_that_were_scored(toy):
+    seq2 = toy_sequence(frames=12, players=3, seed=2, name="toy2")
+    blind = seq2.model_copy(update={"joints_world_gt": np.full_like(seq2.joints_world_gt, np.nan)})
+    pairs = [(_result_from_world(s, s.joints_world_gt if s is not blind else seq2.joints_world_gt), s)
+             for s in (toy, blind)]
+    rep = ev.compare_methods([ev.collect(pairs, "a")], n_boot=50)
+    assert rep.summaries[0]["sequences"] == 2 and rep.summaries[0]["sequences_scored"] == 1
+    assert "1 sequence (1 more without a player-frame to score)" in tables.format_table(rep)

@@ -183,7 +183,8 @@ def summarize(m: MethodErrors, *, n_boot: int = N_BOOT, seed: int = 0) -> dict[s
                for k in METRICS if k in m.errors}
     root = m.values("root")
     nq = min(n_boot, N_BOOT_QUANTILE)
-    return {"label": m.label, "sequences": len(m.sequences), "metrics": metrics,
+    scored = len(set(m.clusters[m.errors["root"][1] > 0])) if "root" in m.errors else len(m.sequences)
+    return {"label": m.label, "sequences": len(m.sequences), "sequences_scored": scored, "metrics": metrics,
             "root_median": cluster_bootstrap(np.median, root, m.clusters, n_boot=nq, seed=seed).nonnegative(),
             "root_p90": cluster_bootstrap(lambda x: float(np.quantile(x, 0.9)), root, m.clusters, n_boot=nq,
                                           seed=seed).nonnegative(),

@@ -49,10 +49,12 @@ def format_table(report) -> str:
     lines = [f"data: {report.data}" if report.data else "", _grid(metric_rows(report)), ""]
     for s in report.summaries:
         lines.append(f"{s['label']}: {s['coverage'].describe()}")
-    n = report.summaries[0]["sequences"]
+    total = report.summaries[0]["sequences"]
+    n = report.summaries[0].get("sequences_scored", total)
     note = "; one sequence: no between-sequence variation to resample, the intervals collapse" if n == 1 else ""
+    unscored = f" ({total - n} more without a player-frame to score)" if n != total else ""
     lines.append("[low, high]: 95 % interval, bootstrap over sequences (paired for differences); "
-                 f"{n} sequence{'s' if n != 1 else ''}{note}")
+                 f"{n} sequence{'s' if n != 1 else ''}{unscored}{note}")
     return "\n".join(x for x in lines if x is not None).lstrip("\n")
 
 

@@ -182,6 +182,11 @@ def test_ragged_or_non_numeric_lists(tmp_path, seq):
     doc["cameras"]["K"] = "K"
     err = read_error(write_doc(tmp_path, doc))
     assert err.field == "cameras.K" and "nested list or a base64 block" in str(err)
+    for text in ("25", "nan"):                     # numbers as text are refused, not parsed
+        doc = vj.sequence_to_document(seq, binary=False)
+        doc["observations"]["boxes"][2][0][1] = text
+        err = read_error(write_doc(tmp_path, doc))
+        assert err.field == "observations.boxes" and "got text elements" in str(err)
 
 
 def test_model_errors_carry_file_field_frame_player(tmp_path, seq):

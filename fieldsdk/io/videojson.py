@@ -144,6 +144,9 @@ def decode(value: BinaryArray | list, field: str, dtype=np.float64) -> np.ndarra
             if arr.dtype == object or arr.dtype.kind not in "biuf":
                 raise ValueError(f"got {arr.dtype} elements")
             return arr
+        kinds = np.array(value)                 # text stays text here (a float64 array would parse "25")
+        if kinds.dtype.kind in "US" or (kinds.dtype == object and any(isinstance(x, str) for x in kinds.ravel())):
+            raise ValueError("got text elements; expected numbers (null where missing)")
         return np.array(value, dtype=np.float64).astype(dtype)
     except (TypeError, ValueError) as exc:
         raise InputError(f"expected a rectangular numeric nested list ({exc})", field=field) from None

@@ -68,6 +68,7 @@ def test_adapt_simulate_refuses_meaningless_settings(runner, tmp_path, video, se
     ('criterion_weights={"reprojection": Infinity}', ("criterion_weights.reprojection", "finite")),
     ('criterion_weights={"nosuch": 1}', ("criterion_weights", "nosuch", "reprojection, smoothness")),
     ('criterion_weights={"reprojection": 0}', ("criterion_weights", "at least one weight > 0")),
+    ("max_frames=20", ("max_frames 20 is less than one segment (segment_frames 250)",)),
 ])
 def test_adapt_label_free_refuses_meaningless_settings(runner, tmp_path, video, setting, needles):
     res = runner.invoke(cli, ["adapt", str(video), "--quiet", "--out", str(tmp_path / "s.safetensors"),

@@ -16,7 +16,7 @@ from typing import Annotated, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from tqdm.auto import tqdm
 
 from fieldsdk.core import geometry as geo
@@ -96,6 +96,14 @@ class AdaptConfig(BaseModel):
     min_joint_share: float = Field(0.5, ge=0, le=1, description="refuse a clip with fewer observed 2D joints")
     seed: int = 0
     threads: int | None = Field(1, ge=1, description="torch CPU threads (None: torch's default)")
+
+    @model_validator(mode="after")
+    def _a_segment_fits(self) -> "AdaptConfig":
+        if self.max_frames is not None and self.max_frames < self.segment_frames:
+            raise ValueError(f"max_frames {self.max_frames} is less than one segment (segment_frames "
+                             f"{self.segment_frames}): a long clip is adapted on whole segments; expected "
+                             "segment_frames <= max_frames")
+        return self
 
     @field_validator("criterion_weights")
     @classmethod

@@ -179,3 +179,12 @@ def test_resume_refuses_other_data_and_a_fresh_run_refuses_an_old_runs_directory
         train(other, a, tmp_path / "run", resume=True, progress=False, log=lambda m: None)
     # more epochs and another thread count: the same run, resumed
     train(more, a, tmp_path / "run", resume=True, progress=False, log=lambda m: None)
+
+
+def test_a_checkpoint_written_on_a_gpu_resumes_on_a_cpu():
+    """The device is where a run goes on, not part of it: a stored ``device=cuda`` is not validated here."""
+    from fieldsdk.training.resume import config_difference, resumable_config
+
+    here = load_config("tcn", {**TINY, "threads": 2}).model_dump(mode="json")
+    there = {**here, "device": "cuda", "threads": 1}
+    assert config_difference(resumable_config(there), resumable_config(here)) == ""

@@ -17,7 +17,8 @@ def resumable_config(cfg: dict | None) -> dict | None:
     written take their defaults)."""
     if cfg is None:
         return None
-    try:
+    cfg = {k: v for k, v in cfg.items() if k not in RESUMABLE_TOP}    # before validating: the device is this
+    try:                                                               # machine's, not the checkpoint's
         c = TrainConfig.model_validate(cfg).model_dump(mode="json")
     except ValueError:
         return cfg

@@ -135,6 +135,13 @@ def focal_estimates(H_world: np.ndarray, principal_point) -> np.ndarray:
     return np.where(np.isfinite(f2) & (f2 > 0), np.sqrt(np.abs(f2)), np.nan)
 
 
+def check_finite(H: np.ndarray) -> None:
+    """An InputError saying which (NaN or inf) when the homography ``H`` holds a non-finite value."""
+    if not np.isfinite(H).all():
+        raise InputError(f"expected a finite 3x3 homography, got {'NaN' if np.isnan(H).any() else 'inf'} in it",
+                         field="homography")
+
+
 def _void_constraints(H_world: np.ndarray, pp: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
     """``(2,)`` bool: the constraints whose both coefficients vanish (``0 / f^2 + 0 = 0``), relative to
     the largest of each kind."""
@@ -315,9 +322,7 @@ def decompose_homography(
     H = np.asarray(H, dtype=np.float64)
     if H.shape != (3, 3):
         raise InputError(f"expected a 3x3 homography, got shape {H.shape}", field="homography")
-    if not np.isfinite(H).all():
-        raise InputError(f"expected a finite 3x3 homography, got {'NaN' if np.isnan(H).any() else 'inf'} in it",
-                         field="homography")
+    check_finite(H)
     sv = np.linalg.svd(H, compute_uv=False)
     if sv[2] <= 1e-12 * sv[0]:
         raise InputError("the homography is singular; expected an invertible template->image map",

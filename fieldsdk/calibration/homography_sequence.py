@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from fieldsdk.calibration.homography import PitchTemplate, decompose_homography
+from fieldsdk.calibration.homography import PitchTemplate, check_finite, decompose_homography
 from fieldsdk.core.cameras import warn_if_far_side
 from fieldsdk.core.data import Cameras
 from fieldsdk.core.errors import InputError
@@ -53,9 +53,7 @@ def cameras_from_homographies(
         if progress is not None:
             progress(f, len(Hs))
         try:
-            if not np.isfinite(Hs[f]).all():          # before any arithmetic on it
-                raise InputError(f"expected a finite 3x3 homography, got {'NaN' if np.isnan(Hs[f]).any() else 'inf'} "
-                                 "in it", field="homography")
+            check_finite(Hs[f])                       # before any arithmetic on it (S @ inf warns)
             cam = decompose_homography(S @ Hs[f], dst, principal_point=pp, template=template,
                                        refine=refine, focal_tolerance=focal_tolerance)
         except InputError as exc:

@@ -107,12 +107,6 @@ class Cameras(ArrayModel):
             "geo-referenced coordinates"))
         return self
 
-    def far_side(self) -> tuple[int, float]:
-        """``(frames, median y)``: how many frames' camera centres lie on the far side of the pitch (world
-        y > 0, where fieldsdk's frame has no main camera), and the median centre y over all frames (m)."""
-        y = self.centers[:, 1]
-        return int((y > 0).sum()), float(np.median(y))
-
     def _check_lens(self, fx: np.ndarray, fy: np.ndarray, w: int, h: int) -> None:
         """Intrinsics no lens has: a focal length outside ``FOCAL_RANGE`` image widths, a principal point
         more than an image size outside the image, or a distortion that magnifies the image's radii more
@@ -152,24 +146,26 @@ class Cameras(ArrayModel):
 
 
 def warn_if_far_side(cams: Cameras, file: str | None, hint: str) -> None:
-    """A :class:`~fieldsdk.core.errors.FarSideCameraWarning` when most frames' camera centres lie
-    on the far side of the pitch (world y > 0); ``hint`` says what in this kind of calibration would put a
-    main camera there."""
-    n, y = cams.far_side()
-    T = len(cams.t)
+    """A :class:`~fieldsdk.core.errors.FarSideCameraWarning` when camera centres lie on the far side of
+    the pitch (world y > 0, where fieldsdk's frame has no main camera): in every frame, or in some (a
+    calibration mirrored there); ``hint`` says what in this kind of calibration would put a main
+    camera there."""
+    y = cams.centers[:, 1]
+    far = y > 0
+    n, T = int(far.sum()), len(y)
     if n == 0:
         return
     where = f"{file}: " if file else ""
     if n < T:                         # a camera that jumps across the pitch for some frames
-        first = int(np.flatnonzero(cams.centers[:, 1] > 0)[0])
+        first = int(np.argmax(far))
         warnings.warn(f"{where}the camera centre is on the far side of the pitch (y > 0) in {n} of {T} frames (the "
-                      f"first: frame {first}, y = {cams.centers[first, 1]:+.1f} m) and on the near side in the "
+                      f"first: frame {first}, y = {y[first]:+.1f} m) and on the near side in the "
                       f"others: those frames' calibration is mirrored or wrong; {hint}", FarSideCameraWarning,
                       stacklevel=3)
         return
-    warnings.warn(f"{where}the camera centre is at y = {y:+.1f} m (median over {T} frames), on the far side of "
-                  "the pitch: fieldsdk's y axis points away from the main camera, so a main camera sits "
-                  f"at y < 0; {hint} (a reverse-angle camera on the far side may ignore this)",
+    warnings.warn(f"{where}the camera centre is at y = {float(np.median(y)):+.1f} m (median over {T} frames), on "
+                  "the far side of the pitch: fieldsdk's y axis points away from the main camera, so a main camera "
+                  f"sits at y < 0; {hint} (a reverse-angle camera on the far side may ignore this)",
                   FarSideCameraWarning, stacklevel=3)
 
 
@@ -185,9 +181,9 @@ def braces(text: object) -> str:
 
 
 def warn_if_off_centre(cams: Cameras, message: str) -> bool:
-    """A warning ``message`` (formatted with ``cx, cy, w, h`` and ``cx2, cy2``, twice the point) when the median principal point lies
-    outside :data:`CENTRE_RANGE` of the image size the cameras carry: that size is likely not the
-    frames'. True when it warned."""
+    """A warning ``message`` (formatted with ``cx, cy, w, h`` and ``cx2, cy2``, twice the point) when
+    the median principal point lies outside :data:`CENTRE_RANGE` of the image size the cameras carry:
+    that size is likely not the frames'. True when it warned."""
     w, h = cams.image_size
     cx, cy = float(np.median(cams.K[:, 0, 2])), float(np.median(cams.K[:, 1, 2]))
     lo, hi = CENTRE_RANGE

@@ -222,42 +222,40 @@ def attach_ground_truth(result: "Result", sequence, result_file: str | Path | No
 
     ``result_file`` and ``clip`` (default the sequence's source) name where each came from in the error."""
     T, N = sequence.observations.shape
+    file = None if result_file is None else str(result_file)
+    source = clip if clip is not None else getattr(sequence, "source", None)
+    of = f" of {source}" if source is not None else ""
     if tuple(result.valid.shape) != (T, N):
-        clip = clip if clip is not None else getattr(sequence, "source", None)
-        in_ = f" of {clip}" if clip is not None else ""
         raise InputError(f"result '{result.sequence}' has {result.valid.shape[0]} frames x "
-                         f"{result.valid.shape[1]} tracks, sequence '{sequence.name}'{in_} {T} x {N}: they do "
-                         "not belong together (pass the clip the result was made from)",
-                         file=None if result_file is None else str(result_file), field="sequence")
+                         f"{result.valid.shape[1]} tracks, sequence '{sequence.name}'{of} {T} x {N}: they do "
+                         "not belong together (pass the clip the result was made from)", file=file, field="sequence")
     if result.sequence and sequence.name and result.sequence != sequence.name:
-        clip = clip if clip is not None else getattr(sequence, "source", None)
-        raise InputError(f"the result is of sequence '{result.sequence}', the clip{f' {clip}' if clip is not None else ''} "
+        held = f" {source}" if source is not None else ""
+        raise InputError(f"the result is of sequence '{result.sequence}', the clip{held} "
                          f"holds '{sequence.name}': they do not belong together (pass the clip the result was made "
                          "from; clips of one broadcast often have the same frames and tracks, so the names decide)",
-                         file=None if result_file is None else str(result_file), field="sequence")
+                         file=file, field="sequence")
     if abs(float(result.fps) - float(sequence.fps)) > 1e-6 * float(sequence.fps):
         raise InputError(f"the result was made at {result.fps:g} fps, the clip{f' {clip}' if clip is not None else ''} "
                          f"is read at {sequence.fps:g} fps: speeds and accelerations would be scored on another "
                          "time base (read the clip as the run did, e.g. --pose-source-opt fps=...)",
-                         file=None if result_file is None else str(result_file), field="fps")
+                         file=file, field="fps")
     # a player-frame without a box has no answer: where the two disagree on that, they are other clips
     absent = np.asarray(result.invalid_reason) == Invalid.ABSENT
     present = np.asarray(sequence.observations.present)
     other = (np.asarray(result.valid) & ~present) | (absent & present)
     if other.any():
         f, p = (int(i[0]) for i in np.nonzero(other))
-        how = "absent in the result, a box in the clip" if present[f, p] else "answered in the result, no box in the clip"
+        how = ("absent in the result, a box in the clip" if present[f, p] else
+               "answered in the result, no box in the clip")
         raise InputError(f"the result and sequence '{sequence.name}' disagree on which players are in the picture "
                          f"in {int(other.sum())} player-frames (the first: frame {f}, track {p}: {how}): they do not "
-                         "belong together (pass the clip the result was made from)",
-                         file=None if result_file is None else str(result_file), field="valid")
+                         "belong together (pass the clip the result was made from)", file=file, field="valid")
     if result.player_ids and sequence.player_ids and list(result.player_ids) != list(sequence.player_ids):
         n = next(i for i, (a, b) in enumerate(zip(result.player_ids, sequence.player_ids)) if a != b)
-        clip = clip if clip is not None else getattr(sequence, "source", None)
         raise InputError(f"track {n} is player '{result.player_ids[n]}' in the result, '{sequence.player_ids[n]}' in "
-                         f"sequence '{sequence.name}'{f' of {clip}' if clip is not None else ''}: the tracks are not "
-                         "the same players (pass the clip the result was made from)",
-                         file=None if result_file is None else str(result_file), field="player_ids")
+                         f"sequence '{sequence.name}'{of}: the tracks are not the same players (pass the clip the "
+                         "result was made from)", file=file, field="player_ids")
     return result.model_copy(update={"joints_world_gt": sequence.joints_world_gt,
                                      "player_ids": result.player_ids or sequence.player_ids})
 

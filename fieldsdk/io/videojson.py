@@ -126,7 +126,8 @@ def decode(value: BinaryArray | list, field: str, dtype=np.float64) -> np.ndarra
         try:
             raw = base64.b64decode(value.data, validate=True)
         except (binascii.Error, ValueError) as exc:
-            wrapped = " (it holds line breaks or spaces: write the block on one line)" if re.search(r"\s", value.data) else ""
+            wrapped = (" (it holds line breaks or spaces: write the block on one line)"
+                       if re.search(r"\s", value.data) else "")
             raise InputError(f"invalid base64 data ({exc}){wrapped}", field=field) from None
         itemsize = np.dtype(_DTYPES[value.dtype]).itemsize
         expected = math.prod(int(n) for n in value.shape) * itemsize       # exact: no int64 wrap-around
@@ -139,15 +140,15 @@ def decode(value: BinaryArray | list, field: str, dtype=np.float64) -> np.ndarra
         with np.errstate(invalid="ignore", over="ignore"):   # a bad value is the checks' to name, with its place
             return arr.astype(dtype) if dtype is not None else arr.copy()
     try:
+        arr = np.array(value)                   # text stays text here (a float64 array would parse "25")
         if dtype is bool:
-            arr = np.array(value)
             if arr.dtype == object or arr.dtype.kind not in "biuf":
                 raise ValueError(f"got {arr.dtype} elements")
             return arr
-        kinds = np.array(value)                 # text stays text here (a float64 array would parse "25")
-        if kinds.dtype.kind in "US" or (kinds.dtype == object and any(isinstance(x, str) for x in kinds.ravel())):
+        if arr.dtype.kind in "US" or (arr.dtype == object and any(isinstance(x, str) for x in arr.ravel())):
             raise ValueError("got text elements; expected numbers (null where missing)")
-        return np.array(value, dtype=np.float64).astype(dtype)
+        # only a list with nulls (an object array) is read again: float64 turns null into NaN
+        return (np.array(value, dtype=np.float64) if arr.dtype == object else arr.astype(np.float64)).astype(dtype)
     except (TypeError, ValueError) as exc:
         raise InputError(f"expected a rectangular numeric nested list ({exc})", field=field) from None
 

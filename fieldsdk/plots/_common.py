@@ -93,24 +93,26 @@ def world_tracks(data) -> WorldTracks:
 FIXED_TEAMS = ("home", "away", "other")
 
 
-def team_colour(team: str, teams: Seq[str]) -> str:
-    """The colour of ``team``: ``home``, ``away`` and ``other`` always the first three of
-    :data:`TEAM_COLOURS`, any other label the next ones in sorted order (the same team gets the
-    same colour in every clip)."""
+def team_palette(teams: Seq[str]) -> dict[str, str]:
+    """The colour of each team label in ``teams``, in legend order: ``home``, ``away`` and ``other``
+    always the first three of :data:`TEAM_COLOURS`, any other label the next ones in sorted order (the
+    same team gets the same colour in every clip)."""
     extra = sorted({t for t in teams if t not in FIXED_TEAMS})
-    i = FIXED_TEAMS.index(team) if team in FIXED_TEAMS else len(FIXED_TEAMS) + extra.index(team)
-    return TEAM_COLOURS[i % len(TEAM_COLOURS)]
+    slots = {t: i for i, t in enumerate((*FIXED_TEAMS, *extra))}
+    present = [t for t in FIXED_TEAMS if t in teams] + extra
+    return {t: TEAM_COLOURS[slots[t] % len(TEAM_COLOURS)] for t in present}
 
 
 def player_colours(n: int, teams: Seq[str] | None = None) -> list[str]:
-    """One colour per player: by team when ``teams`` (N labels) is given (:func:`team_colour`), else
+    """One colour per player: by team when ``teams`` (N labels) is given (:func:`team_palette`), else
     distinct per player."""
     from matplotlib import colormaps
 
     if teams is not None:
         if len(teams) != n:
             raise InputError(f"{len(teams)} team labels for {n} players", field="teams")
-        return [team_colour(t, teams) for t in teams]
+        palette = team_palette(teams)
+        return [palette[t] for t in teams]
     cmap = colormaps["tab20"]
     return [cmap(i % 20) for i in range(n)]
 
@@ -121,9 +123,9 @@ def team_handles(teams: Seq[str] | None) -> tuple[list, list[str]]:
         return [], []
     from matplotlib.lines import Line2D
 
-    present = [t for t in FIXED_TEAMS if t in teams] + sorted({t for t in teams if t not in FIXED_TEAMS})
-    return ([Line2D([], [], color=team_colour(t, teams), marker="o", ls="none", markersize=8) for t in present],
-            [f"team: {t}" for t in present])
+    palette = team_palette(teams)
+    return ([Line2D([], [], color=c, marker="o", ls="none", markersize=8) for c in palette.values()],
+            [f"team: {t}" for t in palette])
 
 
 def add_team_legend(ax, teams: Seq[str] | None, loc: str = "lower right") -> None:

@@ -113,11 +113,6 @@ def load_sequences(data: str | Path, names: list[str] | None = None, pose_source
     return seqs
 
 
-def read_prediction(path: Path) -> Result:
-    """One result file of ``fieldsdk run`` (``.npz`` or ``.json``)."""
-    return read_result(path)
-
-
 def _is_result_file(path: Path) -> bool:
     """:func:`~fieldsdk.io.outputs.is_result_file`, with a damaged archive reported as one clear error."""
     try:
@@ -144,7 +139,7 @@ def _load_predictions(pred: str | Path) -> dict[str, tuple[Result, Path]]:
         raise InputError("no such result file or directory", file=str(pred))
     out: dict[str, tuple[Result, Path]] = {}
     for f in files:
-        r = read_prediction(f)
+        r = read_result(f)                     # .npz or .json
         if r.sequence in out:
             raise InputError(f"a second result for sequence '{r.sequence}' (the first is in {out[r.sequence][1]})",
                              file=str(f))

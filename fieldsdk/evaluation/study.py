@@ -22,13 +22,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from fieldsdk.refiners.weights import shipped_variants
 from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.evaluation.metrics import evaluate
 from fieldsdk.pipeline import Pipeline
+from fieldsdk.refiners.weights import shipped_variants
 from fieldsdk.result import Result
 
 

@@ -29,7 +29,6 @@ MIN_SPEEDUP = 1.15
 NATIVE_BF16_FLAGS = ("avx512_bf16", "amx_bf16")
 
 
-
 def check_device(device: str) -> str:
     """``device`` when torch can run on it here; a ``ValueError`` saying why not (not a torch device, or
     CUDA asked for where no GPU is)."""
@@ -40,6 +39,7 @@ def check_device(device: str) -> str:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {device!r} requested but no CUDA GPU is available (use device=cpu)")
     return device
+
 
 @dataclass(frozen=True)
 class Precision:

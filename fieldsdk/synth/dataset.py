@@ -42,9 +42,7 @@ def sequence_seed(seed: int, index: int) -> int:
 
 
 def _split_counts(n: int, val_fraction: float, test_fraction: float) -> tuple[int, int, int]:
-    """Rigs per split: at least one in val and test when there are three or more."""
-    if n < 3:
-        return n, 0, 0
+    """Rigs per split, ``n >= 3`` (:func:`plan_rigs` refuses fewer): at least one in val and test."""
     n_test = max(1, int(round(test_fraction * n)))
     n_val = max(1, int(round(val_fraction * n)))
     return n - n_val - n_test, n_val, n_test

@@ -188,14 +188,19 @@ def match_observation_model(seqs: list[Sequence], cfg: SimulateConfig, *, progre
             "statistics": target, "matched_statistics": final, "distances": distances}
 
 
+def initializer_settings(model: RefinerModel, initializer: str) -> dict[str, Any]:
+    """The settings ``initializer`` runs with under ``model``: the ones its weights were trained after."""
+    s = model.spec
+    return follow_trained_settings(initializer, {}, s.initializer, s.initializer_config)
+
+
 def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Sequence], cfg: SimulateConfig, *,
              initializer: str = "ray-ground", progress: bool = True, name: str = "matched",
              log: Callable[[str], None] = print) -> tuple[RefinerModel, dict[str, Any]]:
     """Supervised fine-tuning of ``model`` (its feature and target statistics kept), best on ``val_seqs``
     (``name``: what the clips are, in the progress bars)."""
     s = model.spec
-    kw = dict(initializer=initializer,
-              initializer_config=follow_trained_settings(initializer, {}, s.initializer, s.initializer_config),
+    kw = dict(initializer=initializer, initializer_config=initializer_settings(model, initializer),
               features=s.features, mode=s.mode, window=s.window, stride=s.stride,
               feature_stats=s.feature_stats, target_stats=s.target_stats)
     train, _, _ = build_split(train_seqs, name=f"{name} train", progress=progress, **kw)
@@ -252,7 +257,7 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
             raise InputError(f"only {n} player-frames are observed; adapting by simulation needs at least "
                              f"{cfg.min_player_frames} to measure the observations", file=s.name)
     t0 = time.perf_counter()
-    init_config = follow_trained_settings(initializer, {}, model.spec.initializer, model.spec.initializer_config)
+    init_config = initializer_settings(model, initializer)
     matched = match_observation_model(seqs, cfg, progress=progress, log=log)
     match = {k: (v["family"], v["strength"]) for k, v in matched["match"].items()}
     dist = {k: matched["distances"][k][f"{f}@{s:g}"] for k, (f, s) in match.items()}

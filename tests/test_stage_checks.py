@@ -210,18 +210,22 @@ class Below(CalibrationSource):
                        image_size=c.image_size)
 
 
-def test_a_calibration_sources_error_names_the_calibration_path(plugin, seq, tmp_path):
+@pytest.fixture()
+def cal(tmp_path):
+    """A calibration file for the test sources above (they read none of it)."""
+    path = tmp_path / "cal"
+    path.write_text("x")
+    return path
+
+
+def test_a_calibration_sources_error_names_the_calibration_path(plugin, seq, cal):
     plugin(calibration_sources=Below)
-    cal = tmp_path / "cal"
-    cal.write_text("x")
     with pytest.raises(InputError, match=rf"^{cal}, field 'cameras.t', frame 0: the camera centre is at z"):
         Pipeline(calibration_source="below", calibration_path=cal).run(seq)
 
 
-def test_a_loaded_sequence_is_calibrated_like_a_file(plugin, seq, tmp_path):
+def test_a_loaded_sequence_is_calibrated_like_a_file(plugin, seq, cal):
     plugin(calibration_sources=Shifted)
-    cal = tmp_path / "cal"
-    cal.write_text("x")
     plain = Pipeline(refiner="none", smoother="none").run(seq)
     moved = Pipeline(calibration_source="shifted", calibration_path=cal, refiner="none", smoother="none").run(seq)
     both = plain.valid & moved.valid
@@ -230,10 +234,8 @@ def test_a_loaded_sequence_is_calibrated_like_a_file(plugin, seq, tmp_path):
     assert np.allclose(np.nanmean(d[..., 0]), 5.0, atol=1e-3)
 
 
-def test_calibrated_cameras_are_checked_and_name_the_calibration_file(plugin, seq, tmp_path):
+def test_calibrated_cameras_are_checked_and_name_the_calibration_file(plugin, seq, cal):
     plugin(calibration_sources=Short)
-    cal = tmp_path / "cal"
-    cal.write_text("x")
     with pytest.raises(InputError, match=rf"{cal}.*field 'cameras'.*cameras have {T // 2} frames, observations {T}"):
         Pipeline(calibration_source="short", calibration_path=cal).run(seq)
 

@@ -1,7 +1,8 @@
 """One simulated broadcast clip: match play -> bodies -> camera -> observations with upstream errors.
 
 :func:`simulate` returns a :class:`SynthClip` (the :class:`~fieldsdk.core.data.Sequence` plus
-the exact, noise-free quantities the tests and the report need);
+the exact, noise-free quantities the tests and the report need; the observations are made by
+:func:`fieldsdk.synth.observe.observe`);
 :func:`generate_sequence` returns just the sequence.
 
 Seeding: one ``numpy.random.SeedSequence(seed)`` is split into independent streams for
@@ -11,26 +12,22 @@ changing the noise settings leaves the motion and the cameras of a seed unchange
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from fieldsdk.core.data import Cameras, Observations, Sequence
+from fieldsdk.core.data import Cameras, Sequence
 from fieldsdk.core.errors import InputError
-from fieldsdk.core.joints import NUM_JOINTS, foot_clearance, root_of
+from fieldsdk.core.joints import foot_clearance
 from fieldsdk.core.pitch import pitch_points
-from fieldsdk.synth.blind import blind_observations
-from fieldsdk.synth.blind2 import blind2_observations
 from fieldsdk.synth.cameras import (CameraRig, broadcast_cameras, extend_real_camera, first_view_aim, load_real_camera,
-                      project_numpy, real_rig, sample_rig)
+                      real_rig, sample_rig)
 from fieldsdk.synth.config import SynthConfig
 from fieldsdk.synth.motion import BodyMotion, procedural_motion
-from fieldsdk.synth.families import apply_boxes, apply_keypoints, apply_pose, draw_families
-from fieldsdk.synth.noise import calibration_noise
+from fieldsdk.synth.observe import observe
 from fieldsdk.synth.play import ROLE_GOALKEEPER, ROLE_REFEREE, PlayState, simulate_play
-from fieldsdk.synth.processes import ar1, norm_ppf
-from fieldsdk.synth.skeleton import HEAD_TOP, place_in_world
+from fieldsdk.synth.skeleton import place_in_world
 from fieldsdk.synth.mocap import mocap_motion
 
 STREAMS = ("rig", "play", "body", "camera", "visibility", "noise")
@@ -87,47 +84,6 @@ def _statures(n: int, lo: float, hi: float, rng: np.random.Generator) -> np.ndar
     return np.clip(rng.normal(1.80, 0.065, n), lo, hi)
 
 
-def _boxes_from_joints(uv: np.ndarray, cfg) -> np.ndarray:
-    """XYXY boxes ``(T, N, 4)`` around projected joints ``(T, N, 25, 2)`` with body margins."""
-    lo, hi = uv.min(axis=2), uv.max(axis=2)
-    ext = hi[..., 1] - lo[..., 1]
-    # the head top is ~6 % of stature above the eyes and ears: scale by the joint extent
-    top = lo[..., 1] - max(cfg.box_top_margin, HEAD_TOP) * ext
-    return np.stack((lo[..., 0] - cfg.box_side_margin * ext, top, hi[..., 0] + cfg.box_side_margin * ext,
-                     hi[..., 1] + cfg.box_bottom_margin * ext), -1)
-
-
-def _inside_fraction(boxes: np.ndarray, W: int, H: int) -> np.ndarray:
-    w = boxes[..., 2] - boxes[..., 0]
-    h = boxes[..., 3] - boxes[..., 1]
-    iw = np.clip(np.minimum(boxes[..., 2], W) - np.maximum(boxes[..., 0], 0), 0, None)
-    ih = np.clip(np.minimum(boxes[..., 3], H) - np.maximum(boxes[..., 1], 0), 0, None)
-    return iw * ih / np.maximum(w * h, 1e-9)
-
-
-def occlusions(uv: np.ndarray, boxes: np.ndarray, depth: np.ndarray, present: np.ndarray,
-               prob: float, rng: np.random.Generator, fps: float, chunk: int = 256) -> np.ndarray:
-    """Joints ``(T, N, 25)`` of a player that fall inside the box of a nearer visible player.
-
-    Each such joint is lost with probability ``prob`` (a per-player, slowly varying draw,
-    so an occlusion persists rather than flickering).
-    """
-    T, N = present.shape
-    covered = np.zeros((T, N, NUM_JOINTS), dtype=bool)
-    for s in range(0, T, chunk):
-        sl = slice(s, min(s + chunk, T))
-        u, v = uv[sl, :, None, :, 0], uv[sl, :, None, :, 1]                 # (t, i, 1, J)
-        b = boxes[sl, None, :, None, :]                                       # (t, 1, j, 1, 4)
-        inside = (u >= b[..., 0]) & (u <= b[..., 2]) & (v >= b[..., 1]) & (v <= b[..., 3])
-        nearer = (depth[sl, None, :] < depth[sl, :, None]) & present[sl, None, :]   # (t, i, j)
-        nearer &= ~np.eye(N, dtype=bool)[None]
-        covered[sl] = (inside & nearer[..., None]).any(axis=2)
-    # a unit-normal AR(1) per player-joint thresholded at quantile `prob`: persistent drops
-    z = ar1(rng, (T, N, NUM_JOINTS), 0.3 * fps)
-    lost = z < norm_ppf(np.clip(np.array(prob), 1e-9, 1 - 1e-9))
-    return covered & lost
-
-
 def _motion(cfg: SynthConfig, play: PlayState, heights: np.ndarray, rng: np.random.Generator) -> BodyMotion:
     if cfg.motion.source == "mocap":
         if cfg.motion.motions_dir is None:
@@ -164,66 +120,25 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     joints, _ = place_in_world(body, motion.headings(), play.pos, motion.clearance)   # (T, N, 25, 3)
     K, R, t, dist = broadcast_cameras(rig, play.ball, play.pos, fps, cfg.camera, rngs["camera"])
     W, H = cfg.camera.image_size
-    uv, z = project_numpy(joints.reshape(T, N0 * NUM_JOINTS, 3), K, R, t, dist)
-    uv, z = uv.reshape(T, N0, NUM_JOINTS, 2), z.reshape(T, N0, NUM_JOINTS)
-    boxes = _boxes_from_joints(uv, cfg.visibility)
-    present = (_inside_fraction(boxes, W, H) >= cfg.visibility.min_inside) & (z > 0.5).all(-1)
-    keep = present.sum(0) >= min(cfg.visibility.min_track_frames, max(T // 4, 1))
-    idx = np.nonzero(keep)[0]
-    joints, uv, z, boxes, present = joints[:, idx], uv[:, idx], z[:, idx], boxes[:, idx], present[:, idx]
+    true_cameras = Cameras(K=K, R=R, t=t, dist=dist, image_size=(W, H))
+    seen = observe(joints, true_cameras, cfg.visibility, cfg.noise, fps, rngs)
+    idx, joints = seen.idx, seen.joints
     heights = heights[idx]
-    # exact relative poses in the true camera's axes
-    Xc = np.einsum("tij,tnkj->tnki", R, joints) + t[:, None, None, :]
-    pose_clean = Xc - root_of(Xc)[..., None, :]
-    depth = root_of(Xc)[..., 2]
-    occluded = occlusions(uv, boxes, depth, present, cfg.visibility.occlusion_drop, rngs["visibility"], fps)
-    nz = cfg.noise
-    if nz.enabled:
-        bh = np.where(present, boxes[..., 3] - boxes[..., 1], np.nan)
-        if nz.model == "blind":
-            families = {"model": "blind"}
-            kp, missing, pose, obs_boxes = blind_observations(uv, boxes, pose_clean, present, fps, rngs["noise"],
-                                                              id_switches=nz.blind_id_switches)
-        elif nz.model == "blind2":
-            families = {"model": "blind2"}
-            kp, missing, pose, obs_boxes = blind2_observations(uv, boxes, pose_clean, present, fps, rngs["noise"])
-        else:
-            fam = draw_families(nz, rngs["noise"])
-            families = asdict(fam)
-            kp, missing = apply_keypoints(uv, bh, nz, fam, fps, rngs["noise"])
-            pose = apply_pose(pose_clean, nz, fam, fps, rngs["noise"])
-            obs_boxes = apply_boxes(boxes, nz, fam, fps, rngs["noise"])
-        Kp, Rp, tp = calibration_noise(K, R, t, nz, fps, rngs["noise"])
-    else:
-        families = None
-        kp, pose, obs_boxes = uv.copy(), pose_clean.copy(), boxes.copy()
-        missing = np.zeros(uv.shape[:3], dtype=bool)
-        Kp, Rp, tp = K, R, t
-    obs_boxes = np.stack((np.clip(obs_boxes[..., 0], 0, W), np.clip(obs_boxes[..., 1], 0, H),
-                          np.clip(obs_boxes[..., 2], 0, W), np.clip(obs_boxes[..., 3], 0, H)), -1)
-    in_image = (kp[..., 0] >= 0) & (kp[..., 0] < W) & (kp[..., 1] >= 0) & (kp[..., 1] < H)
-    valid = present[..., None] & ~missing & ~occluded & in_image
-    nan = np.nan
-    obs = Observations(
-        boxes=np.where(present[..., None], obs_boxes, nan),
-        keypoints_2d=np.where(valid[..., None], kp, nan),
-        pose_3d=np.where(valid[..., None], pose, nan),
-        joint_valid=valid)
     ids = _player_ids(play, idx)
     seq = Sequence(
         name=name, fps=fps,
-        cameras=Cameras(K=Kp, R=Rp, t=tp, dist=dist, image_size=(W, H)),
-        observations=obs,
-        joints_world_gt=np.where(present[..., None, None], joints, nan),
+        cameras=seen.cameras,
+        observations=seen.observations,
+        joints_world_gt=np.where(seen.present[..., None, None], joints, np.nan),
         pitch_points=pitch_points(cfg.pitch_spacing_m), player_ids=ids,
         source=f"fieldsdk.synth (simulated; seed {seed}; rig {rig.name})")
     sel = (slice(None), idx)
     return SynthClip(
-        sequence=seq, keypoints_clean=uv, pose_clean=pose_clean, boxes_clean=boxes,
-        true_cameras=Cameras(K=K, R=R, t=t, dist=dist, image_size=(W, H)),
+        sequence=seq, keypoints_clean=seen.keypoints_clean, pose_clean=seen.pose_clean,
+        boxes_clean=seen.boxes_clean, true_cameras=true_cameras,
         clearance=foot_clearance(joints), airborne=motion.airborne[sel],
         activity=motion.activity[sel], kicking=motion.kicking[sel], jumping=motion.jumping[sel],
-        heights=heights, occluded=occluded, rig=rig, ball=play.ball, families=families)
+        heights=heights, occluded=seen.occluded, rig=rig, ball=play.ball, families=seen.families)
 
 
 def _player_ids(play: PlayState, idx: np.ndarray) -> list[str]:

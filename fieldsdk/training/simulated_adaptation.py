@@ -34,7 +34,7 @@ from __future__ import annotations
 import copy
 import time
 from pathlib import Path
-from typing import Annotated, Any, Callable
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 import torch
@@ -55,6 +55,7 @@ from fieldsdk.training.config import LossConfig
 from fieldsdk.training.dataset import build_split
 from fieldsdk.training.losses import refiner_loss
 from fieldsdk.training.observation_stats import GROUPS, statistics_with_errors
+from fieldsdk.training.resimulation import estimated_motion, resimulate
 from fieldsdk.training.trainer import evaluate_split
 
 #: the kinds matched and the simulator's families of each (held-out ones included)
@@ -104,6 +105,10 @@ class SimulateConfig(BaseModel):
     min_player_frames: int = Field(500, ge=1, description="refuse clips with fewer observed player-frames")
     min_frames: int = Field(WINDOW, ge=2, description=(
         "refuse a clip shorter than this (one window: the statistics and the fine-tune read windows)"))
+    motion: Literal["simulator", "clips", "both"] = Field("simulator", description=(
+        "the motion of the clips fine-tuned on: simulator (the simulator's play on the clips' camera rigs), "
+        "clips (the clips' own players as the source pipeline places them, re-simulated through the clips' own "
+        "cameras: fieldsdk.training.resimulation) or both (half each)"))
     seed: int = 0
 
 
@@ -134,6 +139,12 @@ def _simulated(seqs: list[Sequence], match, n: int, frames: int, seed: int, spre
     base.camera.image_size = (int(W), int(H))
     return [simulate(base, seed=seed + i, name=f"matched-{seed + i}", rig=rigs[i % len(rigs)]).sequence
             for i in range(n)]
+
+
+def _resimulated(seqs: list[Sequence], motions, match, n: int, seed: int, spread: float) -> list[Sequence]:
+    noise = noise_config(match, spread)
+    return [resimulate(seqs[i % len(seqs)], *motions[i % len(seqs)], noise, seed + i,
+                       name=f"resimulated-{seqs[i % len(seqs)].name}-{seed + i}") for i in range(n)]
 
 
 def _scales(target: dict, target_err: dict, ref_err: dict, keys: list[str], rel_floor: float) -> np.ndarray:
@@ -243,8 +254,12 @@ def finetune(model: RefinerModel, train_seqs: list[Sequence], val_seqs: list[Seq
 
 def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: SimulateConfig | None = None, *,
                         initializer: str = "ray-ground", progress: bool = True,
-                        log: Callable[[str], None] = print) -> tuple[RefinerModel, dict[str, Any]]:
-    """Match, simulate, fine-tune (see the module docstring). Returns the model to keep and a summary."""
+                        log: Callable[[str], None] = print,
+                        estimate: Callable[[Sequence], np.ndarray] | None = None) -> tuple[RefinerModel, dict[str, Any]]:
+    """Match, simulate, fine-tune (see the module docstring). Returns the model to keep and a summary.
+
+    ``estimate``: a clip's world joints ``(T, N, 25, 3)`` as the source pipeline places them (NaN where
+    invalid); needed by ``cfg.motion`` ``clips`` and ``both``."""
     cfg = cfg or SimulateConfig()
     if not seqs:
         raise InputError("no clips to adapt on")
@@ -276,8 +291,21 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
     # fine-tune on the boxes inference will feed: mapped as the refiners' box_convention option maps them
     source = model
     model = RefinerModel(spec_with_setting(model.spec, cfg.box_convention), model.net, dict(model.metadata))
-    train = _simulated(seqs, match, cfg.train_clips, cfg.frames, cfg.seed, cfg.strength_spread)
-    val = _simulated(seqs, match, cfg.val_clips, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
+    if cfg.motion == "simulator":
+        train = _simulated(seqs, match, cfg.train_clips, cfg.frames, cfg.seed, cfg.strength_spread)
+        val = _simulated(seqs, match, cfg.val_clips, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
+    else:
+        if estimate is None:
+            raise InputError("motion 'clips' re-simulates the source pipeline's estimate of the clips: "
+                             "pass estimate= (a function from a clip to its world joints)", field="motion")
+        motions = [estimated_motion(estimate(s)) for s in seqs]
+        n_own = cfg.train_clips if cfg.motion == "clips" else (cfg.train_clips + 1) // 2
+        v_own = cfg.val_clips if cfg.motion == "clips" else (cfg.val_clips + 1) // 2
+        train = _resimulated(seqs, motions, match, n_own, cfg.seed, cfg.strength_spread)
+        val = _resimulated(seqs, motions, match, v_own, cfg.seed + 5_000, cfg.strength_spread)
+        if cfg.motion == "both":
+            train += _simulated(seqs, match, cfg.train_clips - n_own, cfg.frames, cfg.seed, cfg.strength_spread)
+            val += _simulated(seqs, match, cfg.val_clips - v_own, cfg.frames, cfg.seed + 5_000, cfg.strength_spread)
     t_sim = time.perf_counter() - t0
     tuned, ft = finetune(model, train, val, cfg, initializer=initializer, progress=progress, log=log)
     gain = 1.0 - ft["val_best_cm"] / ft["val_source_cm"] if ft["val_source_cm"] > 0 else 0.0

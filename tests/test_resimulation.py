@@ -9,6 +9,7 @@ import pytest
 
 from fieldsdk.core.data import pose_root
 from fieldsdk.core.errors import InputError
+from fieldsdk.core.joints import foot_clearance
 from fieldsdk.refiners.weights import load_model
 from fieldsdk.synth import SynthConfig
 from fieldsdk.synth.config import NoiseConfig
@@ -70,24 +71,44 @@ class TestEstimatedMotion:
         j = gt.copy()
         j[50:55, n] = np.nan                                                 # a 5-frame gap: filled
         j[70:100, n] = np.nan                                                # a 30-frame gap: left out
-        j[:, n, 24] = np.nan                                                 # a joint never seen...
-        j[10, n, 24] = gt[10, n, 24]                                         # ...but once: held from there
-        est, seen = estimated_motion(j, sigma=0.0)
+        j[:, n, 7] = np.nan                                                  # a joint never seen...
+        j[10, n, 7] = gt[10, n, 7]                                           # ...but once: held from there
+        est, seen = estimated_motion(j, smooth_s=0.0)
         assert seen[50:55, n].all() and not seen[70:100, n].any() and seen[:50, n].all()
         root_err = np.linalg.norm(pose_root(est[50:55, n]) - pose_root(gt[50:55, n]), axis=-1)
         assert root_err.max() < 0.05                                         # linear over 0.1 s
-        off = est[:, n, 24] - pose_root(est[:, n])
-        np.testing.assert_allclose(off[seen[:, n]], np.broadcast_to(gt[10, n, 24] - pose_root(gt[10:11, n])[0],
+        off = est[:, n, 7] - pose_root(est[:, n])
+        np.testing.assert_allclose(off[seen[:, n]], np.broadcast_to(gt[10, n, 7] - pose_root(gt[10:11, n])[0],
                                                                     off[seen[:, n]].shape), atol=1e-9)
-        np.testing.assert_allclose(est[:50, n, :24], gt[:50, n, :24], atol=1e-12)
+        others = [k for k in range(25) if k != 7]
+        np.testing.assert_allclose(est[:50, n, others], gt[:50, n, others], atol=1e-12)
+
+    def test_puts_sunken_feet_on_the_pitch_and_keeps_flights(self):
+        gt = _clean_clip(seed=7, frames=120).sequence.joints_world_gt
+        n = int(np.nonzero(np.isfinite(gt[:, :, 0, 0]).all(0))[0][0])
+        j = gt[:, n:n + 1].copy()
+        j[..., 2] -= 0.09                                                    # a root estimated too low
+        bump = np.zeros(120)
+        bump[60:80] = 0.4 * np.sin(np.linspace(0, np.pi, 20))               # a flight of up to 40 cm
+        j[..., 2] += bump[:, None, None]
+        est, seen = estimated_motion(j, smooth_s=0.0)
+        clearance = foot_clearance(est[:, 0])
+        grounded = foot_clearance(gt[:, n]) < 1e-9
+        np.testing.assert_allclose(clearance[grounded & (bump == 0)], 0.0, atol=1e-9)
+        assert clearance[65:75].min() > 0.25                                 # the flight stays in the air
+        raw, _ = estimated_motion(j, smooth_s=0.0, ground=False)
+        np.testing.assert_allclose(foot_clearance(raw[:, 0])[grounded & (bump == 0)], -0.09, atol=1e-9)
 
     def test_smoothing_removes_jitter_not_the_motion(self):
         gt = _clean_clip(seed=8, frames=120).sequence.joints_world_gt
         rng = np.random.default_rng(0)
         noisy = gt + rng.normal(0, 0.03, gt.shape)
-        est, seen = estimated_motion(noisy)
+        est, seen = estimated_motion(noisy, ground=False)
         err = lambda x: np.nanmean(np.linalg.norm(x - gt, axis=-1)[seen])   # noqa: E731
         assert err(est) < 0.6 * err(noisy)
+        # the feet put on the pitch from a jittery estimate: lifted by well under a centimetre
+        est, seen = estimated_motion(gt + rng.normal(0, 0.01, gt.shape))
+        assert abs(np.mean((est - gt)[..., 2][seen])) < 0.008
 
     def test_refuses_arrays_of_another_shape(self):
         with pytest.raises(InputError, match=r"world joints must be \(T, N, 25, 3\)"):

@@ -22,20 +22,26 @@ player moving that way, seen from that camera).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from fieldsdk.core.data import Cameras, Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.data import pose_root
-from fieldsdk.core.joints import NUM_JOINTS
+from fieldsdk.core.joints import NUM_JOINTS, foot_clearance
 from fieldsdk.synth.config import NoiseConfig, VisibilityConfig
 from fieldsdk.synth.observe import observe
 from fieldsdk.synth.scene import rng_streams
 
-#: interior gaps of a joint's track up to this many frames are filled by linear interpolation
-MAX_GAP_FRAMES = 12
-#: the estimate is smoothed along each track with a Gaussian of this many frames (σ)
-SMOOTH_FRAMES = 1.5
+#: interior gaps of a joint's track up to this many seconds are filled by linear interpolation
+MAX_GAP_S = 0.24
+#: the estimate is smoothed along each track with a Gaussian of this many seconds (σ)
+SMOOTH_S = 0.03
+#: the feet are put on the pitch by the lowest foot height within this many seconds either side
+GROUND_HALF_WINDOW_S = 0.5
+#: ... at this quantile (%) of the lowest foot's heights in the window
+GROUND_QUANTILE = 10.0
 
 
 def _fill_gaps(x: np.ndarray, max_gap: int) -> np.ndarray:
@@ -89,20 +95,46 @@ def _hold_nearest(x: np.ndarray, where: np.ndarray) -> np.ndarray:
     return out
 
 
-def estimated_motion(joints_world: np.ndarray, *, max_gap: int = MAX_GAP_FRAMES,
-                     sigma: float = SMOOTH_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+def _ground_shift(track: np.ndarray, has: np.ndarray, half_window: int) -> np.ndarray:
+    """``(T,)`` vertical shift that puts the track ``(T, 25, 3)``'s feet on the pitch: the lowest foot joint's
+    height at its ``GROUND_QUANTILE`` % quantile within ``half_window`` frames either side (a player stands on
+    the pitch in a good part of any second: runs' and jumps' flights are shorter; a quantile rather than
+    the lowest value, which the estimate's jitter would pull down), smoothed over that window; 0 where unknown."""
+    with np.errstate(invalid="ignore"):
+        low = np.where(has, foot_clearance(track), np.nan)
+    if not np.isfinite(low).any():
+        return np.zeros(len(track))
+    pad = np.pad(low, half_window, constant_values=np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half_window + 1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)            # all-NaN windows: no shift there
+        base = np.nanpercentile(win, GROUND_QUANTILE, axis=1)
+    base = _smooth(base[:, None], half_window / 2)[:, 0]
+    return np.where(np.isfinite(base), base, 0.0)
+
+
+def estimated_motion(joints_world: np.ndarray, fps: float = 50.0, *, max_gap_s: float = MAX_GAP_S,
+                     smooth_s: float = SMOOTH_S, ground: bool = True,
+                     ground_half_window_s: float = GROUND_HALF_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
     """A pipeline's world joints ``(T, N, 25, 3)`` (NaN where invalid) made into a motion to re-simulate.
 
-    Per player: the root (:func:`~fieldsdk.core.joints.pose_root`) is interpolated over interior gaps
-    of at most ``max_gap`` frames; each joint's offset from it likewise, and where a joint stays
-    missing in a frame that has a root, its offset is held from the nearest frame that has it. The
-    track is then smoothed (Gaussian, ``sigma`` frames). Returns the joints, NaN outside the kept
+    Per player: the root (:func:`~fieldsdk.core.data.pose_root`) is interpolated over interior gaps
+    of at most ``max_gap_s`` seconds; each joint's offset from it likewise, and where a joint stays
+    missing in a frame that has a root, its offset is held from the nearest frame that has it. With
+    ``ground``, the skeleton is moved vertically so that its lowest foot joint's lowest height within
+    ``ground_half_window_s`` either side (:func:`_ground_shift`) lies on the
+    pitch: a root estimated too far or a lifter's legs too long sink or lift the feet, and a
+    re-simulated clip whose feet float or sink would teach the refiner a ground-point error real clips
+    do not have; flights shorter than the window keep their height.
+    The track is smoothed (Gaussian, ``smooth_s``) before that. ``fps``: the clip's frame rate. Returns the joints, NaN outside the kept
     player-frames, and ``(T, N)`` the player-frames kept (those with a root).
     """
     j = np.asarray(joints_world, dtype=float)
     if j.ndim != 4 or j.shape[2:] != (NUM_JOINTS, 3):
         raise InputError(f"world joints must be (T, N, {NUM_JOINTS}, 3), got {j.shape}", field="joints_world")
     T, N = j.shape[:2]
+    max_gap, sigma = int(round(max_gap_s * fps)), smooth_s * fps
+    ground_half_window = max(1, int(round(ground_half_window_s * fps)))
     out = np.full_like(j, np.nan)
     with np.errstate(invalid="ignore"):
         roots = pose_root(j)                                              # (T, N, 3)
@@ -113,8 +145,11 @@ def estimated_motion(joints_world: np.ndarray, *, max_gap: int = MAX_GAP_FRAMES,
             continue
         off = _fill_gaps((j[:, n] - roots[:, n, None, :]).reshape(T, NUM_JOINTS * 3), max_gap)
         off = _hold_nearest(off, has)
-        track = root[:, None, :] + off.reshape(T, NUM_JOINTS, 3)
-        out[:, n] = _smooth(track.reshape(T, -1), sigma).reshape(T, NUM_JOINTS, 3)
+        track = _smooth((root[:, None, :] + off.reshape(T, NUM_JOINTS, 3)).reshape(T, -1), sigma)
+        track = track.reshape(T, NUM_JOINTS, 3)
+        if ground:
+            track[..., 2] -= _ground_shift(track, has, ground_half_window)[:, None]
+        out[:, n] = track
     seen = np.isfinite(out).all(axis=(2, 3))
     out[~seen] = np.nan
     return out, seen

@@ -298,7 +298,7 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
         if estimate is None:
             raise InputError("motion 'clips' re-simulates the source pipeline's estimate of the clips: "
                              "pass estimate= (a function from a clip to its world joints)", field="motion")
-        motions = [estimated_motion(estimate(s)) for s in seqs]
+        motions = [estimated_motion(estimate(s), float(s.fps)) for s in seqs]
         n_own = cfg.train_clips if cfg.motion == "clips" else (cfg.train_clips + 1) // 2
         v_own = cfg.val_clips if cfg.motion == "clips" else (cfg.val_clips + 1) // 2
         train = _resimulated(seqs, motions, match, n_own, cfg.seed, cfg.strength_spread)

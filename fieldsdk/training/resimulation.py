@@ -26,9 +26,8 @@ import warnings
 
 import numpy as np
 
-from fieldsdk.core.data import Cameras, Sequence
+from fieldsdk.core.data import Cameras, Sequence, pose_root
 from fieldsdk.core.errors import InputError
-from fieldsdk.core.data import pose_root
 from fieldsdk.core.joints import NUM_JOINTS, foot_clearance
 from fieldsdk.synth.config import NoiseConfig, VisibilityConfig
 from fieldsdk.synth.observe import observe

@@ -8,7 +8,6 @@ import ast
 import importlib.util
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "fieldsdk"
@@ -121,7 +120,6 @@ def test_cycle_detector_finds_a_cycle():
 def test_imports_inside_functions_are_for_optional_dependencies_or_start_up():
     """Inside a function, fieldsdk imports only optional extras, or (in the CLI and the lazy
     public face) what keeps ``fieldsdk --help`` fast."""
-    lazy_allowed = {"fieldsdk.cli", "fieldsdk"}
     bad = []
     for p in PKG.rglob("*.py"):
         mod = _module_name(p)

@@ -469,5 +469,5 @@ def test_complex_values_are_refused(seq):
 def test_the_camera_array_with_the_odd_frame_count_is_the_one_named(seq, name):
     kw = cams_kw(seq)
     kw[name] = kw[name][:4]
-    expect(f"expected shape \\(T=6, .*as the other camera arrays have, got \\(4, ", lambda: Cameras(**kw),
+    expect("expected shape \\(T=6, .*as the other camera arrays have, got \\(4, ", lambda: Cameras(**kw),
            field=f"cameras.{name}")

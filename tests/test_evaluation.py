@@ -272,7 +272,7 @@ def test_a_pose_missing_a_hip_keeps_its_root_but_is_not_scored_and_is_counted_as
     from fieldsdk.pipeline import Pipeline
 
     o = toy.observations
-    kp, pose = o.keypoints_2d.copy(), o.pose_3d.copy()
+    pose = o.pose_3d.copy()
     pose[4, 1, 9] = np.nan                                # frame 4, player 1: the right hip not lifted
     seq = toy.model_copy(update={"observations": o.model_copy(update={"pose_3d": pose, "joint_valid": None})})
     seq = type(toy).model_validate(seq.model_dump())

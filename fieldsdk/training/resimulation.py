@@ -18,6 +18,11 @@ The labels are the estimate, not the players' real positions; what the fine-tune
 how the matched observation errors displace a root, on the clips' motion, players, cameras
 and visibility, which a wrong estimate does not change much (a player 20 cm off is still a
 player moving that way, seen from that camera).
+
+Measured on simulator data (docs/adaptation.md, "The clips' own motion"): worse than the
+simulator's motion on real rigs with motion capture (+1.1 cm, a depth bias learnt), so
+``motion = "simulator"`` is the default; the estimate carries the upstream's own errors, which
+the matched observation model then adds a second time.
 """
 
 from __future__ import annotations

@@ -346,3 +346,19 @@ def test_the_footer_counts_the_sequences_that_were_scored(toy):
     rep = ev.compare_methods([ev.collect(pairs, "a")], n_boot=50)
     assert rep.summaries[0]["sequences"] == 2 and rep.summaries[0]["sequences_scored"] == 1
     assert "1 sequence (1 more without a player-frame to score)" in tables.format_table(rep)
+
+
+def test_evaluate_smoother_option_follows_every_refiner_row(tmp_path):
+    """`fieldsdk evaluate --smoother none` scores the refiner's own output; the default is run's (rts); a
+    misspelt smoother or smoother field fails naming what exists."""
+    data = write_video_json(toy_sequence(frames=60, players=2, seed=3, name="a"), tmp_path / "a.video.json")
+    runner = CliRunner()
+    base = ["evaluate", str(data), "-r", "none", "--format", "json", "--n-boot", "20", "-q"]
+    default, raw = runner.invoke(cli, base), runner.invoke(cli, base + ["--smoother", "none"])
+    assert default.exit_code == 0 and raw.exit_code == 0, default.output + raw.output
+    est = [json.loads(o.output)["methods"][0]["metrics"]["root"]["estimate"] for o in (default, raw)]
+    assert est[0] != est[1]
+    bad = runner.invoke(cli, base + ["--smoother", "rtss"])
+    assert bad.exit_code == 1 and "rts" in bad.output and "Traceback" not in bad.output
+    opt = runner.invoke(cli, base + ["--smoother-opt", "q_horizontl=1"])
+    assert opt.exit_code == 1 and "q_horizontal" in opt.output, opt.output

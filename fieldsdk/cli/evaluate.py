@@ -20,6 +20,9 @@ from fieldsdk.cli.common import check_writable, parse_key_values
               "refiner's trained one; ray-ground for 'none']")
 @click.option("--initializer-opt", "-I", multiple=True, metavar="KEY=VALUE", help="initializer config")
 @click.option("--refiner-opt", "-R", multiple=True, metavar="KEY=VALUE", help="config of every learned --refiner")
+@click.option("--smoother", default=None, help="smoother plugin after every --refiner row ('none': the refiner's "
+              "own output)  [default: rts, as fieldsdk run]")
+@click.option("--smoother-opt", multiple=True, metavar="KEY=VALUE", help="smoother config of every --refiner row")
 @click.option("--sequence", "-s", multiple=True, metavar="NAME", help="evaluate only this sequence (repeatable)")
 @click.option("--pose-source", default="auto", show_default=True, help="pose-source plugin reading DATA")
 @click.option("--pose-source-opt", multiple=True, metavar="KEY=VALUE",
@@ -33,8 +36,8 @@ from fieldsdk.cli.common import check_writable, parse_key_values
 @click.option("--n-boot", type=click.IntRange(min=10), default=2000, show_default=True, help="bootstrap replicates")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="torch CPU threads")
 @click.option("--quiet", "-q", is_flag=True, help="no progress bars")
-def evaluate(data, preds, refiners, initializer, initializer_opt, refiner_opt, sequence, pose_source,
-             pose_source_opt, fmt, out, breakdowns, reference, n_boot, threads, quiet) -> None:
+def evaluate(data, preds, refiners, initializer, initializer_opt, refiner_opt, smoother, smoother_opt, sequence,
+             pose_source, pose_source_opt, fmt, out, breakdowns, reference, n_boot, threads, quiet) -> None:
     """Evaluate on DATA (FIFA-layout directory or video.json with ground truth): --pred files and/or --refiner rows.
 
     Several methods are compared with the first by paired differences ("B − A"); the --pred
@@ -64,6 +67,7 @@ def evaluate(data, preds, refiners, initializer, initializer_opt, refiner_opt, s
         data, predictions=preds, rows=rows, initializer=initializer,
         initializer_config=parse_key_values(initializer_opt, "--initializer-opt"),
         refiner_config=parse_key_values(refiner_opt, "--refiner-opt"), sequences=list(sequence) or None,
+        smoother=smoother, smoother_config=parse_key_values(smoother_opt, "--smoother-opt"),
         n_boot=n_boot, progress=not quiet, pose_source=pose_source,
         pose_source_config=parse_key_values(pose_source_opt, "--pose-source-opt"))
     text = tables.render(report, fmt)

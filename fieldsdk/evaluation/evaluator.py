@@ -251,12 +251,14 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
                  initializer: str | None = None, initializer_config: dict | None = None,
                  refiner_config: dict | None = None, sequences: list[str] | None = None,
                  n_boot: int = N_BOOT, progress: bool = False, pose_source: str = "auto",
-                 pose_source_config: dict | None = None) -> EvaluationReport:
+                 pose_source_config: dict | None = None, smoother: str | None = None,
+                 smoother_config: dict | None = None) -> EvaluationReport:
     """Evaluate result files and/or pipeline rows on ``data`` and compare them to the first.
 
     ``rows`` are :class:`fieldsdk.evaluation.study.ModelRow` (label, refiner plugin, optional
     weights and options); ``refiner_config`` applies to every learned row (the row's own
-    options and weights win).
+    options and weights win). ``smoother`` (and its config) follows every row's refiner; unset: the
+    pipeline's default (``rts``).
     The report's ``roles`` name the MLP row and the temporal rows for the regime breakdown.
     """
     predictions = [Path(p) for p in predictions]
@@ -273,6 +275,10 @@ def evaluate_all(data: str | Path, *, predictions: Iterable[str | Path] = (), ro
     if twice:                                      # before any work: a long evaluation must not fail at its end
         raise InputError(f"two methods share a label ({', '.join(twice)}); name them LABEL=REFINER")
     chosen = {} if initializer is None else {"initializer": initializer}   # unset: the row's trained one
+    if smoother is not None:
+        chosen["smoother"] = smoother
+    if smoother_config:
+        chosen["smoother_config"] = dict(smoother_config)
     pipes = [Pipeline(**chosen, initializer_config=initializer_config or {}, refiner=row.refiner,
                       refiner_config=row.config(refiner_config)) for row in rows]     # every row's weights checked now
     seqs = load_sequences(data, sequences, pose_source, pose_source_config)

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-__all__ = ["CUT_JUMP_M", "CUT_SPEED_M_S", "FlightParams", "camera_spans", "detect_airborne", "lift_flights"]
+__all__ = ["CUT_JUMP_M", "CUT_SPEED_M_S", "FlightParams", "camera_spans", "detect_airborne", "lift_flights",
+           "running_window"]
 
 #: A camera centre that moves farther than ``max(CUT_JUMP_M, CUT_SPEED_M_S / fps)`` between two
 #: frames is a cut to another camera (a broadcast camera pans, tilts and zooms about a fixed centre;
@@ -36,7 +37,7 @@ CUT_JUMP_M = 1.0
 CUT_SPEED_M_S = 20.0
 
 
-def _running(x: np.ndarray, half: int, fn) -> np.ndarray:
+def running_window(x: np.ndarray, half: int, fn) -> np.ndarray:
     """``fn`` (nan-aware reducer over the last axis) over a centred window of ``2*half+1`` along axis 0.
 
     ``x`` ``(T, N)``; edges are padded with NaN so the windows shrink there.
@@ -150,13 +151,13 @@ def detect_airborne(
         excess = s - baseline
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            smooth = _running(excess, smooth_half_window, np.nanmean)
+            smooth = running_window(excess, smooth_half_window, np.nanmean)
             if it == 0:  # the track's noise level, measured once from the whole track
                 med = np.nanmedian(smooth, axis=0, keepdims=True)
                 mad = np.nanmedian(np.abs(smooth - med), axis=0, keepdims=True) * 1.4826
                 thr = np.maximum(k_sigma * np.nan_to_num(mad, nan=np.inf), min_excess_m)
         high = np.nan_to_num(smooth, nan=0.0) > thr
-        w = (valid & ~(_running(high.astype(float), smooth_half_window, np.nanmax) > 0)).astype(np.float64)
+        w = (valid & ~(running_window(high.astype(float), smooth_half_window, np.nanmax) > 0)).astype(np.float64)
     candidate = np.nan_to_num(smooth, nan=0.0) > thr
     airborne = candidate & _long_runs(candidate, min_frames) & valid
     return airborne, baseline, smooth

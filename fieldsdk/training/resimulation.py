@@ -27,13 +27,12 @@ the matched observation model then adds a second time.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
-from fieldsdk.core.data import Cameras, Sequence, pose_root
+from fieldsdk.core.data import Sequence, pose_root
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import NUM_JOINTS, foot_clearance
+from fieldsdk.smoothing.flights import running_window
 from fieldsdk.synth.config import NoiseConfig, VisibilityConfig
 from fieldsdk.synth.observe import observe
 from fieldsdk.synth.scene import rng_streams
@@ -108,12 +107,9 @@ def _ground_shift(track: np.ndarray, has: np.ndarray, half_window: int) -> np.nd
         low = np.where(has, foot_clearance(track), np.nan)
     if not np.isfinite(low).any():
         return np.zeros(len(track))
-    pad = np.pad(low, half_window, constant_values=np.nan)
-    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half_window + 1)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)            # all-NaN windows: no shift there
-        base = np.nanpercentile(win, GROUND_QUANTILE, axis=1)
-    base = _smooth(base[:, None], half_window / 2)[:, 0]
+    # all-NaN windows give NaN (no shift there)
+    low_q = running_window(low[:, None], half_window, lambda w, axis: np.nanpercentile(w, GROUND_QUANTILE, axis=axis))
+    base = _smooth(low_q, half_window / 2)[:, 0]
     return np.where(np.isfinite(base), base, 0.0)
 
 
@@ -163,10 +159,7 @@ def resimulate(seq: Sequence, joints: np.ndarray, seen: np.ndarray, noise: Noise
                name: str | None = None) -> Sequence:
     """``seq``'s players, moving as ``joints`` ``(T, N, 25, 3)`` (where ``seen``), observed again through
     ``seq``'s cameras with the observation model ``noise``; the joints are the new clip's ground truth."""
-    c = seq.cameras
-    cams = Cameras(K=np.asarray(c.K, float), R=np.asarray(c.R, float), t=np.asarray(c.t, float),
-                   dist=np.asarray(c.dist, float), image_size=tuple(int(v) for v in c.image_size))
-    seen_obs = observe(joints, cams, VisibilityConfig(), noise, float(seq.fps), rng_streams(seed), seen=seen)
+    seen_obs = observe(joints, seq.cameras, VisibilityConfig(), noise, float(seq.fps), rng_streams(seed), seen=seen)
     idx = seen_obs.idx
     ids = list(seq.player_ids) if seq.player_ids is not None else [f"P{n:02d}" for n in range(joints.shape[1])]
     return Sequence(

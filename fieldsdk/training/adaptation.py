@@ -350,9 +350,12 @@ def adapt_refiner(data: str | Path, out: str | Path, *, refiner: str = "tcn", we
     initializer = initializer or model.spec.initializer      # unset: the one the weights were trained after
     if isinstance(cfg, SimulateConfig):
         seqs = load_sequences(data, sequences, AdaptConfig())
-        pipe = Pipeline(initializer=initializer, refiner=refiner, refiner_config={"weights": str(src)})
+        estimate = None
+        if cfg.motion != "simulator":           # only the clips' own motion reads the source pipeline's estimate
+            pipe = Pipeline(initializer=initializer, refiner=refiner, refiner_config={"weights": str(src)})
+            estimate = lambda s: pipe.process(s).joints_world
         adapted, summary = adapt_by_simulation(model, seqs, cfg, initializer=initializer, progress=progress, log=log,
-                                               estimate=lambda s: pipe.process(s).joints_world)
+                                               estimate=estimate)
         write_adapted(out, adapted, {
             "method": "simulate", "source": {"path": str(src), "sha256": file_digest(src)},
             "clips": clip_records(seqs), "settings": cfg.model_dump(mode="json"),

@@ -143,8 +143,11 @@ def _simulated(seqs: list[Sequence], match, n: int, frames: int, seed: int, spre
 
 def _resimulated(seqs: list[Sequence], motions, match, n: int, seed: int, spread: float) -> list[Sequence]:
     noise = noise_config(match, spread)
-    return [resimulate(seqs[i % len(seqs)], *motions[i % len(seqs)], noise, seed + i,
-                       name=f"resimulated-{seqs[i % len(seqs)].name}-{seed + i}") for i in range(n)]
+    out = []
+    for i in range(n):
+        seq, motion = seqs[i % len(seqs)], motions[i % len(seqs)]
+        out.append(resimulate(seq, *motion, noise, seed + i, name=f"resimulated-{seq.name}-{seed + i}"))
+    return out
 
 
 def _scales(target: dict, target_err: dict, ref_err: dict, keys: list[str], rel_floor: float) -> np.ndarray:

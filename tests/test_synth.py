@@ -425,3 +425,79 @@ def test_the_frames_help_names_the_frame_rate_setting():
     """--frames said '(50 fps)' whatever --set fps=N made the clips."""
     out = CliRunner().invoke(cli, ["synth", "--help"], terminal_width=200).output
     assert "(50 fps)" not in out and "--set fps=N" in out
+
+
+class TestScaleBones:
+    def test_identity_and_lengths(self, clip):
+        from fieldsdk.core.joints import ARM_BONES, LEG_BONES, scale_bones
+        gt = np.nan_to_num(clip.sequence.joints_world_gt[:50])
+        N = gt.shape[1]
+        np.testing.assert_allclose(scale_bones(gt, np.ones(N), np.ones(N), np.ones(N)), gt, atol=1e-12)
+        legs, arms, trunk = np.linspace(0.9, 1.1, N), np.linspace(1.1, 0.95, N), np.full(N, 1.02)
+        out = scale_bones(gt, legs, arms, trunk)
+        np.testing.assert_allclose(out[..., 8, :], gt[..., 8, :])            # the root stays
+        for c, p in BONES:
+            f = legs if (c, p) in LEG_BONES else arms if (c, p) in ARM_BONES else trunk
+            a, b = gt[..., c, :] - gt[..., p, :], out[..., c, :] - out[..., p, :]
+            np.testing.assert_allclose(b, f[:, None] * a, atol=1e-12)        # direction kept, length scaled
+
+
+def test_players_own_proportions():
+    """``players.proportion_sd``: each player keeps his own limb lengths; nothing else moves."""
+    cfg = SynthConfig(frames=150)
+    cfg2 = cfg.model_copy(deep=True)
+    cfg2.players.proportion_sd = 0.03
+    a, b = simulate(cfg, seed=4), simulate(cfg2, seed=4)
+    np.testing.assert_array_equal(a.sequence.cameras.K, b.sequence.cameras.K)
+    p = a.sequence.observations.present & b.sequence.observations.present
+    ga, gb = a.sequence.joints_world_gt, b.sequence.joints_world_gt
+
+    def leg_over_trunk(g):
+        L = lambda c, q: np.linalg.norm(g[:, :, c] - g[:, :, q], axis=-1)   # noqa: E731
+        return np.where(p, (L(10, 9) + L(11, 10)) / L(1, 8), np.nan)
+
+    ra, rb = leg_over_trunk(ga), leg_over_trunk(gb)
+    assert np.nanmax(np.nanstd(ra, axis=0)) < 1e-9 and np.nanmax(np.nanstd(rb, axis=0)) < 1e-9   # constant per player
+    assert np.nanstd(np.nanmean(ra, axis=0)) < 1e-9                            # the default: one body
+    assert 0.03 < np.nanstd(np.nanmean(rb, axis=0)) < 0.15                     # sd 0.03 of legs and of trunk
+    # the same play: the roots move the same way over the pitch
+    np.testing.assert_allclose(ga[p][:, 8, :2], gb[p][:, 8, :2], atol=1e-9)
+    # still on the pitch, the stance foot touching it
+    assert gb[p][..., 2].min() > -1e-9
+    stance = p & ~b.airborne
+    assert np.abs(foot_clearance(gb)[stance]).max() < 1e-9
+
+
+def _stance_slip(J, clearance):
+    """Median speed (m/s, 50 fps) of the lowest foot joint while it stays the lowest and on the pitch."""
+    feet = list(FOOT_JOINTS)
+    j = np.argmin(J[:, 0, feet, 2], axis=1)
+    t = np.arange(len(J) - 1)
+    same = (j[:-1] == j[1:]) & (clearance[:-1, 0] == 0) & (clearance[1:, 0] == 0)
+    a = J[t, 0, np.array(feet)[j[:-1]], :2]
+    b = J[t + 1, 0, np.array(feet)[j[:-1]], :2]
+    return float(np.median(np.linalg.norm(b - a, axis=-1)[same]) * 50)
+
+
+def test_own_proportions_keep_the_stance_foot_still():
+    """Legs 6 % longer than the anthropometric fractions: the gait solves for them, so the
+    stance foot stays put; scaling the legs of a gait solved for the others makes it slide."""
+    from fieldsdk.core.joints import scale_bones
+    from fieldsdk.synth.config import MotionConfig
+    from fieldsdk.synth.motion import procedural_motion
+    from fieldsdk.synth.play import PlayState
+    from fieldsdk.synth.skeleton import place_in_world
+    T, speed, f = 150, 6.0, np.array([1.06])
+    pos = np.zeros((T, 1, 2))
+    pos[:, 0, 0] = np.arange(T) * speed / 50
+    vel = np.zeros((T, 1, 2))
+    vel[..., 0] = speed
+    play = PlayState(pos=pos, vel=vel, ball=np.tile([[100.0, 0.0]], (T, 1)), team=np.array([0]),
+                     role=np.array([0]))
+    h, one = np.array([1.8]), np.ones(1)
+    slips = []
+    for leg_scale in (f, None):
+        m = procedural_motion(play, h, 50.0, MotionConfig(), np.random.default_rng(0), leg_scale=leg_scale)
+        J, _ = place_in_world(scale_bones(m.body_joints(h), f, one, one), m.headings(), pos, m.clearance)
+        slips.append(_stance_slip(J, m.clearance))
+    assert slips[0] < 0.05 < slips[1], slips

@@ -35,6 +35,26 @@ BONES: tuple[tuple[int, int], ...] = (
     (9, 8), (10, 9), (11, 10), (24, 11), (22, 11), (23, 22),
     (12, 8), (13, 12), (14, 13), (21, 14), (19, 14), (20, 19),
 )
+#: The bones of the legs below the hips (thighs, shanks, feet) and of the arms (upper arms,
+#: forearms); every other bone of :data:`BONES` is the trunk's (hips, shoulders, neck, head).
+LEG_BONES = frozenset({(10, 9), (11, 10), (24, 11), (22, 11), (23, 22), (13, 12), (14, 13), (21, 14),
+                       (19, 14), (20, 19)})
+ARM_BONES = frozenset({(3, 2), (4, 3), (6, 5), (7, 6)})
+
+
+def scale_bones(joints: np.ndarray, legs: np.ndarray, arms: np.ndarray, trunk: np.ndarray) -> np.ndarray:
+    """Joints ``(*, N, 25, 3)`` with each track's leg, arm and trunk bones scaled, directions kept.
+
+    ``legs``, ``arms``, ``trunk``: ``(N,)`` factors (1: unchanged). The skeleton is rebuilt from
+    MidHip outwards along :data:`BONES`, so a scaled bone moves every joint below it; the hip
+    midpoint stays where it was.
+    """
+    legs, arms, trunk = (np.asarray(v, dtype=np.float64) for v in (legs, arms, trunk))
+    out = joints.copy()
+    for c, p in BONES:
+        f = legs if (c, p) in LEG_BONES else arms if (c, p) in ARM_BONES else trunk
+        out[..., c, :] = out[..., p, :] + f[:, None] * (joints[..., c, :] - joints[..., p, :])
+    return out
 
 
 def root_of(joints: np.ndarray) -> np.ndarray:

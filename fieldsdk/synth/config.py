@@ -85,6 +85,11 @@ class PlayersConfig(_Cfg):
     players: int = Field(22, ge=4, le=30, description="players on the pitch (two teams; 1 goalkeeper each)")
     referee: bool = Field(True, description="add the referee as a track")
     height_m: Range(gt=0.5, le=2.5) = Field((1.65, 1.95), description="stature limits (normal, mean 1.80, sd 0.065, clipped)")
+    proportion_sd: float = Field(0.0, ge=0, le=0.2, description=(
+        "sd of each player's own leg, arm and trunk lengths, relative to the anthropometric "
+        "fractions of stature (three independent factors, clipped at 3 sd); 0: every player "
+        "has the same proportions (the default; real players' limb-to-stature ratios vary by "
+        "about 0.03)"))
     max_speed: Range(gt=0, le=15) = Field((7.6, 9.2), description="per-player top speed, m/s")
     accel: float = Field(4.0, gt=0, le=100, description="max acceleration, m/s^2")
     decel: float = Field(6.0, gt=0, le=100, description="max deceleration, m/s^2")

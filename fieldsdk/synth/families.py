@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fieldsdk.core.data import ordered_xyxy
-from fieldsdk.core.joints import BONES, root_of
+from fieldsdk.core.joints import ARM_BONES, BONES, LEG_BONES, root_of
 from fieldsdk.synth.config import NoiseConfig
 from fieldsdk.synth.noise import PARTS, _PART_OF, _rotations, box_noise, keypoint_noise, outliers_and_missing, pose_noise
 from fieldsdk.synth.processes import ar1, episodes
@@ -49,9 +49,6 @@ BOX_CONVENTIONS: tuple[str, ...] = ("tight", "padded", "broadcast")
 LEG_SWAPS = ((10, 13), (11, 14), (22, 19), (23, 20), (24, 21))
 #: Foot joints of each side: (ankle, big toe, small toe, heel).
 FEET = ((11, 22, 23, 24), (14, 19, 20, 21))
-LEG_BONES = frozenset({(10, 9), (11, 10), (24, 11), (22, 11), (23, 22), (13, 12), (14, 13), (21, 14),
-                       (19, 14), (20, 19)})
-ARM_BONES = frozenset({(3, 2), (4, 3), (6, 5), (7, 6)})
 
 
 @dataclass(frozen=True)

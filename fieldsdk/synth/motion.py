@@ -293,8 +293,13 @@ _KICK_KNEE = np.array([0.3, 0.6, 1.55, 0.35, 0.15, 0.45, 0.3])
 
 
 def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: MotionConfig,
-                      rng: np.random.Generator) -> BodyMotion:
-    """Joint angles for every player-frame of ``play``."""
+                      rng: np.random.Generator, leg_scale: np.ndarray | None = None) -> BodyMotion:
+    """Joint angles for every player-frame of ``play``.
+
+    ``leg_scale`` ``(N,)``: each player's leg length over the anthropometric one, when the legs
+    are scaled afterwards (:func:`fieldsdk.core.joints.scale_bones`); the gait then solves the
+    hip angles for those legs, so the stance foot still stays put.
+    """
     T, N = play.vel.shape[:2]
     dt = 1.0 / fps
     speed = np.linalg.norm(play.vel, axis=-1)
@@ -307,7 +312,7 @@ def procedural_motion(play: PlayState, heights: np.ndarray, fps: float, cfg: Mot
         ("lean", LEAN), ("arm", ARM_AMP), ("elbow", ELBOW))}
     pose = Pose.zeros((T, N))
     pose.yaw = yaw
-    g = gait(speed, hz, phase, heights, interp, dt)
+    g = gait(speed, hz, phase, heights if leg_scale is None else heights * leg_scale, interp, dt)
     pose.hip_flex, pose.knee, pose.ankle = g["hip"], g["knee"], g["ankle"]
     pose.hip_abd = 0.04 + 0.03 * g["swing_bump"]              # constant in stance: no sideways slip
     # arms swing against the legs: right arm back while the right foot is ahead

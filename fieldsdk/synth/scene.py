@@ -6,8 +6,9 @@ the exact, noise-free quantities the tests and the report need; the observations
 :func:`generate_sequence` returns just the sequence.
 
 Seeding: one ``numpy.random.SeedSequence(seed)`` is split into independent streams for
-the rig, the play, the bodies, the camera operator, the visibility and the noise, so
-changing the noise settings leaves the motion and the cameras of a seed unchanged.
+the rig, the play, the bodies, the camera operator, the visibility and the noise (and,
+with ``players.proportion_sd``, the players' own limb proportions), so changing the noise
+settings leaves the motion and the cameras of a seed unchanged.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 from fieldsdk.core.data import Cameras, Sequence
 from fieldsdk.core.errors import InputError
-from fieldsdk.core.joints import foot_clearance
+from fieldsdk.core.joints import foot_clearance, scale_bones
 from fieldsdk.core.pitch import pitch_points
 from fieldsdk.synth.cameras import (CameraRig, broadcast_cameras, extend_real_camera, first_view_aim, load_real_camera,
                       real_rig, sample_rig)
@@ -30,7 +31,8 @@ from fieldsdk.synth.play import ROLE_GOALKEEPER, ROLE_REFEREE, PlayState, simula
 from fieldsdk.synth.skeleton import place_in_world
 from fieldsdk.synth.mocap import mocap_motion
 
-STREAMS = ("rig", "play", "body", "camera", "visibility", "noise")
+#: Appended streams leave the earlier ones as they were (SeedSequence children are keyed by index).
+STREAMS = ("rig", "play", "body", "camera", "visibility", "noise", "proportions")
 
 
 @dataclass
@@ -84,13 +86,19 @@ def _statures(n: int, lo: float, hi: float, rng: np.random.Generator) -> np.ndar
     return np.clip(rng.normal(1.80, 0.065, n), lo, hi)
 
 
-def _motion(cfg: SynthConfig, play: PlayState, heights: np.ndarray, rng: np.random.Generator) -> BodyMotion:
+def _proportions(n: int, sd: float, rng: np.random.Generator) -> np.ndarray:
+    """``(3, n)`` factors of each player's legs, arms and trunk (1 + normal, clipped at 3 sd)."""
+    return 1.0 + np.clip(rng.normal(0.0, sd, (3, n)), -3 * sd, 3 * sd)
+
+
+def _motion(cfg: SynthConfig, play: PlayState, heights: np.ndarray, rng: np.random.Generator,
+            leg_scale: np.ndarray | None = None) -> BodyMotion:
     if cfg.motion.source == "mocap":
         if cfg.motion.motions_dir is None:
             raise InputError("motion source 'mocap' needs motions_dir (a DeepMimic directory)",
                              field="motion.motions_dir")
         return mocap_motion(play, heights, cfg.fps, cfg.motion, rng)
-    return procedural_motion(play, heights, cfg.fps, cfg.motion, rng)
+    return procedural_motion(play, heights, cfg.fps, cfg.motion, rng, leg_scale)
 
 
 def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synth",
@@ -115,8 +123,12 @@ def simulate(config: SynthConfig | None = None, seed: int = 0, name: str = "synt
     play = simulate_play(cfg.players, T, fps, rngs["play"], ball_start=start)
     N0 = len(play.team)
     heights = _statures(N0, *cfg.players.height_m, rngs["body"])
-    motion = _motion(cfg, play, heights, rngs["body"])
+    sd = cfg.players.proportion_sd
+    props = _proportions(N0, sd, rngs["proportions"]) if sd > 0 else None    # legs, arms, trunk
+    motion = _motion(cfg, play, heights, rngs["body"], None if props is None else props[0])
     body = motion.body_joints(heights)
+    if props is not None:               # the motion on the player's own segments
+        body = scale_bones(body, *props)
     joints, _ = place_in_world(body, motion.headings(), play.pos, motion.clearance)   # (T, N, 25, 3)
     K, R, t, dist = broadcast_cameras(rig, play.ball, play.pos, fps, cfg.camera, rngs["camera"])
     W, H = cfg.camera.image_size

@@ -105,6 +105,30 @@ def test_the_documented_protocol_file_is_valid(tmp_path):
     assert p.training.overrides == {"init_weights": "tcn_paper", "optim.epochs": 10}
 
 
+def test_sets_with_players_of_their_own_proportions():
+    """``proportion_sd`` reaches the simulator, the twin keeps it, and the shipped protocol file loads."""
+    from pathlib import Path
+
+    p = Protocol(sets=[{"name": "in", "seed": 8},
+                       {"name": "bb", "seed": 22, "family3d": "bone-bias", "proportion_sd": 0.03}])
+    _, s, twin = p.sets
+    assert twin.name == "bb, twin" and twin.proportion_sd == 0.03
+    real = find_real_data(None)
+    fam = {k: s.family(k) for k in KINDS}
+    assert p.synth_config(fam, 60, real, None, s.proportion_sd).players.proportion_sd == 0.03
+    assert p.synth_config(fam, 60, real).players.proportion_sd == 0.0
+    with pytest.raises(Exception, match="proportion_sd"):
+        Protocol(sets=[{"name": "x", "seed": 1, "proportion_sd": 0.5}])     # sd over 0.2
+    f = Path(__file__).parents[1] / "benchmarks" / "protocols" / "players_own_proportions.toml"
+    q = load_protocol(f)
+    assert q.sets and all(t.proportion_sd == 0.03 for t in q.sets)
+    seeds = {t.name: t.seed for t in default_protocol().sets}
+    for t in q.sets:                    # the default protocol's set of that name, its seed and families
+        base = next(b for b in default_protocol().sets if b.name == t.name.removesuffix(", own proportions"))
+        assert t.seed == seeds[base.name]
+        assert {k: t.family(k) for k in KINDS} == {k: base.family(k) for k in KINDS}
+
+
 def test_derived_sets_cover_every_held_out_family():
     p = Protocol()
     names = [s.name for s in p.sets]

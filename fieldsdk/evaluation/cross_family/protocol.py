@@ -132,6 +132,9 @@ class EvalSet(_Strict):
     jump_rate_per_min: float | None = Field(None, ge=0, description=(
         "jumps per player-minute (unset: the simulator's, 0.25); the airborne sets raise it so that the "
         "airborne target rests on enough flights"))
+    proportion_sd: float | None = Field(None, ge=0, le=0.2, description=(
+        "sd of each player's own leg, arm and trunk lengths (players.proportion_sd; unset: the "
+        "simulator's default, 0 — every player the same proportions)"))
     twin_of: str | None = Field(None, description=(
         "the set this one is the in-family twin of: the same seed, camera, motion and size, its held-out "
         "observation families (2D, 3D, boxes) replaced by the first training family (derived: Protocol.twins)"))
@@ -238,7 +241,7 @@ class Protocol(_Strict):
                 continue
             fam = {k: getattr(self.train, k)[0] if k in held else s.family(k) for k in KINDS}
             out.append(EvalSet(name=name, seed=s.seed, sequences=s.sequences, frames=s.frames, twin_of=s.name,
-                               **fam))
+                               proportion_sd=s.proportion_sd, **fam))
         return out
 
     def twin(self, s: EvalSet) -> EvalSet | None:
@@ -267,11 +270,13 @@ class Protocol(_Strict):
                            model=families.get("observations", "families"))
 
     def synth_config(self, families: dict[str, str], frames: int, real: "RealData",
-                     jump_rate_per_min: float | None = None) -> SynthConfig:
+                     jump_rate_per_min: float | None = None, proportion_sd: float | None = None) -> SynthConfig:
         """The complete simulator config of a data set with these families (real data paths resolved)."""
         cfg = SynthConfig(frames=frames, noise=self.noise(families))
         if jump_rate_per_min is not None:
             cfg.players.jump_rate_per_min = jump_rate_per_min
+        if proportion_sd is not None:
+            cfg.players.proportion_sd = proportion_sd
         if families["camera"] == "real":
             cfg.cameras_dir = real.require("cameras")
         if families["motion"] == "mocap":

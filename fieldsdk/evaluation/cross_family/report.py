@@ -102,7 +102,8 @@ def summarize(res: CrossFamilyResults) -> dict[str, Any]:
         tw = p.twin(sr.set)
         twin = res.sets.get(tw.name) if tw is not None else None
         sets_doc[name] = {"families": sr.families, "held_out": sr.held_out, "out_of_family": oof, "seed": sr.set.seed,
-                          "jump_rate_per_min": sr.set.jump_rate_per_min, "twin_of": sr.set.twin_of,
+                          "jump_rate_per_min": sr.set.jump_rate_per_min, "proportion_sd": sr.set.proportion_sd,
+                          "twin_of": sr.set.twin_of,
                           "twin": twin.set.name if twin is not None else None,
                           "sequences": n, "frames": frames, "dir": str(sr.dir), "reused": sr.reused,
                           "player_frames": int(np.isfinite(geo.root).sum()),
@@ -276,7 +277,8 @@ def render(doc: dict[str, Any], figure: str | None = None) -> Report:
             [[KIND_LABELS[k], ", ".join(prot["train"][k]), ", ".join(prot["held_out"][k]) or "—"] for k in KINDS])
     r.table(["set", "families", "held out", "clips × frames", "seed", "player-frames", "airborne pf"],
             [[n, ", ".join(f"{k}={v}" for k, v in s["families"].items())
-              + (f", {s['jump_rate_per_min']:g} jumps/player-min" if _airborne_set(s) else ""),
+              + (f", {s['jump_rate_per_min']:g} jumps/player-min" if _airborne_set(s) else "")
+              + (f", own proportions sd {s['proportion_sd']:g}" if s.get("proportion_sd") is not None else ""),
               (", ".join(s["held_out"]) or "— (in-family)") + (f"; twin of {s['twin_of']}" if s.get("twin_of") else ""),
               f"{s['sequences']} × {s['frames']}", str(s["seed"]),
               f"{s['player_frames']:,}", str(s["airborne_player_frames"])] for n, s in doc["sets"].items()])

@@ -73,9 +73,27 @@ def test_matching_finds_the_families_of_the_clips():
     seqs = [_clip(s, family2d="drift", box="padded") for s in (10, 11)]
     m = match_observation_model(seqs, FAST, progress=False, log=lambda s: None)
     assert m["match"]["family2d"]["family"] == "drift" and m["match"]["box"]["family"] == "padded"
-    assert set(m["distances"]) == {"family2d", "family3d", "box"}
+    assert set(m["distances"]) == {"family2d", "family3d", "box", "body"}
+    assert m["match"]["body"] == {"family": "own-proportions", "strength": 0.0}     # the simulator's one body
     d = m["distances"]["family2d"]
     assert d["drift@1"] == min(d.values()) and len(d) == 3
+
+
+def test_matching_finds_players_of_their_own_proportions():
+    """Clips whose players have their own limb proportions match the body with a spread, and the
+    simulated clips then have it too; the default players (one body) match sd 0."""
+    cfg = SynthConfig(frames=120)
+    cfg.players.proportion_sd = 0.03
+    own = [generate_sequence(cfg, seed=s, name=f"p{s}") for s in (30, 31)]
+    fast = FAST.model_copy(update={"proportion_sds": [0.0, 0.03]})
+    m = match_observation_model(own, fast, progress=False, log=lambda s: None)
+    assert m["match"]["body"] == {"family": "own-proportions", "strength": 0.03}
+    d = m["distances"]["body"]
+    assert d["own-proportions@0.03"] < d["own-proportions@0"]
+    assert m["matched_statistics"]["p3_leg_torso_sd"] > 1.5 * observation_statistics(
+        [_clip(30), _clip(31)])["p3_leg_torso_sd"]
+    one = match_observation_model([_clip(30), _clip(31)], fast, progress=False, log=lambda s: None)
+    assert one["match"]["body"]["strength"] == 0.0
 
 
 def test_noise_config_fixes_each_kind_to_its_match():
@@ -136,7 +154,7 @@ def test_cli_writes_weights_whose_metadata_records_the_match(tmp_path):
     assert res.exit_code == 0, res.output
     meta = read_adaptation(out)
     assert meta["method"] == "simulate" and meta["clips"][0]["name"] == "c22"
-    assert set(meta["match"]) == {"family2d", "family3d", "box"} and meta["settings"]["max_steps"] == 2
+    assert set(meta["match"]) == {"family2d", "family3d", "box", "body"} and meta["settings"]["max_steps"] == 2
     assert "matched observation model" in res.output and isinstance(meta["adopted"], bool)
     assert load_model(out).spec.arch == "tcn"
     res = CliRunner().invoke(cli, args + ["--set", "steps=3"])      # a label-free setting: named, not a traceback
@@ -152,6 +170,6 @@ def test_a_match_too_far_from_the_clips_keeps_the_source_without_fine_tuning(tmp
     kept, s = adapt_by_simulation(model, [_clip(23, frames=100)], FAST.model_copy(update={"max_distance": 1e-6}),
                                   progress=False, log=logs.append)
     assert kept is model and not s["adopted"] and s["steps_run"] == 0
-    assert set(s["match_distance"]) == {"family2d", "family3d", "box"}
+    assert set(s["match_distance"]) == {"family2d", "family3d", "box", "body"}
     assert "no simulated observation model reproduces these clips" in s["guard"]
     assert any("source weights kept" in m and "max_distance=null" in m for m in logs)

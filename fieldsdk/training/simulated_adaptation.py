@@ -11,8 +11,10 @@ fell while the true error rose on the held-out families of docs/adaptation.md), 
 2. **matches** the simulator's observation model to them: for each kind of upstream output
    (2D keypoints, relative 3D pose, boxes) the family and strength whose simulated clips,
    seen through the user's own cameras, give the nearest statistics — every family the
-   simulator has, including those the shipped refiners were never trained on — by
-   coordinate descent over the kinds (``rounds``);
+   simulator has, including those the shipped refiners were never trained on — and the
+   spread of the players' own body proportions (``proportion_sds``: real players' differ,
+   the simulator's default players share one body), by coordinate descent over the kinds
+   (``rounds``);
 3. **simulates** labelled clips with that observation model on the user's cameras and
    **fine-tunes** the refiner on them with the ordinary supervised objective, early-stopped
    on matched simulated validation clips; the result is kept only if it lowered that
@@ -59,11 +61,20 @@ from fieldsdk.training.resimulation import estimated_motion, resimulate
 from fieldsdk.training.trainer import evaluate_split
 
 #: the kinds matched and the simulator's families of each (held-out ones included)
-KIND_FAMILIES: dict[str, tuple[str, ...]] = {"family2d": FAMILIES_2D, "family3d": FAMILIES_3D, "box": BOX_CONVENTIONS}
+#: and, as a kind of its own, the players' bodies: "own-proportions" at a strength that is the sd of
+#: each player's own limb lengths (``players.proportion_sd``), candidates ``proportion_sds``
+BODY = "body"
+KIND_FAMILIES: dict[str, tuple[str, ...]] = {"family2d": FAMILIES_2D, "family3d": FAMILIES_3D, "box": BOX_CONVENTIONS,
+                                             BODY: ("own-proportions",)}
 POOL_FIELD = {"family2d": ("pool2d", "strength2d"), "family3d": ("pool3d", "strength3d"),
               "box": ("pool_box", "strength_box")}
-KIND_LABELS = {"family2d": "2D keypoints", "family3d": "relative 3D pose", "box": "boxes"}
-DEFAULT_MATCH = {"family2d": ("independent", 1.0), "family3d": ("orient-scale", 1.0), "box": ("tight", 1.0)}
+KIND_LABELS = {"family2d": "2D keypoints", "family3d": "relative 3D pose", "box": "boxes",
+               BODY: "players' body proportions"}
+DEFAULT_MATCH = {"family2d": ("independent", 1.0), "family3d": ("orient-scale", 1.0), "box": ("tight", 1.0),
+                 BODY: ("own-proportions", 0.0)}
+#: the statistics each kind is matched on: the body by the lifter's proportions and their spread
+MATCH_GROUPS: dict[str, tuple[str, ...]] = {**GROUPS, BODY: ("p3_leg_torso", "p3_leg_torso_sd", "p3_arm_torso_sd",
+                                                            "p3_leg_cv")}
 
 
 class SimulateConfig(BaseModel):
@@ -80,6 +91,10 @@ class SimulateConfig(BaseModel):
         [0.6, 1.0, 1.6, 2.2], min_length=1, description=(
             "strength factors tried for each family (factors on its error magnitudes, > 0: at 0 every family of a "
             "kind would be the same exact observations)"))
+    proportion_sds: list[Annotated[float, Field(ge=0, le=0.2, allow_inf_nan=False)]] = Field(
+        [0.0, 0.03], min_length=1, description=(
+            "candidate sds of the simulated players' own leg, arm and trunk lengths (players.proportion_sd), "
+            "matched like a kind; 0: every player the simulator's one body"))
     rounds: int = Field(2, ge=1, description="coordinate-descent rounds over the kinds")
     reference_clips: int = Field(3, ge=2, description="simulated clips per candidate observation model")
     reference_frames: int = Field(500, ge=50, le=MAX_FRAMES, description="frames of each reference clip (at most the clips')")
@@ -127,6 +142,8 @@ def noise_config(match: dict[str, tuple[str, float]], spread: float = 1.0) -> No
     """The simulator's observation model for one family and strength per kind."""
     upd: dict[str, Any] = {}
     for kind, (family, strength) in match.items():
+        if kind not in POOL_FIELD:           # the body is not an observation model
+            continue
         pool, field = POOL_FIELD[kind]
         upd.update({kind: "randomise", pool: [family], field: (strength / spread, strength * spread)})
     return NoiseConfig(**upd)
@@ -137,6 +154,7 @@ def _simulated(seqs: list[Sequence], match, n: int, frames: int, seed: int, spre
     W, H = seqs[0].cameras.image_size
     base = SynthConfig(frames=frames, noise=noise_config(match, spread))
     base.camera.image_size = (int(W), int(H))
+    base.players.proportion_sd = match.get(BODY, DEFAULT_MATCH[BODY])[1]
     return [simulate(base, seed=seed + i, name=f"matched-{seed + i}", rig=rigs[i % len(rigs)]).sequence
             for i in range(n)]
 
@@ -165,18 +183,21 @@ def match_observation_model(seqs: list[Sequence], cfg: SimulateConfig, *, progre
     """The family and strength per kind whose simulated clips' statistics are nearest the clips'.
 
     Distance: the root mean square of each statistic's difference in units of its standard
-    error (:func:`_scales`), over the statistics of that kind (:data:`GROUPS`).
+    error (:func:`_scales`), over the statistics of that kind (:data:`MATCH_GROUPS`).
     """
     target, target_err = statistics_with_errors(seqs)
     frames = min(cfg.reference_frames, min(s.num_frames for s in seqs))
     cache: dict[tuple, tuple[dict[str, float], dict[str, float]]] = {}
     match = dict(DEFAULT_MATCH)
-    n_eval = cfg.rounds * sum(len(f) for f in KIND_FAMILIES.values()) * len(cfg.strengths)
+    def strengths(kind: str) -> list[float]:
+        return cfg.proportion_sds if kind == BODY else cfg.strengths
+
+    n_eval = cfg.rounds * sum(len(f) * len(strengths(k)) for k, f in KIND_FAMILIES.items())
     bar = tqdm(total=n_eval, desc="matching the observation model", unit="model", disable=not progress, leave=False)
     distances: dict[str, dict[str, float]] = {}
     for _ in range(cfg.rounds):
         for kind, families in KIND_FAMILIES.items():
-            cands = [(f, s) for f in families for s in cfg.strengths]
+            cands = [(f, s) for f in families for s in strengths(kind)]
             d = []
             for cand in cands:
                 m = {**match, kind: cand}
@@ -185,7 +206,7 @@ def match_observation_model(seqs: list[Sequence], cfg: SimulateConfig, *, progre
                     cache[key] = statistics_with_errors(
                         _simulated(seqs, m, cfg.reference_clips, frames, cfg.seed + 10_000))
                 ref, ref_err = cache[key]
-                keys = [k for k in GROUPS[kind] if np.isfinite(target[k]) and np.isfinite(ref[k])]
+                keys = [k for k in MATCH_GROUPS[kind] if np.isfinite(target[k]) and np.isfinite(ref[k])]
                 if not keys:
                     raise InputError(f"no statistic of the {kind} observations could be measured on these clips")
                 z = (np.array([ref[k] for k in keys]) - np.array([target[k] for k in keys])) / \
@@ -196,7 +217,8 @@ def match_observation_model(seqs: list[Sequence], cfg: SimulateConfig, *, progre
             distances[kind] = {f"{f}@{s:g}": round(x, 3) for (f, s), x in zip(cands, d)}
     bar.close()
     final = cache[tuple(sorted(match.items()))][0]
-    log("matched observation model: " + ", ".join(f"{k} {f} x{s:g}" for k, (f, s) in match.items()) +
+    log("matched observation model: " + ", ".join(
+        f"{k} {f} sd {s:g}" if k == BODY else f"{k} {f} x{s:g}" for k, (f, s) in match.items()) +
         " (distance " + ", ".join(f"{distances[k][f'{f}@{s:g}']:.2f}" for k, (f, s) in match.items()) + ")")
     return {"match": {k: {"family": f, "strength": s} for k, (f, s) in match.items()},
             "statistics": target, "matched_statistics": final, "distances": distances}

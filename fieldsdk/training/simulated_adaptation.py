@@ -307,6 +307,11 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
         guard = ("no simulated observation model reproduces these clips: the nearest lies "
                  + ", ".join(f"{d:.2f}" for d in far.values()) + " standard errors away for the "
                  + ", ".join(KIND_LABELS[k] for k in far) + f" (at most {cfg.max_distance:g})")
+        if len(seqs) > cfg.reference_clips:
+            # measured (docs/adaptation.md): 20 clips on 20 rigs against references on the first 3 clips'
+            # cameras lay 3.1 standard errors off in 2D; with 8 reference clips 0.2
+            guard += (f"; the reference clips were simulated on the cameras of {cfg.reference_clips} of these "
+                      f"{len(seqs)} clips (--set reference_clips={min(len(seqs), 8)} simulates on more)")
         log(f"source weights kept: {guard}; fine-tuning on a model that does not match could make it worse "
             "(--set max_distance=null adapts regardless)")
         return model, {"method": "simulate", "initializer": initializer, "initializer_config": init_config,

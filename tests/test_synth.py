@@ -336,21 +336,26 @@ def test_short_clips_keep_their_tracks():
     assert seq.num_players > 5
 
 
+def _stance_slip(J, clearance):
+    """Median speed (m/s, 50 fps) of player 0's lowest foot joint while it stays the lowest and on the
+    pitch, and how many frame pairs that median is over."""
+    feet = list(FOOT_JOINTS)
+    j = np.argmin(J[:, 0, feet, 2], axis=1)
+    t = np.arange(len(J) - 1)
+    same = (j[:-1] == j[1:]) & (clearance[:-1, 0] == 0) & (clearance[1:, 0] == 0)
+    a = J[t, 0, np.array(feet)[j[:-1]], :2]
+    b = J[t + 1, 0, np.array(feet)[j[:-1]], :2]
+    return float(np.median(np.linalg.norm(b - a, axis=-1)[same]) * 50), int(same.sum())
+
+
 @pytest.mark.parametrize("speed", [1.5, 3.5, 6.0, 9.0])
 def test_stance_foot_does_not_slide(speed):
     """At constant speed the contact point stays put on the pitch; runs have flight phases."""
     from test_synth_gait import constant_run
 
-    T = 150
-    m, J = constant_run(speed, T)
-    feet = list(FOOT_JOINTS)
-    j = np.argmin(J[:, 0, feet, 2], axis=1)
-    t = np.arange(T - 1)
-    same = (j[:-1] == j[1:]) & (m.clearance[:-1, 0] == 0) & (m.clearance[1:, 0] == 0)
-    contact = J[t, 0, np.array(feet)[j[:-1]], :2]
-    nxt = J[t + 1, 0, np.array(feet)[j[:-1]], :2]
-    slip = np.linalg.norm(nxt - contact, axis=-1) * 50
-    assert same.sum() > 40 and np.median(slip[same]) < 0.05
+    m, J = constant_run(speed, 150)
+    slip, frames = _stance_slip(J, m.clearance)
+    assert frames > 40 and slip < 0.05
     assert ((m.clearance[:, 0] > 0).mean() > 0.1) == (speed > 3.0)
 
 
@@ -468,36 +473,11 @@ def test_players_own_proportions():
     assert np.abs(foot_clearance(gb)[stance]).max() < 1e-9
 
 
-def _stance_slip(J, clearance):
-    """Median speed (m/s, 50 fps) of the lowest foot joint while it stays the lowest and on the pitch."""
-    feet = list(FOOT_JOINTS)
-    j = np.argmin(J[:, 0, feet, 2], axis=1)
-    t = np.arange(len(J) - 1)
-    same = (j[:-1] == j[1:]) & (clearance[:-1, 0] == 0) & (clearance[1:, 0] == 0)
-    a = J[t, 0, np.array(feet)[j[:-1]], :2]
-    b = J[t + 1, 0, np.array(feet)[j[:-1]], :2]
-    return float(np.median(np.linalg.norm(b - a, axis=-1)[same]) * 50)
-
-
 def test_own_proportions_keep_the_stance_foot_still():
     """Legs 6 % longer than the anthropometric fractions: the gait solves for them, so the
     stance foot stays put; scaling the legs of a gait solved for the others makes it slide."""
-    from fieldsdk.core.joints import scale_bones
-    from fieldsdk.synth.config import MotionConfig
-    from fieldsdk.synth.motion import procedural_motion
-    from fieldsdk.synth.play import PlayState
-    from fieldsdk.synth.skeleton import place_in_world
-    T, speed, f = 150, 6.0, np.array([1.06])
-    pos = np.zeros((T, 1, 2))
-    pos[:, 0, 0] = np.arange(T) * speed / 50
-    vel = np.zeros((T, 1, 2))
-    vel[..., 0] = speed
-    play = PlayState(pos=pos, vel=vel, ball=np.tile([[100.0, 0.0]], (T, 1)), team=np.array([0]),
-                     role=np.array([0]))
-    h, one = np.array([1.8]), np.ones(1)
-    slips = []
-    for leg_scale in (f, None):
-        m = procedural_motion(play, h, 50.0, MotionConfig(), np.random.default_rng(0), leg_scale=leg_scale)
-        J, _ = place_in_world(scale_bones(m.body_joints(h), f, one, one), m.headings(), pos, m.clearance)
-        slips.append(_stance_slip(J, m.clearance))
+    from test_synth_gait import constant_run
+
+    slips = [_stance_slip(J, m.clearance)[0] for m, J in (constant_run(6.0, 150, legs=1.06),
+                                                          constant_run(6.0, 150, legs=1.06, gait_knows_legs=False))]
     assert slips[0] < 0.05 < slips[1], slips

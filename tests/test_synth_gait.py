@@ -5,15 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fieldsdk.core.joints import scale_bones
 from fieldsdk.synth.config import MotionConfig
 from fieldsdk.synth.motion import procedural_motion
 from fieldsdk.synth.play import PlayState
 from fieldsdk.synth.skeleton import place_in_world
 
 
-def constant_run(speed: float, frames: int):
+def constant_run(speed: float, frames: int, legs: float | None = None, gait_knows_legs: bool = True):
     """One 1.8 m player running straight along x at ``speed`` m/s for ``frames`` frames at 50 fps: the
-    procedural motion and its world joints ``(frames, 1, 25, 3)``."""
+    procedural motion and its world joints ``(frames, 1, 25, 3)``. ``legs``: his legs that many times
+    the anthropometric length (``scale_bones``), the gait solved for them unless ``gait_knows_legs`` is
+    False."""
     pos = np.zeros((frames, 1, 2))
     pos[:, 0, 0] = np.arange(frames) * speed / 50
     vel = np.zeros((frames, 1, 2))
@@ -21,8 +24,11 @@ def constant_run(speed: float, frames: int):
     play = PlayState(pos=pos, vel=vel, ball=np.tile([[100.0, 0.0]], (frames, 1)), team=np.array([0]),
                      role=np.array([0]))
     h = np.array([1.8])
-    m = procedural_motion(play, h, 50.0, MotionConfig(), np.random.default_rng(0))
-    J, _ = place_in_world(m.body_joints(h), m.headings(), pos, m.clearance)
+    f = None if legs is None else np.array([legs])
+    m = procedural_motion(play, h, 50.0, MotionConfig(), np.random.default_rng(0),
+                          leg_scale=f if gait_knows_legs else None)
+    body = m.body_joints(h) if f is None else scale_bones(m.body_joints(h), f, np.ones(1), np.ones(1))
+    J, _ = place_in_world(body, m.headings(), pos, m.clearance)
     return m, J
 
 

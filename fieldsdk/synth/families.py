@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fieldsdk.core.data import ordered_xyxy
-from fieldsdk.core.joints import ARM_BONES, BONES, LEG_BONES, root_of
+from fieldsdk.core.joints import root_of, scale_bones
 from fieldsdk.synth.config import NoiseConfig
 from fieldsdk.synth.noise import PARTS, _PART_OF, _rotations, box_noise, keypoint_noise, outliers_and_missing, pose_noise
 from fieldsdk.synth.processes import ar1, episodes
@@ -146,14 +146,6 @@ def drift_keypoints(kp: np.ndarray, box_h: np.ndarray, cfg: NoiseConfig, fps: fl
     return outliers_and_missing(out, h, cfg, rng)
 
 
-def _rebuild(pose: np.ndarray, factor: np.ndarray) -> np.ndarray:
-    """Pose ``(T, N, 25, 3)`` with each bone ``(child, parent)`` scaled by ``factor[k]`` ``(N, len(BONES))``."""
-    out = pose.copy()
-    for k, (c, p) in enumerate(BONES):
-        out[:, :, c] = out[:, :, p] + factor[None, :, k, None] * (pose[:, :, c] - pose[:, :, p])
-    return out - root_of(out)[..., None, :]
-
-
 def _lag(x: np.ndarray, tau_frames: float) -> np.ndarray:
     """Causal exponential smoothing along axis 0 (a temporal model that over-smooths and lags)."""
     a = float(np.exp(-1.0 / max(tau_frames, 1e-9)))
@@ -176,13 +168,11 @@ def family_pose(pose: np.ndarray, family: str, cfg: NoiseConfig, fps: float, rng
         sd = np.array([1.0, 1.0, 2.0]) * 0.025 * strength
         return out + rng.standard_normal((T, N, J, 3)) * sd
     if family == "bone-bias":
-        f = np.ones((N, len(BONES)))
         legs = 1 + rng.normal(0.0, 0.07 * strength, N)
         arms = 1 + rng.normal(0.0, 0.07 * strength, N)
         torso = 1 + rng.normal(0.0, 0.05 * strength, N)
-        for k, b in enumerate(BONES):
-            f[:, k] = legs if b in LEG_BONES else arms if b in ARM_BONES else torso
-        out = _lag(_rebuild(pose, f), 0.1 * fps)
+        scaled = scale_bones(pose, legs, arms, torso)
+        out = _lag(scaled - root_of(scaled)[..., None, :], 0.1 * fps)
         return out + ar1(rng, (T, N, J, 3), 0.5 * fps, 0.015 * strength)
     if family == "orientation":
         sd = np.deg2rad(np.array([5.0, 15.0, 5.0])) * strength

@@ -357,10 +357,10 @@ def _run_cross_family(plan: CrossFamilyPlan, *, progress: bool, log: Callable[[s
             continue
         n, frames = protocol.size(s)
         path = plan.data_dir / _slug(s.name)
-        jumps = "" if s.jump_rate_per_min is None else f", {s.jump_rate_per_min:g} jumps per player-minute"
-        jumps += "" if s.proportion_sd is None else f", own proportions sd {s.proportion_sd:g}"
+        extra = "" if s.jump_rate_per_min is None else f", {s.jump_rate_per_min:g} jumps per player-minute"
+        extra += "" if s.proportion_sd is None else f", own proportions sd {s.proportion_sd:g}"
         log(f"[{i + 1}/{len(protocol.sets)}] {s.name}: {n} clips x {frames} frames "
-            f"({', '.join(f'{k}={v}' for k, v in fam.items())}{jumps})")
+            f"({', '.join(f'{k}={v}' for k, v in fam.items())}{extra})")
         cfg = protocol.synth_config(fam, frames, real, s.jump_rate_per_min, s.proportion_sd)
         reused = ensure_dataset(path, cfg, n, frames, s.seed, progress=progress, log=log)
         errors = player_frame_errors(path, refiners, smoother_cfg, initializers={GEOMETRY_FIT: "skeleton-fit"},

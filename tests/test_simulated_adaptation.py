@@ -173,6 +173,8 @@ def test_a_match_too_far_from_the_clips_keeps_the_source_without_fine_tuning(tmp
     assert set(s["match_distance"]) == {"family2d", "family3d", "box", "body"}
     assert "no simulated observation model reproduces these clips" in s["guard"]
     assert any("source weights kept" in m and "max_distance=null" in m for m in logs)
+    # and the way that does work on such clips, given some ground truth: a fine-tune with labels
+    assert any("fieldsdk train LABELLED --config tcn_finetune --set init_weights=tcn" in m for m in logs)
     assert "reference_clips" not in s["guard"]           # one clip: the references covered its camera
     clips = [_clip(24 + i, frames=100) for i in range(3)]
     _, s3 = adapt_by_simulation(model, clips, FAST.model_copy(update={"max_distance": 1e-6}),

@@ -26,13 +26,11 @@ from fieldsdk.core.arrays import ArrayModel, as_array, check_shape, first_bad
 from fieldsdk.core.cameras import Cameras  # noqa: F401  (the data model's cameras, re-exported)
 from fieldsdk.core.errors import InputError
 from fieldsdk.core.joints import NUM_JOINTS
-from fieldsdk.core.observations import Observations, outside_box_share  # noqa: F401  (re-exported)
+from fieldsdk.core.observations import Observations  # noqa: F401  (re-exported)
 from fieldsdk.core.poses import CENTRED_TOL, pose_root, pose_up_axis, recentre_pose  # noqa: F401  (re-exported)
 from fieldsdk.core.validity import Invalid
-from fieldsdk.core.values import (  # noqa: F401
-    bad_value_message, equal_box_pairs, implausible_poses, is_strict, keypoints_out_of_range, out_of_range,
-    strict_values,
-)
+from fieldsdk.core.values import implausible_poses, keypoints_out_of_range, out_of_range
+from fieldsdk.core.values import strict_values  # noqa: F401  (re-exported)
 
 #: the highest frame rate a clip may declare (broadcast video runs at 25-60 fps, high-speed cameras at a few
 #: hundred); beyond it the value is a mistake (e.g. a timestamp), and the smoothers' per-second settings

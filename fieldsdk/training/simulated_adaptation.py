@@ -77,9 +77,8 @@ MATCH_GROUPS: dict[str, tuple[str, ...]] = {**GROUPS, BODY: ("p3_leg_torso", "p3
                                                             "p3_leg_cv")}
 
 
-#: what a user can do where the simulator cannot reproduce the clips: fine-tune with labels (measured on
-#: the held-out models no family reproduces: ten labelled minutes took the shipped tcn from 10.6-12.0 to
-#: 6.1-7.5 cm, docs/adaptation.md); the command per architecture whose shipped weights it starts from
+#: what helps where the simulator cannot reproduce the clips, per architecture: a fine-tune with labels
+#: of the shipped weights (docs/adaptation.md, "The blind models' gap")
 LABELLED_HINT = {"tcn": (
     "With ground truth for some clips of this kind, a fine-tune with labels can do what this cannot: "
     "fieldsdk train LABELLED --config tcn_finetune --set init_weights=tcn --set features.pitch=false --out DIR "
@@ -323,7 +322,8 @@ def adapt_by_simulation(model: RefinerModel, seqs: list[Sequence], cfg: Simulate
             guard += (f"; the reference clips were simulated on the cameras of {cfg.reference_clips} of these "
                       f"{len(seqs)} clips (--set reference_clips={min(len(seqs), 8)} simulates on more)")
         log(f"source weights kept: {guard}; fine-tuning on a model that does not match could make it worse "
-            "(--set max_distance=null adapts regardless). " + LABELLED_HINT.get(model.spec.arch, ""))
+            "(--set max_distance=null adapts regardless)"
+            + (f". {LABELLED_HINT[model.spec.arch]}" if model.spec.arch in LABELLED_HINT else ""))
         return model, {"method": "simulate", "initializer": initializer, "initializer_config": init_config,
                        "adopted": False, "guard": guard,
                        **matched, "steps_run": 0, "best_step": 0, "history": [],

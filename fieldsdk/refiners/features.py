@@ -26,7 +26,8 @@ every non-finite value into 0 (the training mean), so NaN/inf never reach a netw
 
 from __future__ import annotations
 
-from typing import Literal
+import itertools
+from typing import Iterable, Literal
 
 import numpy as np
 import torch
@@ -38,6 +39,9 @@ from fieldsdk.initializers.ray_ground import ray_ground_sequence
 from fieldsdk.refiners.keypoint_boxes import keypoint_boxes
 from fieldsdk.core.joints import NUM_JOINTS
 from fieldsdk.core.pitch import pitch_points
+
+#: rows per float64 chunk when fitting and applying feature statistics (~115 MB at 220 columns)
+STATS_CHUNK_ROWS = 65536
 
 GROUPS: dict[str, int] = {
     "pose3d": 3 * NUM_JOINTS, "pose2d": 4 * NUM_JOINTS, "box": 5, "camera": 12, "ground": 3,
@@ -205,29 +209,52 @@ class FeatureStats(BaseModel):
     clip: float = 10.0
 
     @classmethod
-    def fit(cls, features: list[np.ndarray], min_std: float = 1e-6) -> "FeatureStats":
-        """Statistics over rows ``(M, F)`` (finite entries only, accumulated in float64)."""
-        F = features[0].shape[-1]
+    def fit(cls, features: Iterable[np.ndarray], min_std: float = 1e-6) -> "FeatureStats":
+        """Statistics over rows ``(M, F)`` (finite entries only, accumulated in float64).
+
+        ``features`` is one array of rows or several (an iterable, read once). The sums run row after
+        row from the running total, in float64 chunks of :data:`STATS_CHUNK_ROWS` rows, so memory stays
+        a few chunks whatever ``M`` is, and splitting the rows over several arrays or chunks does not
+        change the result (numpy reduces axis 0 row by row)."""
+        it = iter(features)
+        try:
+            first = np.asarray(next(it))
+        except StopIteration:
+            raise ValueError("no feature rows to fit statistics on") from None
+        F = first.shape[-1]
         s, s2, n = np.zeros(F), np.zeros(F), np.zeros(F)
-        for x in features:
-            x = np.asarray(x, dtype=np.float64).reshape(-1, F)
-            ok = np.isfinite(x)
-            x0 = np.where(ok, x, 0.0)
-            s += x0.sum(0)
-            s2 += (x0 ** 2).sum(0)
-            n += ok.sum(0)
+        for x in itertools.chain([first], it):
+            x = np.asarray(x).reshape(-1, F)
+            for i in range(0, len(x), STATS_CHUNK_ROWS):
+                c = np.asarray(x[i:i + STATS_CHUNK_ROWS], dtype=np.float64)
+                ok = np.isfinite(c)
+                c0 = np.where(ok, c, 0.0)
+                s = np.concatenate([s[None], c0]).sum(0)
+                s2 = np.concatenate([s2[None], c0 * c0]).sum(0)
+                n += ok.sum(0)
         n = np.maximum(n, 1)
         mean = s / n
         std = np.sqrt(np.maximum(s2 / n - mean ** 2, 0.0))
         std = np.where(std < min_std, 1.0, std)
         return cls(mean=mean.tolist(), std=std.tolist())
 
-    def apply(self, x: np.ndarray) -> np.ndarray:
-        """Standardise ``(*, F)``, clipped to ``±clip``; every non-finite entry becomes 0. float32 out."""
+    def apply(self, x: np.ndarray, *, inplace: bool = False) -> np.ndarray:
+        """Standardise ``(*, F)``, clipped to ``±clip``; every non-finite entry becomes 0. float32 out.
+
+        ``inplace=True`` overwrites ``x`` when it is a writable C-contiguous float32 array (the same
+        numbers, chunk by chunk: no second copy of a training split's features), else copies."""
         mean = np.asarray(self.mean, dtype=np.float32)
         std = np.asarray(self.std, dtype=np.float32)
         if x.shape[-1] != len(mean):
             raise ValueError(f"features have {x.shape[-1]} columns, statistics {len(mean)}")
-        z = (np.asarray(x, dtype=np.float32) - mean) / std
-        z[~np.isfinite(z)] = 0.0
-        return np.clip(z, -self.clip, self.clip, out=z)
+        own = (inplace and isinstance(x, np.ndarray) and x.dtype == np.float32 and x.flags.c_contiguous
+               and x.flags.writeable)
+        z = x if own else np.array(x, dtype=np.float32)
+        rows = z.reshape(-1, z.shape[-1])
+        for i in range(0, len(rows), STATS_CHUNK_ROWS):
+            c = rows[i:i + STATS_CHUNK_ROWS]
+            np.subtract(c, mean, out=c)
+            np.divide(c, std, out=c)
+            c[~np.isfinite(c)] = 0.0
+            np.clip(c, -self.clip, self.clip, out=c)
+        return z

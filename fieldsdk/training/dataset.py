@@ -12,7 +12,7 @@ import json
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 import torch
@@ -22,7 +22,7 @@ from fieldsdk.core import geometry as geo
 from fieldsdk.core.data import Sequence
 from fieldsdk.core.errors import InputError
 from fieldsdk.refiners.box_convention import matched_sequence
-from fieldsdk.refiners.features import FeatureConfig, FeatureStats, sequence_features
+from fieldsdk.refiners.features import STATS_CHUNK_ROWS, FeatureConfig, FeatureStats, sequence_features
 from fieldsdk.io.fifa import read_sequence, sequence_names
 from fieldsdk.core.joints import AIRBORNE_M, foot_clearance, root_of
 from fieldsdk.refiners.model import TargetStats
@@ -93,15 +93,33 @@ def refuse_held_out_model(root: str | Path) -> None:
                              "no longer held out", file=str(m))
 
 
-def load_split_sequences(root: str | Path, split: str, max_sequences: int | None = None) -> list[Sequence]:
+def split_sequence_names(root: str | Path, split: str, max_sequences: int | None = None) -> tuple[Path, list[str]]:
+    """The split directory of ``root`` and the names of its sequences (at most ``max_sequences``), every
+    listed sequence's files checked, ground truth included: what can be refused before any is read."""
     refuse_held_out_model(root)
     d = split_dir(root, split)
     names = sequence_names(d)[:max_sequences]
-    seqs = [read_sequence(d, n) for n in names]
-    for s in seqs:
-        if s.joints_world_gt is None:
-            raise InputError("training needs ground truth: joints_3d_gt/ is missing", file=str(d / "joints_3d_gt"))
-    return seqs
+    for n in names:
+        if not (d / "joints_3d_gt" / f"{n}.npy").is_file():
+            raise _no_ground_truth(d)
+    return d, names
+
+
+def _no_ground_truth(d: Path) -> InputError:
+    return InputError("training needs ground truth: joints_3d_gt/ is missing", file=str(d / "joints_3d_gt"))
+
+
+def read_training_sequence(d: Path, name: str) -> Sequence:
+    """One sequence of a split directory, refused without ground truth."""
+    s = read_sequence(d, name)
+    if s.joints_world_gt is None:
+        raise _no_ground_truth(d)
+    return s
+
+
+def load_split_sequences(root: str | Path, split: str, max_sequences: int | None = None) -> list[Sequence]:
+    d, names = split_sequence_names(root, split, max_sequences)
+    return [read_training_sequence(d, n) for n in names]
 
 
 def ground_truth_camera(seq: Sequence) -> np.ndarray:
@@ -145,31 +163,56 @@ def sequence_arrays(seq: Sequence, initializer, features: FeatureConfig) -> dict
     }
 
 
-def build_split(seqs: list[Sequence], *, initializer: str = "ray-ground", initializer_config=None,
+def build_split(seqs: Iterable[Sequence], *, initializer: str = "ray-ground", initializer_config=None,
                 features: FeatureConfig | None = None, mode: str = "residual", window: int = 41,
                 stride: int = 8, feature_stats: FeatureStats | None = None,
                 target_stats: TargetStats | None = None, window_stride: int = 1,
-                progress: bool = False, name: str = "") -> tuple[SplitData, FeatureStats, TargetStats]:
-    """Flat arrays and windows of ``seqs``; fits the statistics when they are not given (training split)."""
+                progress: bool = False, name: str = "", total: int | None = None
+                ) -> tuple[SplitData, FeatureStats, TargetStats]:
+    """Flat arrays and windows of ``seqs``; fits the statistics when they are not given (training split).
+
+    ``seqs`` may be a lazy iterable (``total`` its length, for the progress bar): each sequence is
+    needed only while its own arrays are built, so a caller that reads them one at a time holds one
+    clip's observations at once, not the split's. Only the player-frames some window reads, or the
+    initializer answered, are kept as rows (an absent track slot outside every window is never
+    gathered), and the split's arrays are joined field by field, so memory peaks near the
+    arrays' own size."""
     features = features or FeatureConfig()
     init_stage = get_registry().create("initializer", initializer, initializer_config or {})
     parts, wins, uniq, offset = [], [], [], 0
-    for seq in tqdm(seqs, desc=f"features {name}".strip(), disable=not progress, leave=False):
+    names, sources = [], set()
+    if total is None and hasattr(seqs, "__len__"):
+        total = len(seqs)
+    for seq in tqdm(seqs, desc=f"features {name}".strip(), disable=not progress, leave=False, total=total):
         a = sequence_arrays(seq, init_stage, features)
+        names.append(seq.name)
+        sources.add(str(seq.source))
+        del seq
         valid = a.pop("_valid_tn")
         N = valid.shape[1]
         w = track_windows(valid, window, stride)
         if window_stride > 1:
             keep = np.arange(len(w)) % window_stride == 0
             w.frames, w.player, w.unique = w.frames[keep], w.player[keep], w.unique[keep]
-        wins.append(offset + w.frames * N + w.player[:, None])
+        flat = w.frames * N + w.player[:, None]
+        rows = np.zeros(len(a["x"]), bool)
+        rows[flat.reshape(-1)] = True
+        rows |= a["in_mask"]
+        new_index = np.cumsum(rows) - 1
+        wins.append(offset + new_index[flat])
         uniq.append(w.unique)
-        offset += len(a["x"])
-        parts.append(a)
-    arrays = {k: np.concatenate([p[k] for p in parts]) for k in FIELDS}
+        parts.append({k: a[k][rows] for k in FIELDS})
+        offset += int(rows.sum())
+        del a
+    arrays = {}
+    for k in FIELDS:                # field by field: each field's parts are freed once joined
+        arrays[k] = np.concatenate([p.pop(k) for p in parts])
+    del parts
     if feature_stats is None:
-        feature_stats = FeatureStats.fit([arrays["x"][arrays["in_mask"]]])
-    arrays["x"] = feature_stats.apply(arrays["x"])
+        x, m = arrays["x"], arrays["in_mask"]
+        chunk = STATS_CHUNK_ROWS
+        feature_stats = FeatureStats.fit(x[i:i + chunk][m[i:i + chunk]] for i in range(0, max(len(x), 1), chunk))
+    arrays["x"] = feature_stats.apply(arrays["x"], inplace=True)
     if target_stats is None:
         m = arrays["tgt_mask"]
         tgt = arrays["gt_root"][m].astype(np.float64)
@@ -178,7 +221,7 @@ def build_split(seqs: list[Sequence], *, initializer: str = "ray-ground", initia
         target_stats = TargetStats(mean=tgt.mean(0).tolist(), std=np.maximum(tgt.std(0), 1e-3).tolist())
     W = np.concatenate(wins) if wins else np.zeros((0, window), np.int64)
     U = np.concatenate(uniq) if uniq else np.zeros((0, window), bool)
-    desc = {"sequences": [s.name for s in seqs], "source": sorted({str(s.source) for s in seqs}),
+    desc = {"sequences": names, "source": sorted(sources),
             "player_frames": int(arrays["tgt_mask"].sum()), "windows": int(len(W))}
     data = SplitData({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in arrays.items()},
                      torch.from_numpy(W), torch.from_numpy(U), desc)

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from fieldsdk.core.errors import InputError, WeightsError
+from fieldsdk.core.memory import release_freed_memory
 from fieldsdk.core.mirror import mirror_sequence
 from fieldsdk.registry import get_registry
 from fieldsdk.refiners.model import RefinerModel
 from fieldsdk.refiners.weights import WEIGHTS_DIR, load_model
 from fieldsdk.training.config import TrainConfig
-from fieldsdk.training.dataset import build_split, load_split_sequences
+from fieldsdk.training.dataset import build_split, read_training_sequence, split_sequence_names
 from fieldsdk.training.init_weights import narrow_features
 
 #: one data root (train/ and val/ splits) or several, pooled
@@ -59,9 +60,26 @@ def data_roots(data_root: DataRoots) -> list[Path]:
     return roots
 
 
-def _split_sequences(data_root: DataRoots, split: str, max_sequences: int | None) -> list:
-    """The split's sequences of every root, in the order given (``max_sequences`` per root)."""
-    return [s for r in data_roots(data_root) for s in load_split_sequences(r, split, max_sequences)]
+class SplitSequences:
+    """The sequences of one split over one data root or several, in the order given (``max_sequences``
+    per root), read lazily: every root's split directory, listing and ground-truth files are checked
+    when this is made (before any clip is read), and each clip is read only when iterated to.
+    ``mirrored=True`` yields the originals, then their mirror images (each clip read again), the
+    order the split had when the mirrors were appended to a list of every clip."""
+
+    def __init__(self, data_root: DataRoots, split: str, max_sequences: int | None, mirrored: bool = False):
+        self.listed = [split_sequence_names(r, split, max_sequences) for r in data_roots(data_root)]
+        self.mirrored = mirrored
+
+    def __len__(self) -> int:
+        return sum(len(names) for _, names in self.listed) * (2 if self.mirrored else 1)
+
+    def __iter__(self) -> Iterator:
+        for copy in ((False, True) if self.mirrored else (False,)):
+            for d, names in self.listed:
+                for n in names:
+                    s = read_training_sequence(d, n)
+                    yield mirrored_copy(s) if copy else s
 
 
 def mirrored_copy(seq):
@@ -79,14 +97,16 @@ def prepare_data(cfg: TrainConfig, data_root: DataRoots, progress: bool = True):
     """
     kw = dict(initializer=cfg.initializer, initializer_config=cfg.initializer_config, features=cfg.features,
               mode=cfg.mode, window=cfg.window, stride=cfg.stride, progress=progress)
-    tr_seqs = _split_sequences(data_root, cfg.data.train, cfg.data.max_sequences)
-    if cfg.data.mirror:
-        tr_seqs = tr_seqs + [mirrored_copy(s) for s in tr_seqs]
+    # every root of both splits is checked before any clip is read; the clips are then read one at a
+    # time (a split's arrays are built clip by clip, so its observations are never all in memory)
+    tr_seqs = SplitSequences(data_root, cfg.data.train, cfg.data.max_sequences, mirrored=cfg.data.mirror)
+    va_seqs = SplitSequences(cfg.data.val_roots or data_root, cfg.data.val, cfg.data.max_val_sequences)
     init = initial_model(cfg)
     stats = {} if init is None else {"feature_stats": init.spec.feature_stats, "target_stats": init.spec.target_stats}
     train, fstats, tstats = build_split(tr_seqs, window_stride=cfg.data.frame_stride, name="train", **stats, **kw)
-    va_seqs = _split_sequences(cfg.data.val_roots or data_root, cfg.data.val, cfg.data.max_val_sequences)
     val, _, _ = build_split(va_seqs, feature_stats=fstats, target_stats=tstats, name="val", **kw)
+    release_freed_memory()
+
     def label(roots) -> str | list[str]:            # one root as itself, several as a list
         roots = [str(r) for r in roots]
         return roots[0] if len(roots) == 1 else roots

@@ -11,7 +11,7 @@ import torch
 from fieldsdk import InputError
 from fieldsdk.core.memory import release_freed_memory
 from fieldsdk.refiners import features as feature_module
-from fieldsdk.refiners.features import FeatureConfig, FeatureStats
+from fieldsdk.refiners.features import FeatureStats
 from fieldsdk.refiners.windows import track_windows
 from fieldsdk.registry import get_registry
 from fieldsdk.training import load_config, prepare_data

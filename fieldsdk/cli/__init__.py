@@ -82,6 +82,8 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
               'directories of them.'),
     "schema": ("info", "schema",
               "Print the JSON Schema of a document: 'video' (video.json) or 'pipeline' (its config)."),
+    "soup": ("train", "soup",
+              'Average the parameters of fine-tunes of one source into one refiner: a weight soup, written to --out.'),
     "study": ("study", "study",
               'Train or reuse every configuration of the paper on DATA_ROOT (train/val/test) and write a '
               'report to OUT.'),

@@ -118,6 +118,42 @@ def install_weights(model: Path, dest: Path, dtype: str) -> None:
     click.echo(f"{model} -> {out} ({m.spec.arch}, {dtype}, {out.stat().st_size / 1e6:.2f} MB)")
 
 
+@click.command("soup")
+@click.argument("models", nargs=-1, required=True, metavar="[NAME=]WEIGHTS...",
+                type=click.Path(dir_okay=False))
+@click.option("-o", "--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="the averaged weights (.safetensors), written atomically")
+@click.option("--mix", default=None, metavar="W1,W2,...",
+              help="mixing weights, one per file, normalised to sum to 1 (default: equal)")
+@click.option("--dtype", type=click.Choice(["float32", "float16"]), default="float32", show_default=True,
+              help="how the tensors are stored")
+def soup(models: tuple[str, ...], out: Path, mix: str | None, dtype: str) -> None:
+    """Average the parameters of fine-tunes of one source into one refiner: a weight soup, written to --out."""
+    from fieldsdk.refiners.soup import save_weight_soup
+    from fieldsdk.refiners.weights import describe_weights
+
+    if out.suffix.lower() != ".safetensors":
+        raise InputError("soup writes a .safetensors file; expected a name ending in .safetensors", file=str(out))
+    names, paths = [], []
+    for m in models:
+        name, sep, path = m.partition("=")
+        if not sep:
+            name, path = Path(m).stem, m
+        if not Path(path).is_file():
+            raise InputError("no such weights file", file=path)
+        names.append(name)
+        paths.append(Path(path))
+    weights = None
+    if mix is not None:
+        try:
+            weights = [float(w) for w in mix.split(",")]
+        except ValueError:
+            raise InputError(f"--mix: expected numbers separated by commas, e.g. 0.5,0.5; got '{mix}'") from None
+    written = save_weight_soup(paths, out, weights, names, dtype=dtype)
+    for line in describe_weights(written):
+        click.echo(line)
+
+
 @click.command("bench-refiners")
 @click.argument("data", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--split", default="test", show_default=True, help="sub-directory of DATA to evaluate ('' for DATA)")

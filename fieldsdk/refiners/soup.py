@@ -13,7 +13,7 @@ and the mixing weights; ``fieldsdk refiners --weights SOUP`` shows them.
 
 from __future__ import annotations
 
-import hashlib
+import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,18 +21,10 @@ import torch
 
 from fieldsdk.core.errors import FieldsdkError, WeightsError
 from fieldsdk.refiners.model import RefinerModel
-from fieldsdk.refiners.weights import load_model, save_model
+from fieldsdk.refiners.weights import file_digest, load_model, save_model
 from fieldsdk.registry import get_registry
 
 __all__ = ["weight_soup", "save_weight_soup"]
-
-
-def _file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _first_difference(a: Any, b: Any, where: str = "") -> str | None:
@@ -75,7 +67,7 @@ def weight_soup(paths: Sequence[str | Path], weights: Sequence[float] | None = N
         weights = [1.0] * len(paths)
     if len(weights) != len(paths):
         raise WeightsError(f"{len(weights)} mixing weights for {len(paths)} files; give one per file")
-    if any(not (w > 0) or w != w or w == float("inf") for w in weights):
+    if not all(math.isfinite(w) and w > 0 for w in weights):
         raise WeightsError(f"mixing weights must be finite and > 0, got {list(weights)}")
     names = list(names) if names is not None else [p.stem for p in paths]
     if len(names) != len(paths):
@@ -106,7 +98,7 @@ def weight_soup(paths: Sequence[str | Path], weights: Sequence[float] | None = N
     out.net.load_state_dict(soup)
     out.metadata = {"training": {"soup": {
         "weights": mix,
-        "of": [{"name": n, "path": str(p), "sha256": _file_sha256(p), "training": m.metadata.get("training", {})}
+        "of": [{"name": n, "path": str(p), "sha256": file_digest(p), "training": m.metadata.get("training", {})}
                for n, p, m in zip(names, paths, models)]}}, "metrics": {}}
     return out
 

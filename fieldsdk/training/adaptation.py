@@ -41,12 +41,12 @@ from fieldsdk.core.threads import torch_threads
 from fieldsdk.pipeline import Pipeline
 from fieldsdk.refiners.box_convention import spec_with_setting
 from fieldsdk.refiners.model import RefinerModel
-from fieldsdk.refiners.weights import FORMAT, default_weights_path, load_model, load_tensors, save_tensors
+from fieldsdk.refiners.weights import FORMAT, default_weights_path, file_digest, load_model, load_tensors, save_tensors
 from fieldsdk.registry import get_registry
 from fieldsdk.stages import follow_trained_settings
 from fieldsdk.training import adaptation_losses as L
 from fieldsdk.training.adaptation_data import (LABEL_FREE, AdaptConfig, AdaptData, check_clip, clip_digest,
-                                               file_digest, prepare_clips, sample_segments, segment_clip,
+                                               prepare_clips, sample_segments, segment_clip,
                                                segment_name, segment_starts)
 from fieldsdk.training.losses import anchored_root
 from fieldsdk.training.simulated_adaptation import SimulateConfig, adapt_by_simulation

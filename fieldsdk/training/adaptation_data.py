@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
@@ -143,14 +142,6 @@ def clip_digest(seq: Sequence) -> str:
     o, c = seq.observations, seq.cameras
     for a in (o.boxes, o.keypoints_2d, o.pose_3d, o.joint_valid, c.K, c.R, c.t, c.dist):
         h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
-
-
-def file_digest(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
     return h.hexdigest()
 
 
